@@ -1,0 +1,30 @@
+"""Errors of the stl package: each says what is wrong and where."""
+
+from __future__ import annotations
+
+
+class STLSyntaxError(ValueError):
+    """A malformed formula. ``column`` is 1-based; the message shows a caret under it."""
+
+    def __init__(self, message: str, text: str, column: int):
+        self.text = text
+        self.column = column
+        self.reason = message
+        caret = " " * (column - 1) + "^"
+        super().__init__(f"{message} at column {column}\n  {text}\n  {caret}")
+
+
+class MissingSignalError(KeyError, ValueError):
+    """The formula reads signals that were not given."""
+
+    def __init__(self, missing, given):
+        self.missing = list(missing)
+        self.given = list(given)
+        super().__init__(f"unknown signal(s) {self.missing}; known signals: {self.given}")
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return self.args[0]
+
+
+class HorizonError(ValueError):
+    """The formula needs more future than the trace (or the dynamics) provides."""

@@ -1,0 +1,421 @@
+"""STL formulas as small operator classes, and their robustness in torch.
+
+Discrete time, the semantics of rtamt's discrete-time offline monitor:
+
+- ``x > c`` and ``x >= c`` give ``x - c``; ``x < c`` and ``x <= c`` give ``c - x``.
+- ``~phi`` is ``-rho(phi)``; ``&`` is a min, ``|`` a max; ``a >> b`` (implies) is ``~a | b``.
+- ``Always(phi, a, b)`` at t is the min of phi over ``[t+a, t+b]``, ``Eventually`` the max;
+  windows are cut at the end of the trace; an empty window gives +inf for ``Always`` and
+  -inf for ``Eventually`` and ``Until``. ``b`` may be ``math.inf``.
+- ``Until(phi, psi, a, b)`` at t is ``max_{t' in [t+a, t+b]} min(psi(t'), min_{t'' in [t, t')} phi(t''))``:
+  phi must hold from t up to, not including, t'.
+
+Smooth semantics replace min and max by a log-sum-exp with temperature ``tau``:
+``softmin(x) = -tau * log(sum(exp(-x / tau)))``. Soft-min under-approximates the min and
+soft-max over-approximates the max, each by at most ``tau * log(n)`` for ``n`` operands
+(``min - tau log n <= softmin <= min``). The smooth value tends to the exact one as
+``tau -> 0``. Internally infinities are carried as a large finite sentinel so that gradients
+stay finite; results at or beyond the sentinel are reported as +-inf.
+
+Every operator is vectorized over time: windows are built with ``unfold`` (cost
+O(T x window) per operator), never with a Python loop over time steps.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+import torch
+
+from stl.errors import HorizonError, MissingSignalError
+
+_BIG = 1e30  # finite stand-in for infinity in smooth semantics
+_OPS = (">", ">=", "<", "<=")
+
+
+class Formula:
+    """Base class. Compose with ``&``, ``|``, ``~`` and ``>>`` (implies)."""
+
+    # -- composition -------------------------------------------------------------------
+    def __and__(self, other: "Formula") -> "Formula":
+        return And(self, other)
+
+    def __or__(self, other: "Formula") -> "Formula":
+        return Or(self, other)
+
+    def __invert__(self) -> "Formula":
+        return Not(self)
+
+    def __rshift__(self, other: "Formula") -> "Formula":
+        return Implies(self, other)
+
+    # -- introspection -----------------------------------------------------------------
+    @property
+    def children(self) -> tuple["Formula", ...]:
+        return ()
+
+    @property
+    def signals(self) -> frozenset[str]:
+        """Names of the signals the formula reads."""
+        out: set[str] = set()
+        for c in self.children:
+            out |= c.signals
+        return frozenset(out)
+
+    @property
+    def horizon(self) -> float:
+        """Steps of future the formula needs at time 0 (``math.inf`` if unbounded)."""
+        return max((c.horizon for c in self.children), default=0)
+
+    @property
+    def bounded_horizon(self) -> int:
+        """The horizon counting only bounded intervals (unbounded ones run to the trace end)."""
+        return max((c.bounded_horizon for c in self.children), default=0)
+
+    # -- semantics ---------------------------------------------------------------------
+    def robustness_trace(
+        self,
+        signals: Mapping[str, torch.Tensor],
+        *,
+        semantics: str = "exact",
+        temperature: float = 0.1,
+        bounds: str = "strict",
+    ) -> torch.Tensor:
+        """Robustness at every time step.
+
+        signals: name -> tensor ``[..., T]`` (batch shapes broadcast).
+        Returns ``[..., T]``.
+        """
+        if semantics not in ("exact", "smooth"):
+            raise ValueError(f"semantics must be 'exact' or 'smooth', got {semantics!r}")
+        if bounds not in ("strict", "weak"):
+            raise ValueError(f"bounds must be 'strict' or 'weak', got {bounds!r}")
+        if semantics == "smooth" and not temperature > 0:
+            raise ValueError(f"temperature must be > 0, got {temperature!r}")
+        missing = sorted(self.signals - set(signals))
+        if missing:
+            raise MissingSignalError(missing, sorted(signals))
+        tensors = {k: torch.as_tensor(signals[k]) for k in self.signals}
+        if not tensors:
+            raise ValueError("formula reads no signal")
+        shapes = {k: tuple(v.shape) for k, v in tensors.items()}
+        try:
+            shape = torch.broadcast_shapes(*shapes.values())
+        except RuntimeError as e:
+            raise ValueError(f"signal shapes do not broadcast: {shapes}") from e
+        if len(shape) == 0:
+            raise ValueError("signals need a time axis: shape [..., T]")
+        T = shape[-1]
+        if bounds == "strict" and self.bounded_horizon > T - 1:
+            raise HorizonError(
+                f"formula needs {self.bounded_horizon} steps of future but the trace has "
+                f"T={T} (T-1={T - 1} steps); pass bounds='weak' to truncate windows"
+            )
+        dtype = functools.reduce(torch.promote_types, (v.dtype for v in tensors.values()))
+        if not dtype.is_floating_point:
+            dtype = torch.get_default_dtype()
+        tensors = {k: v.to(dtype).expand(shape) for k, v in tensors.items()}
+        ctx = _Ctx(smooth=semantics == "smooth", tau=float(temperature))
+        out = self._eval(tensors, ctx)
+        if ctx.smooth:  # sentinel back to infinity
+            out = torch.where(out >= _BIG / 2, math.inf, torch.where(out <= -_BIG / 2, -math.inf, out))
+        return out
+
+    def robustness(self, signals: Mapping[str, torch.Tensor], **kw) -> torch.Tensor:
+        """Robustness at time 0: ``[...]``."""
+        return self.robustness_trace(signals, **kw)[..., 0]
+
+    def _eval(self, sig: dict[str, torch.Tensor], ctx: "_Ctx") -> torch.Tensor:
+        raise NotImplementedError(type(self).__name__)
+
+
+@dataclass(frozen=True)
+class _Ctx:
+    smooth: bool
+    tau: float
+
+    @property
+    def inf(self) -> float:
+        return _BIG if self.smooth else math.inf
+
+    def min(self, x: torch.Tensor, dim: int) -> torch.Tensor:
+        if self.smooth:
+            return -self.tau * torch.logsumexp(-x / self.tau, dim=dim)
+        return torch.amin(x, dim=dim)  # ties share the gradient
+
+    def max(self, x: torch.Tensor, dim: int) -> torch.Tensor:
+        if self.smooth:
+            return self.tau * torch.logsumexp(x / self.tau, dim=dim)
+        return torch.amax(x, dim=dim)
+
+    def cummin(self, x: torch.Tensor, dim: int) -> torch.Tensor:
+        if self.smooth:
+            return -self.tau * torch.logcumsumexp(-x / self.tau, dim=dim)
+        return torch.cummin(x, dim=dim).values
+
+
+def _windows(x: torch.Tensor, a: int, b: int, pad: float) -> torch.Tensor:
+    """``[..., T] -> [..., T, b-a+1]``: entry (t, k) is ``x[t+a+k]``, ``pad`` past the end."""
+    T = x.shape[-1]
+    width = b - a + 1
+    padded = torch.nn.functional.pad(x, (0, a + width), value=pad)
+    return padded[..., a:].unfold(-1, width, 1)[..., :T, :]
+
+
+def _interval(a: int, b: float, T: int) -> tuple[int, int]:
+    """Clip ``[a, b]`` to what a trace of length T can see (at most T-1 steps ahead)."""
+    return a, int(min(b, max(T - 1, a)))
+
+
+def _check_interval(a, b) -> tuple[int, float]:
+    if isinstance(a, bool) or not float(a).is_integer() or a < 0:
+        raise ValueError(f"interval start must be a non-negative integer, got {a!r}")
+    if b != math.inf and (isinstance(b, bool) or not float(b).is_integer()):
+        raise ValueError(f"interval end must be an integer or inf, got {b!r}")
+    if b < a:
+        raise ValueError(f"interval [{a}, {b}] is empty")
+    return int(a), (math.inf if b == math.inf else int(b))
+
+
+def _fmt_interval(a: int, b: float, default: bool) -> str:
+    if default:
+        return ""
+    return f"[{a},{'inf' if b == math.inf else b}]"
+
+
+# ---------------------------------------------------------------------------------------
+# Atoms
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Predicate(Formula):
+    """A named signal; compare it with a number to get an atomic formula:
+    ``Predicate("can_rzz") > 0.996``."""
+
+    name: str
+
+    def _cmp(self, op: str, value) -> "Comparison":
+        return Comparison(self.name, op, float(value))
+
+    def __gt__(self, v):  # type: ignore[override]
+        return self._cmp(">", v)
+
+    def __ge__(self, v):  # type: ignore[override]
+        return self._cmp(">=", v)
+
+    def __lt__(self, v):  # type: ignore[override]
+        return self._cmp("<", v)
+
+    def __le__(self, v):  # type: ignore[override]
+        return self._cmp("<=", v)
+
+    @property
+    def signals(self) -> frozenset[str]:
+        return frozenset((self.name,))
+
+    def _eval(self, sig, ctx):
+        raise TypeError(f"Predicate({self.name!r}) is a signal, not a formula: compare it, e.g. > 0")
+
+    def __str__(self) -> str:
+        return self.name
+
+
+@dataclass(frozen=True)
+class Comparison(Formula):
+    """``signal OP value`` with OP one of ``> >= < <=``."""
+
+    name: str
+    op: str
+    value: float
+
+    def __post_init__(self):
+        if self.op not in _OPS:
+            raise ValueError(f"comparison must be one of {_OPS}, got {self.op!r}")
+
+    @property
+    def signals(self) -> frozenset[str]:
+        return frozenset((self.name,))
+
+    def _eval(self, sig, ctx):
+        x = sig[self.name]
+        return x - self.value if self.op in (">", ">=") else self.value - x
+
+    def __str__(self) -> str:
+        return f"({self.name} {self.op} {self.value!r})"
+
+
+# ---------------------------------------------------------------------------------------
+# Boolean operators
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Not(Formula):
+    phi: Formula
+
+    @property
+    def children(self):
+        return (self.phi,)
+
+    def _eval(self, sig, ctx):
+        return -self.phi._eval(sig, ctx)
+
+    def __str__(self) -> str:
+        return f"(not {self.phi})"
+
+
+@dataclass(frozen=True)
+class And(Formula):
+    left: Formula
+    right: Formula
+
+    @property
+    def children(self):
+        return (self.left, self.right)
+
+    def _eval(self, sig, ctx):
+        return ctx.min(torch.stack([self.left._eval(sig, ctx), self.right._eval(sig, ctx)], -1), -1)
+
+    def __str__(self) -> str:
+        return f"({self.left} and {self.right})"
+
+
+@dataclass(frozen=True)
+class Or(Formula):
+    left: Formula
+    right: Formula
+
+    @property
+    def children(self):
+        return (self.left, self.right)
+
+    def _eval(self, sig, ctx):
+        return ctx.max(torch.stack([self.left._eval(sig, ctx), self.right._eval(sig, ctx)], -1), -1)
+
+    def __str__(self) -> str:
+        return f"({self.left} or {self.right})"
+
+
+@dataclass(frozen=True)
+class Implies(Formula):
+    left: Formula
+    right: Formula
+
+    @property
+    def children(self):
+        return (self.left, self.right)
+
+    def _eval(self, sig, ctx):
+        return Or(Not(self.left), self.right)._eval(sig, ctx)
+
+    def __str__(self) -> str:
+        return f"({self.left} -> {self.right})"
+
+
+# ---------------------------------------------------------------------------------------
+# Temporal operators
+# ---------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Temporal(Formula):
+    phi: Formula
+    a: int = 0
+    b: float = math.inf
+
+    def __post_init__(self):
+        a, b = _check_interval(self.a, self.b)
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+
+    @property
+    def children(self):
+        return (self.phi,)
+
+    @property
+    def horizon(self) -> float:
+        return self.b + self.phi.horizon
+
+    @property
+    def bounded_horizon(self) -> int:
+        own = self.a if self.b == math.inf else self.b
+        return own + self.phi.bounded_horizon
+
+
+@dataclass(frozen=True)
+class Always(_Temporal):
+    """``G[a,b] phi``: phi holds at every step of ``[t+a, t+b]``."""
+
+    def _eval(self, sig, ctx):
+        x = self.phi._eval(sig, ctx)
+        a, b = _interval(self.a, self.b, x.shape[-1])
+        return ctx.min(_windows(x, a, b, ctx.inf), -1)
+
+    def __str__(self) -> str:
+        return f"(G{_fmt_interval(self.a, self.b, self.a == 0 and self.b == math.inf)} {self.phi})"
+
+
+@dataclass(frozen=True)
+class Eventually(_Temporal):
+    """``F[a,b] phi``: phi holds at some step of ``[t+a, t+b]``."""
+
+    def _eval(self, sig, ctx):
+        x = self.phi._eval(sig, ctx)
+        a, b = _interval(self.a, self.b, x.shape[-1])
+        return ctx.max(_windows(x, a, b, -ctx.inf), -1)
+
+    def __str__(self) -> str:
+        return f"(F{_fmt_interval(self.a, self.b, self.a == 0 and self.b == math.inf)} {self.phi})"
+
+
+@dataclass(frozen=True)
+class Until(Formula):
+    """``phi U[a,b] psi``: psi holds at some t' in ``[t+a, t+b]`` and phi over ``[t, t')``."""
+
+    phi: Formula
+    psi: Formula
+    a: int = 0
+    b: float = math.inf
+
+    def __post_init__(self):
+        a, b = _check_interval(self.a, self.b)
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+
+    @property
+    def children(self):
+        return (self.phi, self.psi)
+
+    @property
+    def horizon(self) -> float:
+        return self.b + max(self.phi.horizon, self.psi.horizon)
+
+    @property
+    def bounded_horizon(self) -> int:
+        own = self.a if self.b == math.inf else self.b
+        return own + max(self.phi.bounded_horizon, self.psi.bounded_horizon)
+
+    def _eval(self, sig, ctx):
+        x = self.phi._eval(sig, ctx)
+        y = self.psi._eval(sig, ctx)
+        _, b = _interval(self.a, self.b, x.shape[-1])
+        b = max(b, self.a)
+        # phi over [t, t+k) for k = 0..b: exclusive running min of windows starting at t.
+        phi_w = _windows(x, 0, b, ctx.inf)  # [..., T, b+1]: phi[t+k]
+        first = torch.full_like(phi_w[..., :1], ctx.inf)
+        phi_before = ctx.cummin(torch.cat([first, phi_w[..., :-1]], -1), -1)  # min phi[t..t+k-1]
+        psi_w = _windows(y, 0, b, -ctx.inf)  # psi[t+k], -inf past the end
+        both = ctx.min(torch.stack([psi_w, phi_before], -1), -1)[..., self.a :]
+        return ctx.max(both, -1)
+
+    def __str__(self) -> str:
+        iv = _fmt_interval(self.a, self.b, self.a == 0 and self.b == math.inf)
+        return f"({self.phi} U{iv} {self.psi})"
+
+
+def conjunction(formulas: Sequence[Formula]) -> Formula:
+    """``f1 & f2 & ...`` of a non-empty sequence."""
+    if not formulas:
+        raise ValueError("conjunction of no formula")
+    out = formulas[0]
+    for f in formulas[1:]:
+        out = out & f
+    return out

@@ -1,0 +1,63 @@
+"""The text parser: grammar, constants, round trip and errors."""
+
+import math
+
+import pytest
+
+import stl
+from stl import Always, Comparison, Eventually, Predicate, Until
+
+
+def test_constants_fold():
+    f = stl.parse("G(can_rzz > cos(5deg))")
+    assert f == Always(Comparison("can_rzz", ">", math.cos(math.radians(5))))
+    assert stl.parse("x < 2*pi/4 - -1").value == pytest.approx(math.pi / 2 + 1)
+    assert stl.parse("x >= sin(30 deg)").value == pytest.approx(0.5)
+
+
+def test_keywords_and_symbols_agree():
+    a = stl.parse("always[0,5] (x > 1 and not y < 2) -> eventually[1,inf] z <= 0")
+    b = stl.parse("G[0:5] (x > 1 & !y < 2) -> F[1,inf] z <= 0")
+    assert a == b
+
+
+def test_precedence():
+    # prefix operators bind tightest, then U, &, |, ->
+    assert stl.parse("G x > 0 & y > 0") == Always(Comparison("x", ">", 0)) & Comparison("y", ">", 0)
+    assert stl.parse("x > 0 U y > 0 & z > 0") == Until(Comparison("x", ">", 0), Comparison("y", ">", 0)) & Comparison("z", ">", 0)
+    assert stl.parse("a > 0 | b > 0 & c > 0") == Comparison("a", ">", 0) | (Comparison("b", ">", 0) & Comparison("c", ">", 0))
+
+
+def test_python_builder_round_trip():
+    x, y = Predicate("x"), Predicate("y")
+    f = Always((x > 0.996) & ~(y <= 1), 0, 15) | Eventually(y > 0, 2, math.inf) >> Until(x < 1, y > 2, 1, 4)
+    assert stl.parse(str(f)) == f
+    assert f.signals == {"x", "y"}
+
+
+def test_horizon():
+    assert stl.parse("G[0,15](x > 0)").horizon == 15
+    assert stl.parse("F[2,5] G[0,3] x > 0").horizon == 8
+    assert stl.parse("(x > 0) U[1,4] F[0,2] y > 0").horizon == 6
+    assert stl.parse("G(x > 0)").horizon == math.inf
+
+
+@pytest.mark.parametrize(
+    "text, column",
+    [("G(x > 3 & )", 11), ("G(x 3)", 5), ("x > ", 5), ("G[0,a](x>0)", 5), ("x > 1 $", 7), ("G[5,2] x > 0", 5), ("(x > 0", 7)],
+)
+def test_errors_name_the_column(text, column):
+    with pytest.raises(stl.STLSyntaxError) as e:
+        stl.parse(text)
+    assert e.value.column == column
+    assert f"column {column}" in str(e.value)
+    assert "^" in str(e.value)
+    assert isinstance(e.value, ValueError)
+
+
+def test_missing_signal_lists_known():
+    import torch
+
+    with pytest.raises(stl.MissingSignalError) as e:
+        stl.parse("G(tilt < 5) & x > 0").robustness({"x": torch.zeros(3), "y": torch.zeros(3)})
+    assert "tilt" in str(e.value) and "'x', 'y'" in str(e.value)

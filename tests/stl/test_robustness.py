@@ -1,0 +1,171 @@
+"""Exact robustness against rtamt's discrete-time offline monitor, and gradients."""
+
+import math
+import warnings
+
+import pytest
+import torch
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import stl
+from stl import Always, And, Comparison, Eventually, Implies, Not, Or, Until
+
+rtamt = pytest.importorskip("rtamt")
+
+SIGNALS = ("x", "y", "z")
+
+
+def _interval(draw, max_t):
+    a = draw(st.integers(0, max_t))
+    b = draw(st.one_of(st.just(math.inf), st.integers(a, max_t + 4)))
+    return a, b
+
+
+@st.composite
+def formulas(draw, depth=3):
+    if depth == 0 or draw(st.integers(0, 3)) == 0:
+        name = draw(st.sampled_from(SIGNALS))
+        op = draw(st.sampled_from([">", ">=", "<", "<="]))
+        return Comparison(name, op, float(draw(st.integers(-2, 2))))
+    kind = draw(st.sampled_from(["not", "and", "or", "implies", "G", "F", "U"]))
+    sub = lambda: draw(formulas(depth=depth - 1))  # noqa: E731
+    if kind == "not":
+        return Not(sub())
+    if kind in ("and", "or", "implies"):
+        return {"and": And, "or": Or, "implies": Implies}[kind](sub(), sub())
+    a, b = _interval(draw, 6)
+    if kind == "U":
+        return Until(sub(), sub(), a, b)
+    return (Always if kind == "G" else Eventually)(sub(), a, b)
+
+
+def to_rtamt(f, T: int) -> str:
+    """rtamt syntax, fully parenthesized; rtamt has no 'inf' bound, and [a, inf] equals
+    [a, T-1] on a trace of length T because windows are cut at its end."""
+
+    def iv(a, b):
+        if a == 0 and b == math.inf:
+            return ""
+        return f"[{a},{max(T - 1, a) if b == math.inf else b}]"
+
+    if isinstance(f, Comparison):
+        return f"({f.name} {f.op} {f.value})"
+    if isinstance(f, Not):
+        return f"(not {to_rtamt(f.phi, T)})"
+    if isinstance(f, (And, Or, Implies)):
+        op = {And: "and", Or: "or", Implies: "->"}[type(f)]
+        return f"({to_rtamt(f.left, T)} {op} {to_rtamt(f.right, T)})"
+    if isinstance(f, Until):
+        return f"({to_rtamt(f.phi, T)} until{iv(f.a, f.b)} {to_rtamt(f.psi, T)})"
+    op = "always" if isinstance(f, Always) else "eventually"
+    return f"({op}{iv(f.a, f.b)} {to_rtamt(f.phi, T)})"
+
+
+def rtamt_trace(f, traces: dict[str, list[float]]) -> list[float]:
+    T = len(traces["x"])
+    spec = rtamt.StlDiscreteTimeOfflineSpecification()
+    for v in SIGNALS:
+        spec.declare_var(v, "float")
+    spec.spec = to_rtamt(f, T)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        spec.parse()
+        out = spec.evaluate({"time": list(range(T)), **traces})
+    return [float(v) for _, v in out]
+
+
+@settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    f=formulas(),
+    data=st.data(),
+    T=st.integers(2, 9),  # rtamt needs two samples to infer its period
+)
+def test_exact_matches_rtamt(f, data, T):
+    # values from a small integer set: ties are common
+    traces = {v: [float(x) for x in data.draw(st.lists(st.integers(-3, 3), min_size=T, max_size=T))] for v in SIGNALS}
+    expected = rtamt_trace(f, traces)
+    got = f.robustness_trace({k: torch.tensor(v, dtype=torch.float64) for k, v in traces.items()}, bounds="weak")
+    assert got.tolist() == expected, (str(f), traces)
+    # and the text form parses back to the same formula
+    assert stl.parse(str(f)) == f
+
+
+def test_batched_equals_one_by_one():
+    torch.manual_seed(0)
+    f = stl.parse("G[0,3](x > 0) & (y < 1 U[1,4] z > 0) | F[2,inf](x < -1)")
+    sig = {k: torch.randn(5, 3, 12) for k in SIGNALS}
+    batch = f.robustness_trace(sig, bounds="weak")
+    for i in range(5):
+        for j in range(3):
+            one = f.robustness_trace({k: v[i, j] for k, v in sig.items()}, bounds="weak")
+            torch.testing.assert_close(batch[i, j], one)
+
+
+def test_strict_bounds_refuse_and_weak_truncates():
+    f = stl.parse("G[0,15](x > 0)")
+    sig = {"x": torch.ones(10)}
+    with pytest.raises(stl.HorizonError, match="15 steps"):
+        f.robustness(sig)
+    assert f.robustness(sig, bounds="weak").item() == 1.0
+    assert f.robustness({"x": torch.ones(16)}).item() == 1.0
+
+
+def test_smooth_gradcheck():
+    torch.manual_seed(0)
+    for text in ["G[0,4](x > 0.1)", "F[1,5](x < 0) & y > 0", "(x > 0) U[0,4] (y > 0.5)", "G(x > 0 -> F[0,2] y > 0)"]:
+        f = stl.parse(text)
+        x = torch.randn(3, 8, dtype=torch.float64, requires_grad=True)
+        y = torch.randn(3, 8, dtype=torch.float64, requires_grad=True)
+        fn = lambda x, y: f.robustness({"x": x, "y": y}, semantics="smooth", temperature=0.3, bounds="weak")  # noqa: E731
+        assert torch.autograd.gradcheck(fn, (x, y)), text
+
+
+def test_smooth_bias_and_limit():
+    torch.manual_seed(1)
+    f = stl.parse("G[0,9](x > 0)")
+    x = torch.randn(4, 10, dtype=torch.float64)
+    exact = f.robustness({"x": x})
+    for tau in (1.0, 0.1, 0.01):
+        smooth = f.robustness({"x": x}, semantics="smooth", temperature=tau)
+        # soft-min under-approximates, by at most tau log n
+        assert torch.all(smooth <= exact + 1e-12)
+        assert torch.all(smooth >= exact - tau * math.log(10) - 1e-12)
+
+
+def test_exact_gradient_matches_finite_differences():
+    torch.manual_seed(2)
+    f = stl.parse("G[0,5](x > 0) | F[0,3](y < 0.2) & (x > -1 U[1,4] y > 0)")
+    x = torch.randn(8, dtype=torch.float64, requires_grad=True)
+    y = torch.randn(8, dtype=torch.float64, requires_grad=True)
+    rho = f.robustness({"x": x, "y": y}, bounds="weak")
+    gx, gy = torch.autograd.grad(rho, (x, y))
+    eps = 1e-6
+    for v, g in ((x, gx), (y, gy)):
+        for i in range(8):
+            with torch.no_grad():
+                v[i] += eps
+                up = f.robustness({"x": x, "y": y}, bounds="weak")
+                v[i] -= 2 * eps
+                down = f.robustness({"x": x, "y": y}, bounds="weak")
+                v[i] += eps
+            assert abs((up - down).item() / (2 * eps) - g[i].item()) < 1e-6
+
+
+def test_ties_share_the_gradient():
+    x = torch.tensor([1.0, 0.5, 0.5, 2.0], requires_grad=True)
+    stl.parse("G(x > 0)").robustness({"x": x}).backward()
+    assert x.grad.tolist() == [0.0, 0.5, 0.5, 0.0]
+
+
+def test_empty_windows_give_infinities():
+    x = torch.tensor([1.0, 2.0, 3.0])
+    assert stl.parse("G[5,6](x > 0)").robustness({"x": x}, bounds="weak").item() == math.inf
+    assert stl.parse("F[5,6](x > 0)").robustness({"x": x}, bounds="weak").item() == -math.inf
+    assert stl.parse("(x > 0) U[5,6] (x > 0)").robustness({"x": x}, bounds="weak").item() == -math.inf
+    # also in smooth semantics, with finite gradients elsewhere
+    x.requires_grad_(True)
+    r = stl.parse("G[1,inf](x > 0)").robustness_trace({"x": x}, semantics="smooth", bounds="weak")
+    assert r[-1].item() == math.inf
+    r[0].backward()
+    assert torch.isfinite(x.grad).all()
