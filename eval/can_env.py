@@ -42,6 +42,8 @@ def _quiet_robosuite():
     os.environ.setdefault("MUJOCO_GL", "egl")
     for name in ("robosuite", "robosuite_logs"):
         logging.getLogger(name).setLevel(logging.WARNING)
+        for h in logging.getLogger(name).handlers:
+            h.setLevel(logging.WARNING)
 
 
 @dataclass
@@ -65,6 +67,7 @@ class CanEnv:
         _quiet_robosuite()
         import robosuite
 
+        _quiet_robosuite()  # robosuite sets its logger's level on import
         self.env = robosuite.make(ENV_NAME, **ENV_KWARGS)
         self.env.rng = np.random.default_rng(0)
         self._obs = None

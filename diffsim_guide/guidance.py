@@ -1,0 +1,175 @@
+"""STL-guided sampling and the baselines, over any dynamics backend.
+
+At reverse step k the sampler adds the gradient of the objective to the step's mean::
+
+    a^{k-1} = mean_theta(a^k, s_t, k) + scale * grad_{a^k} J(phi, a^k, s_t) + std_k * eps
+    J(phi, a, s_t) = rho_phi( f(s_t, a)_{1..h} )
+
+then takes a few plain gradient-ascent steps on J from the final chunk a^0. The gradient is
+taken in the policy's normalized action space. ``target="sample"`` rolls the dynamics over
+the current noisy chunk a^k (the paper's choice, the default); ``target="pred_x0"`` over
+the predicted clean chunk, with the denoiser's Jacobian taken as identity.
+
+Baselines on the same policy: ``base`` (no guidance) and ``rank`` (draw N chunks, keep the one
+with the highest robustness under the same dynamics and formula).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import torch
+
+import stl
+from diffsim_guide.dynamics import Dynamics
+from diffsim_guide.policy import DiffusionPolicy, StepInfo
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class GuidanceConfig:
+    scale: float = 0.5  # lambda: step along the (clipped) gradient, normalized action units
+    last_k: int | None = None  # guide only the last k reverse steps (None: all)
+    target: str = "sample"  # 'sample' (noisy chunk a^k) | 'pred_x0'
+    final_steps: int = 5  # plain gradient-ascent steps on a^0
+    final_lr: float = 0.5
+    semantics: str = "smooth"
+    temperature: float = 0.5
+    clip: float | None = 1.0  # largest gradient norm per chunk (None: no clipping)
+    horizon: int | None = None  # steps of predicted future checked (None: the dynamics' horizon)
+    truncate: bool = False  # allow a formula whose horizon exceeds the prediction, truncating windows
+    rank_samples: int = 16  # N for sample-and-rank
+
+    def __post_init__(self):
+        if self.target not in ("sample", "pred_x0"):
+            raise ValueError(f"target must be 'sample' or 'pred_x0', got {self.target!r}")
+        if self.semantics not in ("exact", "smooth"):
+            raise ValueError(f"semantics must be 'exact' or 'smooth', got {self.semantics!r}")
+
+
+@dataclass
+class ChunkRecord:
+    """What one chunk of one method cost and achieved (robustness under the guiding dynamics)."""
+
+    rho_first: float = math.nan  # J of the policy's own prediction at the first guided step
+    rho_denoised: float = math.nan  # J of a^0 before the final ascent steps
+    rho_final: float = math.nan  # J of the returned chunk
+    chunk_ms: float = 0.0
+    guidance_ms: float = 0.0
+    skipped_nonfinite: int = 0
+    guided_steps: int = 0
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def check_formula(formula: stl.Formula, dynamics: Dynamics, horizon: int, truncate: bool) -> None:
+    """Refuse formulas the backend cannot evaluate: unknown signals, too long a horizon."""
+    missing = sorted(formula.signals - set(dynamics.signals))
+    if missing:
+        raise stl.MissingSignalError(missing, list(dynamics.signals))
+    if horizon > dynamics.horizon:
+        raise stl.HorizonError(f"guidance horizon {horizon} exceeds what the dynamics can predict ({dynamics.horizon})")
+    if formula.bounded_horizon > horizon - 1 and not truncate:
+        raise stl.HorizonError(
+            f"formula needs {formula.bounded_horizon} steps of future but the prediction has {horizon} steps; "
+            "shorten the formula or pass truncate (--truncate) to cut its windows")
+
+
+class Objective:
+    """J(a) = robustness of the formula over the dynamics' prediction from ``start``."""
+
+    def __init__(self, policy: DiffusionPolicy, dynamics: Dynamics, formula: stl.Formula, cfg: GuidanceConfig):
+        self.policy, self.dynamics, self.formula, self.cfg = policy, dynamics, formula, cfg
+        self.horizon = min(cfg.horizon or dynamics.horizon, policy.config.horizon)
+        check_formula(formula, dynamics, self.horizon, cfg.truncate)
+
+    def __call__(self, start, a_norm: torch.Tensor, semantics: str | None = None) -> torch.Tensor:
+        """a_norm: [B, H, A] normalized actions -> J [B]."""
+        actions = self.policy.action_normalizer.unnormalize(a_norm)[:, : self.horizon]
+        sig = self.dynamics.rollout(start, actions)
+        return self.formula.robustness({k: sig[k] for k in self.formula.signals}, semantics=semantics or self.cfg.semantics,
+                                       temperature=self.cfg.temperature, bounds="weak")
+
+    def grad(self, start, a_norm: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor]:
+        """(dJ/da clipped, or None if non-finite; J)."""
+        a = a_norm.detach().clone().requires_grad_(True)
+        with torch.enable_grad():
+            J = self(start, a)
+            (g,) = torch.autograd.grad(J.sum(), a)
+        if not torch.isfinite(g).all():
+            return None, J.detach()
+        if self.cfg.clip is not None:
+            norm = g.flatten(1).norm(dim=1).clamp(min=1e-12)[:, None, None]
+            g = g * torch.clamp(self.cfg.clip / norm, max=1.0)
+        return g, J.detach()
+
+
+class Sampler:
+    """One interface for the three methods: ``sample(obs, start, generator) -> (chunk [H, A], record)``."""
+
+    def __init__(self, policy: DiffusionPolicy, method: str, objective: Objective | None = None, cfg: GuidanceConfig | None = None):
+        if method not in ("base", "rank", "guided"):
+            raise ValueError(f"method must be 'base', 'rank' or 'guided', got {method!r}")
+        if method != "base" and objective is None:
+            raise ValueError(f"method {method!r} needs dynamics and a formula")
+        self.policy, self.method, self.objective = policy, method, objective
+        self.cfg = cfg or GuidanceConfig()
+
+    @torch.no_grad()
+    def sample(self, obs: torch.Tensor, start=None, generator: torch.Generator | None = None):
+        t0 = time.perf_counter()
+        rec = ChunkRecord()
+        if self.method == "base":
+            chunk = self.policy.sample(obs, generator=generator)[0]
+        elif self.method == "rank":
+            chunks = self.policy.sample(obs, generator=generator, num_samples=self.cfg.rank_samples)
+            tg = time.perf_counter()
+            J = self.objective(start, self.policy.action_normalizer.normalize(chunks), semantics="exact")
+            rec.guidance_ms = 1000 * (time.perf_counter() - tg)
+            best = int(torch.argmax(torch.nan_to_num(J, nan=-math.inf)))
+            rec.rho_first, rec.rho_final = float(J[0]), float(J[best])
+            chunk = chunks[best]
+        else:
+            chunk = self._guided(obs, start, generator, rec)
+        rec.chunk_ms = 1000 * (time.perf_counter() - t0)
+        return chunk, rec
+
+    def _guided(self, obs, start, generator, rec: ChunkRecord) -> torch.Tensor:
+        cfg, obj = self.cfg, self.objective
+        spent = 0.0
+
+        def guide(info: StepInfo):
+            nonlocal spent
+            if cfg.last_k is not None and info.index < info.num_steps - cfg.last_k:
+                return None
+            t = time.perf_counter()
+            x = info.sample if cfg.target == "sample" else info.pred_x0
+            g, J = obj.grad(start, x)
+            if rec.guided_steps == 0:
+                rec.rho_first = float(obj(start, info.pred_x0, semantics="exact")[0])
+            rec.guided_steps += 1
+            spent += time.perf_counter() - t
+            if g is None:
+                rec.skipped_nonfinite += 1
+                return None
+            return cfg.scale * g
+
+        a = self.policy.sample(obs, generator=generator, guide=guide)
+        t = time.perf_counter()
+        a_norm = self.policy.action_normalizer.normalize(a)
+        rec.rho_denoised = float(obj(start, a_norm, semantics="exact")[0])
+        for _ in range(cfg.final_steps):
+            g, _ = obj.grad(start, a_norm)
+            if g is None:
+                rec.skipped_nonfinite += 1
+                continue
+            a_norm = (a_norm + cfg.final_lr * g).clamp(-1.0, 1.0)
+        rec.rho_final = float(obj(start, a_norm, semantics="exact")[0])
+        spent += time.perf_counter() - t
+        rec.guidance_ms = 1000 * spent
+        return self.policy.action_normalizer.unnormalize(a_norm)[0]

@@ -1,0 +1,243 @@
+"""The action-only diffusion policy: configuration, reverse steps, sampling, checkpoints.
+
+The policy is pi(a_{t:t+H} | o_{t-To+1:t}): it generates a chunk of H actions from the last
+To observations; it predicts no states. The normalizer and the configuration live inside
+the checkpoint, so a loaded checkpoint is self-contained.
+
+Every reverse step is exposed as ``(mean, std)`` with ``a^{k-1} = mean + std * noise`` so a
+guidance term can be added between the mean and the noise (``sample(..., guide=...)``);
+plain and guided sampling share this one loop. The coefficients come from diffusers'
+DDPMScheduler / DDIMScheduler and are checked against their ``step()`` in the tests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import torch
+from torch import nn
+
+from diffsim_guide.policy.networks import ConditionalUnet1D, MLPDenoiser
+from diffsim_guide.policy.normalizer import MinMaxNormalizer
+
+ROBOMIMIC_OBS_KEYS = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
+
+
+@dataclass
+class PolicyConfig:
+    obs_keys: tuple = ROBOMIMIC_OBS_KEYS
+    obs_dim: int = 23
+    action_dim: int = 7
+    obs_horizon: int = 2  # To
+    horizon: int = 16  # H, the prediction horizon
+    n_action_steps: int = 8  # executed per chunk
+    denoiser: str = "unet"  # 'unet' | 'mlp'
+    down_dims: tuple = (64, 128, 256)
+    kernel_size: int = 5
+    n_groups: int = 8
+    step_embed_dim: int = 64
+    mlp_hidden: int = 512
+    mlp_layers: int = 4
+    num_train_timesteps: int = 100
+    beta_schedule: str = "squaredcos_cap_v2"
+    prediction_type: str = "epsilon"
+    clip_sample: bool = True
+    sampler: str = "ddim"  # 'ddpm' | 'ddim'
+    num_inference_steps: int = 16  # for DDIM; DDPM always uses every training step
+
+    def __post_init__(self):
+        self.obs_keys = tuple(self.obs_keys)
+        self.down_dims = tuple(self.down_dims)
+        if self.denoiser not in ("unet", "mlp"):
+            raise ValueError(f"denoiser must be 'unet' or 'mlp', got {self.denoiser!r}")
+        if self.sampler not in ("ddpm", "ddim"):
+            raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {self.sampler!r}")
+        if not 0 < self.n_action_steps <= self.horizon:
+            raise ValueError("n_action_steps must be in [1, horizon]")
+
+    # fields that change the weights' meaning; sampler settings may differ at load time
+    ARCH_FIELDS = ("obs_keys", "obs_dim", "action_dim", "obs_horizon", "horizon", "denoiser", "down_dims",
+                   "kernel_size", "n_groups", "step_embed_dim", "mlp_hidden", "mlp_layers", "num_train_timesteps",
+                   "beta_schedule", "prediction_type")
+
+
+class IncompatibleCheckpoint(ValueError):
+    """A checkpoint whose configuration differs from the one asked for."""
+
+
+def config_diff(a, b, fields) -> dict:
+    return {f: (getattr(a, f), getattr(b, f)) for f in fields if getattr(a, f) != getattr(b, f)}
+
+
+@dataclass
+class StepInfo:
+    """What a guidance callback sees at one reverse step (normalized action space)."""
+
+    index: int  # 0 .. num_steps-1, in sampling order
+    num_steps: int
+    timestep: int  # the diffusion timestep k
+    sample: torch.Tensor  # a^k  [B, H, A]
+    pred_x0: torch.Tensor  # the predicted clean chunk  [B, H, A]
+    mean: torch.Tensor  # the step's mean  [B, H, A]
+    std: float
+    next_sample: torch.Tensor | None = None  # a^{k-1}, set by the sampling loop
+
+
+class DiffusionPolicy(nn.Module):
+    def __init__(self, config: PolicyConfig):
+        super().__init__()
+        self.config = config
+        c = config
+        cond_dim = c.obs_dim * c.obs_horizon
+        if c.denoiser == "unet":
+            self.model = ConditionalUnet1D(c.action_dim, cond_dim, c.down_dims, c.step_embed_dim, c.kernel_size, c.n_groups)
+        else:
+            self.model = MLPDenoiser(c.action_dim, c.horizon, cond_dim, c.mlp_hidden, c.mlp_layers, c.step_embed_dim)
+        self.obs_normalizer = MinMaxNormalizer(c.obs_dim)
+        self.action_normalizer = MinMaxNormalizer(c.action_dim)
+        self.train_scheduler = make_scheduler(c, "ddpm")
+
+    # -- training ----------------------------------------------------------------------------
+    def loss(self, obs: torch.Tensor, actions: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """obs: [B, To, Do] raw, actions: [B, H, A] raw -> epsilon-prediction MSE."""
+        cond = self.obs_normalizer.normalize(obs).flatten(1)
+        x0 = self.action_normalizer.normalize(actions)
+        noise = torch.randn(x0.shape, generator=generator, device=x0.device)
+        k = torch.randint(0, self.config.num_train_timesteps, (x0.shape[0],), generator=generator, device=x0.device)
+        xk = self.train_scheduler.add_noise(x0, noise, k)
+        return nn.functional.mse_loss(self.model(xk, k, cond), noise)
+
+    # -- sampling ----------------------------------------------------------------------------
+    def sample(
+        self,
+        obs: torch.Tensor,
+        *,
+        generator: torch.Generator | None = None,
+        num_samples: int = 1,
+        guide: Callable[[StepInfo], torch.Tensor | None] | None = None,
+        sampler: str | None = None,
+        num_inference_steps: int | None = None,
+    ) -> torch.Tensor:
+        """obs: [To, Do] or [B, To, Do] raw observations -> actions [B*num_samples, H, A] raw.
+
+        ``guide(info)`` may return a tensor added to the step's mean (normalized units).
+        """
+        c = self.config
+        if obs.ndim == 2:
+            obs = obs[None]
+        if obs.shape[1:] != (c.obs_horizon, c.obs_dim):
+            raise ValueError(f"obs must be [B, {c.obs_horizon}, {c.obs_dim}], got {list(obs.shape)}")
+        obs = obs.repeat_interleave(num_samples, 0)
+        cond = self.obs_normalizer.normalize(obs.to(self.action_normalizer.center)).flatten(1)
+        B = cond.shape[0]
+        x = torch.randn((B, c.horizon, c.action_dim), generator=generator, device=cond.device)
+        for info in self.reverse_steps(x, cond, sampler=sampler, num_inference_steps=num_inference_steps):
+            mean = info.mean
+            if guide is not None:
+                delta = guide(info)
+                if delta is not None:
+                    mean = mean + delta
+            noise = torch.randn(mean.shape, generator=generator, device=mean.device) if info.std > 0 else 0.0
+            x = mean + info.std * noise
+            info.next_sample = x  # read by reverse_steps
+        return self.action_normalizer.unnormalize(x)
+
+    def reverse_steps(self, x: torch.Tensor, cond: torch.Tensor, sampler=None, num_inference_steps=None):
+        """Yield a ``StepInfo`` per reverse step; the caller sets ``info.next_sample``."""
+        c = self.config
+        sched = make_scheduler(c, sampler or c.sampler, num_inference_steps or c.num_inference_steps)
+        steps = list(sched.timesteps.tolist())
+        for i, k in enumerate(steps):
+            with torch.no_grad():
+                eps = self.model(x, k, cond)
+            mean, std, x0 = step_mean_std(sched, eps, k, x, clip=c.clip_sample)
+            info = StepInfo(i, len(steps), int(k), x, x0, mean, std)
+            yield info
+            x = info.next_sample
+
+    # -- checkpoints ---------------------------------------------------------------------------
+    def save(self, path, extra: dict | None = None):
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        torch.save({"kind": "diffusion_policy", "config": dataclasses.asdict(self.config), "state_dict": self.state_dict(),
+                    **(extra or {})}, path)
+
+    @classmethod
+    def load(cls, path, expect: PolicyConfig | None = None, **overrides) -> "DiffusionPolicy":
+        """Load a checkpoint; refuse one whose architecture differs from ``expect``."""
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+        if ckpt.get("kind") != "diffusion_policy":
+            raise IncompatibleCheckpoint(f"{path} is not a diffusion policy checkpoint (kind={ckpt.get('kind')!r})")
+        cfg = PolicyConfig(**{**ckpt["config"], **overrides})
+        if expect is not None:
+            diff = config_diff(expect, cfg, PolicyConfig.ARCH_FIELDS)
+            if diff:
+                lines = ", ".join(f"{k}: expected {a!r}, checkpoint has {b!r}" for k, (a, b) in diff.items())
+                raise IncompatibleCheckpoint(f"{path} was trained with another configuration: {lines}")
+        policy = cls(cfg)
+        policy.load_state_dict(ckpt["state_dict"])
+        return policy.eval()
+
+
+def make_scheduler(c: PolicyConfig, kind: str, num_inference_steps: int | None = None):
+    from diffusers import DDIMScheduler, DDPMScheduler
+
+    common = dict(num_train_timesteps=c.num_train_timesteps, beta_schedule=c.beta_schedule,
+                  prediction_type=c.prediction_type, clip_sample=c.clip_sample)
+    if kind == "ddpm":
+        s = DDPMScheduler(variance_type="fixed_small", **common)
+        s.set_timesteps(c.num_train_timesteps)
+    elif kind == "ddim":
+        s = DDIMScheduler(set_alpha_to_one=True, steps_offset=0, **common)
+        s.set_timesteps(num_inference_steps or c.num_inference_steps)
+    else:
+        raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {kind!r}")
+    return s
+
+
+def step_mean_std(sched, eps: torch.Tensor, k: int, x: torch.Tensor, clip: bool = True):
+    """One reverse step of ``sched`` split into ``(mean, std, pred_x0)``, epsilon prediction.
+
+    DDPM: the posterior mean of q(a^{k-1} | a^k, a^0_hat) and its fixed-small std.
+    DDIM (eta = 0): deterministic, std = 0.
+    """
+    from diffusers import DDIMScheduler
+
+    ac = sched.alphas_cumprod.to(x.dtype)
+    a_t = ac[k]
+    x0 = (x - (1 - a_t).sqrt() * eps) / a_t.sqrt()
+    if clip:
+        x0 = x0.clamp(-1.0, 1.0)
+    if isinstance(sched, DDIMScheduler):
+        prev = k - sched.config.num_train_timesteps // sched.num_inference_steps
+        a_prev = ac[prev] if prev >= 0 else sched.final_alpha_cumprod.to(x.dtype)
+        return a_prev.sqrt() * x0 + (1 - a_prev).sqrt() * eps, 0.0, x0
+    prev = k - 1
+    a_prev = ac[prev] if prev >= 0 else torch.tensor(1.0, dtype=x.dtype)
+    beta = 1 - a_t / a_prev
+    mean = (a_prev.sqrt() * beta / (1 - a_t)) * x0 + ((1 - beta).sqrt() * (1 - a_prev) / (1 - a_t)) * x
+    var = ((1 - a_prev) / (1 - a_t) * beta).clamp(min=1e-20)
+    return mean, (float(var.sqrt()) if k > 0 else 0.0), x0
+
+
+class ActionQueue:
+    """Receding-horizon execution: ask for a new chunk only when the queue is empty."""
+
+    def __init__(self, n_action_steps: int):
+        self.n = n_action_steps
+        self.queue: list = []
+
+    def __len__(self):
+        return len(self.queue)
+
+    def push_chunk(self, chunk):
+        """chunk: [H, A]; keeps the first n actions."""
+        self.queue = list(chunk[: self.n])
+
+    def pop(self):
+        return self.queue.pop(0)
+
+    def clear(self):
+        self.queue = []

@@ -1,0 +1,169 @@
+"""Training the diffusion policy: windows of demonstrations, EMA, AdamW, cosine schedule.
+
+Resumable: ``<out>.last.pt`` holds weights, EMA, optimizer, scheduler, step and the loss
+history; ``resume=True`` continues from it. The EMA weights are what ``<out>`` ships.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import logging
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from diffsim_guide.policy.diffusion import DiffusionPolicy, PolicyConfig
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainConfig:
+    steps: int = 20000
+    batch_size: int = 256
+    lr: float = 1e-4
+    weight_decay: float = 1e-6
+    warmup_steps: int = 500
+    ema_max_decay: float = 0.9999
+    ema_power: float = 0.75
+    seed: int = 0
+    eval_every: int = 1000
+    device: str = "auto"
+
+
+def chunk_windows(obs_list: list[np.ndarray], act_list: list[np.ndarray], obs_horizon: int, horizon: int):
+    """All training windows: obs [N, To, Do] and action chunks [N, H, A].
+
+    Window t of an episode takes observations t-To+1..t (the first repeated before the start)
+    and actions t..t+H-1 (the last repeated after the end), as Diffusion Policy pads.
+    """
+    O, A = [], []
+    for obs, act in zip(obs_list, act_list):
+        T = len(act)
+        oi = np.clip(np.arange(T)[:, None] + np.arange(-obs_horizon + 1, 1)[None], 0, T - 1)
+        ai = np.clip(np.arange(T)[:, None] + np.arange(horizon)[None], 0, T - 1)
+        O.append(obs[oi])
+        A.append(act[ai])
+    return torch.as_tensor(np.concatenate(O), dtype=torch.float32), torch.as_tensor(np.concatenate(A), dtype=torch.float32)
+
+
+class EMA:
+    """Exponential moving average of weights with Diffusion Policy's warm-up schedule."""
+
+    def __init__(self, model: torch.nn.Module, power: float, max_decay: float):
+        self.model = copy.deepcopy(model).eval().requires_grad_(False)
+        self.power, self.max_decay, self.step = power, max_decay, 0
+
+    @torch.no_grad()
+    def update(self, model: torch.nn.Module):
+        self.step += 1
+        decay = min(self.max_decay, max(0.0, 1 - (1 + self.step) ** -self.power))
+        for e, p in zip(self.model.parameters(), model.parameters()):
+            e.mul_(decay).add_(p.detach(), alpha=1 - decay)
+        for e, b in zip(self.model.buffers(), model.buffers()):
+            e.copy_(b)
+
+
+def _device(name: str) -> torch.device:
+    return torch.device("cuda" if (name == "auto" and torch.cuda.is_available()) else ("cpu" if name == "auto" else name))
+
+
+def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: PolicyConfig, tc: TrainConfig, resume: bool = False) -> dict:
+    """Train on per-episode arrays (obs [T, Do], actions [T, A]); write ``out`` (EMA policy),
+    ``<out>.last.pt`` (resume state), ``<out>.loss.png`` and ``<out>.train.json``."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    last = out.with_suffix(".last.pt")
+    dev = _device(tc.device)
+    torch.manual_seed(tc.seed)
+    O, A = chunk_windows(train_obs, train_act, config.obs_horizon, config.horizon)
+    Ov, Av = chunk_windows(valid_obs, valid_act, config.obs_horizon, config.horizon) if valid_obs else (None, None)
+    policy = DiffusionPolicy(config)
+    policy.obs_normalizer.fit(O[:, -1])
+    policy.action_normalizer.fit(A.flatten(0, 1))
+    policy.to(dev)
+    opt = torch.optim.AdamW(policy.model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / tc.warmup_steps) * 0.5 * (1 + math.cos(math.pi * min(s, tc.steps) / tc.steps)))
+    ema = EMA(policy, tc.ema_power, tc.ema_max_decay)
+    history = {"step": [], "loss": [], "valid_step": [], "valid_loss": []}
+    step = 0
+    if resume and last.exists():
+        st = torch.load(last, map_location=dev, weights_only=False)
+        policy.load_state_dict(st["policy"])
+        ema.model.load_state_dict(st["ema"])
+        ema.step = st["ema_step"]
+        opt.load_state_dict(st["opt"])
+        sched.load_state_dict(st["sched"])
+        step, history = st["step"], st["history"]
+        torch.set_rng_state(st["rng"])
+        log.info("resumed from %s at step %d", last, step)
+    O, A = O.to(dev), A.to(dev)
+    gen = torch.Generator(device=dev).manual_seed(tc.seed + step)
+    t0 = time.time()
+    bar = tqdm(total=tc.steps, initial=step, desc="train-policy", unit="step")
+    running = None
+    while step < tc.steps:
+        idx = torch.randint(0, len(O), (tc.batch_size,), device=dev, generator=gen)
+        loss = policy.loss(O[idx], A[idx], generator=gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        ema.update(policy)
+        step += 1
+        running = loss.item() if running is None else 0.98 * running + 0.02 * loss.item()
+        if step % 50 == 0:
+            history["step"].append(step)
+            history["loss"].append(running)
+            bar.set_postfix(loss=f"{running:.4f}")
+        if Ov is not None and (step % tc.eval_every == 0 or step == tc.steps):
+            history["valid_step"].append(step)
+            history["valid_loss"].append(_valid_loss(ema.model, Ov.to(dev), Av.to(dev), tc.seed))
+        if step % tc.eval_every == 0 or step == tc.steps:
+            torch.save({"policy": policy.state_dict(), "ema": ema.model.state_dict(), "ema_step": ema.step,
+                        "opt": opt.state_dict(), "sched": sched.state_dict(), "step": step, "history": history,
+                        "rng": torch.get_rng_state()}, last)
+        bar.update(1)
+    bar.close()
+    final = ema.model.to("cpu")
+    final.save(out, extra={"train_config": tc.__dict__, "steps": step})
+    report = {"steps": step, "final_loss": history["loss"][-1] if history["loss"] else None,
+              "valid_loss": history["valid_loss"][-1] if history["valid_loss"] else None,
+              "wall_s": round(time.time() - t0, 1), "device": str(dev),
+              "params": sum(p.numel() for p in final.model.parameters()), "windows": len(O)}
+    out.with_suffix(".train.json").write_text(json.dumps({**report, "history": history}, indent=1))
+    plot_loss(history, out.with_suffix(".loss.png"), "policy: epsilon MSE")
+    return report
+
+
+@torch.no_grad()
+def _valid_loss(policy, O, A, seed: int, n: int = 4096) -> float:
+    g = torch.Generator(device=O.device).manual_seed(seed)
+    idx = torch.randint(0, len(O), (min(n, len(O)),), device=O.device, generator=g)
+    return float(policy.loss(O[idx], A[idx], generator=g))
+
+
+def plot_loss(history: dict, path, title: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(history["step"], history["loss"], label="train (smoothed)")
+    if history.get("valid_loss"):
+        ax.plot(history["valid_step"], history["valid_loss"], "o-", label="valid")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

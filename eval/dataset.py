@@ -1,0 +1,136 @@
+"""Demonstrations in robomimic's HDF5 layout, written and read.
+
+    data                      attrs: total (int), env_args (JSON)
+    data/demo_N               attrs: num_samples, model_file (MJCF XML); ours add mode, seed, params
+        actions   [T, 7]
+        states    [T, S]      robosuite's flattened MjSim state before each action
+        rewards   [T]
+        dones     [T]
+        obs/<key> [T, ...]    low-dim observations before each action
+    mask/train, mask/valid    demo names (bytes)
+
+The reader takes a real robomimic Can low-dim file as well as ours.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from eval.signals import STATE_LAYOUT, state_from_obs
+
+
+@dataclass
+class Episode:
+    """One demonstration. Arrays are indexed by step; ``obs[k][t]`` precedes ``actions[t]``."""
+
+    obs: dict[str, np.ndarray]
+    actions: np.ndarray
+    states: np.ndarray
+    rewards: np.ndarray
+    dones: np.ndarray
+    model_file: str = ""
+    attrs: dict = field(default_factory=dict)
+
+    @property
+    def num_samples(self) -> int:
+        return len(self.actions)
+
+    def state_vectors(self) -> np.ndarray:
+        """``[T, STATE_DIM]`` in the layout every dynamics backend uses."""
+        return state_from_obs(self.obs)
+
+
+def write_dataset(path, episodes: list[Episode], env_args: dict, valid_fraction: float = 0.1, seed: int = 0) -> None:
+    """Write ``episodes`` as ``data/demo_0..`` with a seeded train/valid split."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with h5py.File(tmp, "w") as f:
+        data = f.create_group("data")
+        total = 0
+        for i, ep in enumerate(episodes):
+            g = data.create_group(f"demo_{i}")
+            g.attrs["num_samples"] = ep.num_samples
+            g.attrs["model_file"] = ep.model_file
+            for k, v in ep.attrs.items():
+                g.attrs[k] = json.dumps(v) if isinstance(v, (dict, list)) else v
+            for name in ("actions", "states", "rewards", "dones"):
+                g.create_dataset(name, data=getattr(ep, name), compression="gzip", compression_opts=4, shuffle=True)
+            o = g.create_group("obs")
+            for k, v in ep.obs.items():  # float32, as robomimic's loaders read them
+                o.create_dataset(k, data=np.asarray(v, np.float32), compression="gzip", compression_opts=4, shuffle=True)
+            total += ep.num_samples
+        data.attrs["total"] = total
+        data.attrs["env_args"] = json.dumps(env_args, default=_jsonable)
+        names = np.array([f"demo_{i}" for i in range(len(episodes))], dtype="S")
+        rng = np.random.default_rng(seed)
+        perm = rng.permutation(len(names))
+        n_valid = int(round(valid_fraction * len(names))) if len(names) > 1 else 0
+        mask = f.create_group("mask")
+        mask.create_dataset("valid", data=np.sort(names[perm[:n_valid]]))
+        mask.create_dataset("train", data=np.sort(names[perm[n_valid:]]))
+    tmp.replace(path)  # a crash never leaves a half-written file under the real name
+
+
+def _jsonable(o):
+    return o.tolist() if hasattr(o, "tolist") else str(o)
+
+
+def _demo_key(name: str) -> int:
+    return int(name.split("_")[-1])
+
+
+def read_dataset(path, split: str | None = None, keys=None) -> tuple[list[Episode], dict]:
+    """Read demonstrations (ours or robomimic's). ``split``: None (all), 'train' or 'valid'.
+
+    Returns (episodes, env_args). Missing observation keys of the state layout raise a
+    ValueError that lists what the file has.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no dataset at {path}")
+    keys = list(keys or [k for k, _ in STATE_LAYOUT])
+    with h5py.File(path, "r") as f:
+        if "data" not in f:
+            raise ValueError(f"{path} is not a robomimic dataset: no 'data' group")
+        data = f["data"]
+        names = sorted(data.keys(), key=_demo_key)
+        if split is not None:
+            if "mask" not in f or split not in f["mask"]:
+                raise ValueError(f"{path} has no mask/{split}")
+            chosen = {n.decode() if isinstance(n, bytes) else n for n in f["mask"][split][()]}
+            names = [n for n in names if n in chosen]
+        env_args = json.loads(data.attrs.get("env_args", "{}"))
+        out = []
+        for n in names:
+            g = data[n]
+            have = sorted(g["obs"].keys())
+            missing = [k for k in keys if k not in have]
+            if missing:
+                raise ValueError(f"{path}:{n} lacks observation keys {missing}; it has {have}")
+            attrs = {}
+            for k, v in g.attrs.items():
+                if k in ("num_samples", "model_file"):
+                    continue
+                try:
+                    attrs[k] = json.loads(v) if isinstance(v, str) else (v.item() if hasattr(v, "item") else v)
+                except json.JSONDecodeError:
+                    attrs[k] = v
+            T = len(g["actions"])
+            out.append(
+                Episode(
+                    obs={k: g["obs"][k][()] for k in keys},
+                    actions=g["actions"][()],
+                    states=g["states"][()],
+                    rewards=g["rewards"][()] if "rewards" in g else np.zeros(T),
+                    dones=g["dones"][()] if "dones" in g else np.zeros(T),
+                    model_file=str(g.attrs.get("model_file", "")),
+                    attrs=attrs,
+                )
+            )
+    return out, env_args

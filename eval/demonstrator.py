@@ -1,0 +1,177 @@
+"""A scripted, randomized pick-and-place expert for PickPlaceCan with behaviour modes.
+
+Phases switch on reaching targets, not on step counts: approach above the can, descend,
+close, lift, carry to a point in the target bin, lower, open, retreat. Each demonstration
+draws its own approach height, grasp offset, lift height, drop point and speeds; its mode
+sets how it carries the can:
+
+- ``upright``: a gentle carry (translation clipped to 0.3 of the action range) with the
+  gripper's orientation held, which keeps the can within about 1 degree of vertical.
+- ``tilt``: the gripper rotates about a horizontal axis (one of four directions, with
+  jitter) by 8-30 degrees from an early or a middle point of the carry, carries briskly,
+  and straightens again before the drop point (near the edge of the arm's reach).
+
+The mixture is a parameter; the default makes most demonstrations violate
+``G(can_tilt_deg < 5)`` during transport, as in robomimic's mixed-human Can data.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+POS_SCALE_M = 0.05  # OSC_POSE: one unit of translational action moves the goal 5 cm
+ROT_SCALE_RAD = 0.5  # and one unit of rotational action 0.5 rad
+TILT_DIRECTIONS_DEG = (0.0, 90.0, 180.0, 270.0)  # azimuth of the tilt axis, per mode
+
+DEFAULT_MIXTURE = {"upright": 0.25, "tilt": 0.75}
+
+
+@dataclass
+class DemoParams:
+    """Everything random about one demonstration (saved with it)."""
+
+    mode: str
+    hover_m: float
+    grasp_offset_m: tuple
+    grasp_dz_m: float
+    lift_z_m: float
+    drop_xy_m: tuple
+    carry_speed: float
+    approach_speed: float
+    tilt_deg: float = 0.0
+    tilt_azimuth_deg: float = 0.0
+    tilt_start: float = 0.0  # fraction of the carry distance at which the tilt begins
+    tilt_end: float = 1.0  # and at which the gripper straightens again
+
+    @property
+    def tilt_direction(self) -> int:
+        return int(round(self.tilt_azimuth_deg / 90.0)) % 4
+
+
+def sample_params(rng: np.random.Generator, mixture: dict | None = None) -> DemoParams:
+    mixture = mixture or DEFAULT_MIXTURE
+    modes = list(mixture)
+    p = np.array([mixture[m] for m in modes], dtype=float)
+    if np.any(p < 0) or p.sum() <= 0:
+        raise ValueError(f"mixture weights must be non-negative and not all zero: {mixture}")
+    mode = modes[rng.choice(len(modes), p=p / p.sum())]
+    if mode not in ("upright", "tilt"):
+        raise ValueError(f"unknown mode {mode!r}; modes are 'upright' and 'tilt'")
+    params = DemoParams(
+        mode=mode,
+        hover_m=float(rng.uniform(0.08, 0.14)),
+        grasp_offset_m=tuple(float(v) for v in rng.uniform(-0.004, 0.004, 2)),
+        grasp_dz_m=float(rng.uniform(0.0, 0.015)),
+        lift_z_m=float(rng.uniform(1.03, 1.1)),
+        # the near part of the target quadrant, clear of the bin's dividers: the far part is at
+        # the edge of the Panda's reach
+        drop_xy_m=(float(rng.uniform(0.14, 0.20)), float(rng.uniform(0.34, 0.40))),
+        carry_speed=float(rng.uniform(0.22, 0.3)) if mode == "upright" else float(rng.uniform(0.4, 0.9)),
+        approach_speed=float(rng.uniform(0.5, 1.0)),
+    )
+    if mode == "tilt":
+        params.tilt_deg = float(rng.uniform(8.0, 30.0))
+        params.tilt_azimuth_deg = float(rng.choice(TILT_DIRECTIONS_DEG) + rng.uniform(-15, 15))
+        params.tilt_start = float(rng.choice([rng.uniform(0.0, 0.15), rng.uniform(0.3, 0.5)]))
+        params.tilt_end = float(rng.uniform(0.75, 0.9))
+    return params
+
+
+def _rot_action(R_now: Rotation, R_goal: Rotation, limit: float) -> np.ndarray:
+    err = (R_goal * R_now.inv()).as_rotvec()  # world frame (= the robot base frame here)
+    return np.clip(err / ROT_SCALE_RAD, -limit, limit)
+
+
+def _pos_action(now, goal, limit: float, gain: float = 1.0) -> np.ndarray:
+    return np.clip(gain * (np.asarray(goal) - now) / POS_SCALE_M, -limit, limit)
+
+
+@dataclass
+class ScriptedExpert:
+    """Feedback policy: ``act(obs) -> action [7]``; ``phase`` names the current phase."""
+
+    params: DemoParams
+    phase: str = "approach"
+    _count: int = 0
+    _R_grasp: Rotation | None = None
+    _carry_from: np.ndarray | None = None
+    log: list = field(default_factory=list)
+
+    def act(self, obs: dict) -> np.ndarray:
+        p = self.params
+        eef = np.asarray(obs["robot0_eef_pos"])
+        R = Rotation.from_quat(obs["robot0_eef_quat"])  # (x, y, z, w)
+        can = np.asarray(obs["Can_pos"])
+        if self._R_grasp is None:
+            self._R_grasp = R
+        a = np.zeros(7)
+        grip = -1.0
+        R_goal = self._R_grasp
+        grasp_xy = can[:2] + np.asarray(p.grasp_offset_m)
+        self._count += 1
+
+        if self.phase == "approach":
+            goal = np.r_[grasp_xy, can[2] + p.hover_m]
+            a[:3] = _pos_action(eef, goal, p.approach_speed)
+            if np.linalg.norm(goal - eef) < 0.01:
+                self._next("descend")
+        elif self.phase == "descend":
+            goal = np.r_[grasp_xy, can[2] + p.grasp_dz_m]
+            a[:3] = _pos_action(eef, goal, 0.5)
+            if np.linalg.norm(goal - eef) < 0.006 or self._count > 60:
+                self._next("close")
+        elif self.phase == "close":
+            grip = 1.0
+            if self._count >= 10:
+                self._next("lift")
+        elif self.phase == "lift":
+            grip = 1.0
+            goal = np.r_[eef[:2], p.lift_z_m]
+            a[:3] = _pos_action(eef, goal, 0.6)
+            if eef[2] - can[2] > 0.06:  # the can stayed behind: a missed grasp, try again
+                grip = -1.0
+                self._next("approach")
+            elif abs(goal[2] - eef[2]) < 0.02:
+                self._carry_from = eef.copy()
+                self._next("carry")
+        elif self.phase == "carry":
+            grip = 1.0
+            goal = np.r_[p.drop_xy_m, p.lift_z_m]
+            a[:3] = _pos_action(eef, goal, p.carry_speed, gain=1.5)
+            if p.mode == "tilt":
+                total = np.linalg.norm(goal[:2] - self._carry_from[:2]) + 1e-9
+                done = 1.0 - np.linalg.norm(goal[:2] - eef[:2]) / total
+                if p.tilt_start <= done < p.tilt_end:
+                    az = np.deg2rad(p.tilt_azimuth_deg)
+                    axis = np.array([np.cos(az), np.sin(az), 0.0])
+                    R_goal = Rotation.from_rotvec(axis * np.deg2rad(p.tilt_deg)) * self._R_grasp
+            if np.linalg.norm(goal - eef) < 0.015 or (self._count > 150 and np.linalg.norm(goal[:2] - eef[:2]) < 0.05):
+                self._next("lower")
+        elif self.phase == "lower":
+            grip = 1.0
+            goal = np.r_[p.drop_xy_m, 0.93]
+            a[:3] = _pos_action(eef, goal, 0.5)
+            if abs(goal[2] - eef[2]) < 0.012 or self._count > 40:
+                self._next("release")
+        elif self.phase == "release":
+            grip = -1.0
+            if self._count >= 8:
+                self._next("retreat")
+        elif self.phase == "retreat":
+            goal = np.r_[eef[:2], 1.05]
+            a[:3] = _pos_action(eef, goal, 0.6)
+        a[3:6] = _rot_action(R, R_goal, 0.6 if self.phase == "carry" else 0.4)
+        a[6] = grip
+        return np.clip(a, -1.0, 1.0)
+
+    def _next(self, phase: str):
+        self.log.append((self.phase, self._count))
+        self.phase = phase
+        self._count = 0
+
+
+def params_dict(p: DemoParams) -> dict:
+    return asdict(p)

@@ -1,0 +1,154 @@
+"""Generate scripted demonstrations: attempts, discards, the dataset and its summary."""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from eval.can_env import HORIZON, CanEnv, episode_tilt_stats
+from eval.dataset import Episode, write_dataset
+from eval.demonstrator import DEFAULT_MIXTURE, ScriptedExpert, params_dict, sample_params
+from eval.signals import STATE_LAYOUT
+
+log = logging.getLogger(__name__)
+
+DEMO_SEED_STRIDE = 1_000_000  # attempt j of --seed s uses episode seed s * STRIDE + j
+EVAL_SEED_BASE = 10_000_000_000  # evaluation seeds start here: disjoint from every demo seed
+STEPS_AFTER_SUCCESS = 10
+
+
+def record_demo(env: CanEnv, seed: int, mixture: dict | None = None) -> tuple[Episode | None, dict]:
+    """Run the expert once. Returns (episode or None if it failed, info)."""
+    params = sample_params(np.random.default_rng(seed), mixture)
+    expert = ScriptedExpert(params)
+    env.reset(seed)
+    obs_keys = [k for k, _ in STATE_LAYOUT]
+    obs = {k: [] for k in obs_keys}
+    actions, sim_states, rewards, states, in_bin = [], [], [], [env.state()], [env.in_target_bin(env.obs()["Can_pos"])]
+    success_at = None
+    for t in range(HORIZON):
+        o = env.obs()
+        for k in obs_keys:
+            obs[k].append(np.array(o[k]))
+        sim_states.append(env.flat_sim_state())
+        a = expert.act(o)
+        state, ok = env.step(a)
+        actions.append(a)
+        rewards.append(float(ok))
+        states.append(state)
+        in_bin.append(env.in_target_bin(env.obs()["Can_pos"]))
+        if ok and success_at is None:
+            success_at = t
+        if success_at is not None and t >= success_at + STEPS_AFTER_SUCCESS:
+            break
+    stats = episode_tilt_stats(np.array(states), in_bin, env.can_z0)
+    info = {"seed": seed, "mode": params.mode, "success": success_at is not None, "steps": len(actions), **stats}
+    if success_at is None:
+        return None, info
+    T = len(actions)
+    dones = np.zeros(T)
+    dones[-1] = 1.0
+    ep = Episode(
+        obs={k: np.stack(v) for k, v in obs.items()},
+        actions=np.stack(actions),
+        states=np.stack(sim_states),
+        rewards=np.array(rewards),
+        dones=dones,
+        model_file=env.model_xml(),
+        attrs={"seed": seed, "mode": params.mode, "params": params_dict(params), "max_tilt_deg": stats["max_tilt_deg"],
+               "window": stats["window"]},
+    )
+    return ep, info
+
+
+_worker_env: CanEnv | None = None
+
+
+def _work(args):
+    global _worker_env
+    seed, mixture = args
+    if _worker_env is None:
+        _worker_env = CanEnv()
+    return record_demo(_worker_env, seed, mixture)
+
+
+def generate(num: int, out, seed: int = 0, mixture: dict | None = None, workers: int = 1, max_attempts: int | None = None) -> dict:
+    """Record ``num`` successful demonstrations into ``out``; failed attempts are counted and dropped.
+
+    Writes ``out`` (HDF5), ``<out>.summary.json`` and ``<out>.tilt_hist.png``. Returns the summary.
+    """
+    if num < 1:
+        raise ValueError("--num must be at least 1")
+    mixture = mixture or DEFAULT_MIXTURE
+    max_attempts = max_attempts or 2 * num + 10
+    out = Path(out)
+    t0 = time.time()
+    episodes: list[Episode] = []
+    infos: list[dict] = []
+    seeds = iter(range(seed * DEMO_SEED_STRIDE, seed * DEMO_SEED_STRIDE + max_attempts))
+    ctx = mp.get_context("spawn")
+    pool = ctx.Pool(workers) if workers > 1 else None
+    bar = tqdm(total=num, desc="demos", unit="demo")
+    try:
+        while len(episodes) < num:
+            batch = [next(seeds, None) for _ in range(max(workers, 1))]
+            batch = [s for s in batch if s is not None]
+            if not batch:
+                raise RuntimeError(f"only {len(episodes)} of {num} demonstrations succeeded in {max_attempts} attempts")
+            results = pool.map(_work, [(s, mixture) for s in batch]) if pool else [_work((s, mixture)) for s in batch]
+            for ep, info in results:  # in seed order: the dataset does not depend on --workers
+                infos.append(info)
+                if ep is not None and len(episodes) < num:
+                    episodes.append(ep)
+                    bar.update(1)
+            bar.set_postfix(failed=sum(not i["success"] for i in infos))
+    finally:
+        bar.close()
+        if pool:
+            pool.close()
+    env = CanEnv() if _worker_env is None else _worker_env
+    write_dataset(out, episodes, env.env_args(), seed=seed)
+    kept = [e.attrs for e in episodes]
+    tilts = np.array([k["max_tilt_deg"] for k in kept])
+    summary = {
+        "demos": len(episodes),
+        "attempts": len(infos),
+        "failed": sum(not i["success"] for i in infos),
+        "success_rate": float(np.mean([i["success"] for i in infos])),
+        "mixture": mixture,
+        "per_mode": {m: sum(k["mode"] == m for k in kept) for m in sorted({k["mode"] for k in kept})},
+        "violating_fraction": float(np.mean(tilts > 5.0)),
+        "max_tilt_deg": {"min": float(tilts.min()), "median": float(np.median(tilts)), "max": float(tilts.max())},
+        "steps_mean": float(np.mean([e.num_samples for e in episodes])),
+        "failed_attempts": [{k: i[k] for k in ("seed", "mode", "steps", "max_tilt_deg_episode")} for i in infos if not i["success"]],
+        "wall_s": round(time.time() - t0, 1),
+        "command_seed": seed,
+    }
+    out.with_suffix(".summary.json").write_text(json.dumps(summary, indent=2))
+    _tilt_histogram(tilts, [k["mode"] for k in kept], out.with_suffix(".tilt_hist.png"))
+    return summary
+
+
+def _tilt_histogram(tilts, modes, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    bins = np.linspace(0, max(35.0, float(np.max(tilts)) + 1), 36)
+    for m in sorted(set(modes)):
+        ax.hist([t for t, mm in zip(tilts, modes) if mm == m], bins=bins, alpha=0.7, label=m)
+    ax.axvline(5.0, color="k", ls="--", lw=1, label="5 deg limit")
+    ax.set_xlabel("max tilt in transport window (deg)")
+    ax.set_ylabel("demonstrations")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,208 @@
+"""Evaluation episodes in the real robosuite environment, per method and backend.
+
+A *method* is one of ``base``, ``rank-<dynamics>``, ``guided-<dynamics>`` (for example
+``guided-learned``, ``guided-mujoco``). Each finished episode is appended as one JSON line
+to ``episodes.jsonl``; ``resume`` skips the (method, seed) pairs already there, so an
+interrupted run loses at most the episodes in progress.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import multiprocessing as mp
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+log = logging.getLogger(__name__)
+
+STEPS_AFTER_SUCCESS = 10
+
+
+@dataclass
+class EvalSetup:
+    """Everything a worker needs to build its own policy, dynamics and environment."""
+
+    policy_path: str
+    wm_path: str | None
+    spec: str
+    guidance: dict = field(default_factory=dict)
+    horizon_steps: int = 500
+    steps_after_success: int = STEPS_AFTER_SUCCESS
+    sampler: str | None = None
+    limit_deg: float = 5.0
+    sim_options: dict = field(default_factory=dict)
+
+
+def parse_method(method: str) -> tuple[str, str | None]:
+    """'base' -> ('base', None); 'guided-learned' -> ('guided', 'learned')."""
+    if method == "base":
+        return "base", None
+    kind, _, dyn = method.partition("-")
+    if kind not in ("rank", "guided") or not dyn:
+        raise ValueError(f"unknown method {method!r}: use base, rank-<dynamics> or guided-<dynamics>")
+    return kind, dyn
+
+
+class Runner:
+    """Holds one environment, the policy and the dynamics backends of one process."""
+
+    def __init__(self, setup: EvalSetup):
+        import stl
+        from diffsim_guide.guidance import GuidanceConfig
+        from diffsim_guide.policy import DiffusionPolicy
+        from eval.can_env import CanEnv
+
+        torch.set_num_threads(1)
+        self.setup = setup
+        overrides = {"sampler": setup.sampler} if setup.sampler else {}
+        self.policy = DiffusionPolicy.load(setup.policy_path, **overrides)
+        self.formula = stl.parse(setup.spec)
+        self.gcfg = GuidanceConfig(**setup.guidance)
+        self.env = CanEnv()
+        self._dynamics: dict = {}
+
+    def dynamics(self, name: str):
+        if name not in self._dynamics:
+            from eval.backends import make_can_dynamics
+
+            self._dynamics[name] = make_can_dynamics(name, self.setup.wm_path, self.env, **self.setup.sim_options)
+        return self._dynamics[name]
+
+    def sampler(self, method: str):
+        from diffsim_guide.guidance import Objective, Sampler
+
+        kind, dyn = parse_method(method)
+        if kind == "base":
+            return Sampler(self.policy, "base"), None
+        d = self.dynamics(dyn)
+        return Sampler(self.policy, kind, Objective(self.policy, d, self.formula, self.gcfg), self.gcfg), d
+
+    def run(self, method: str, seed: int) -> dict:
+        from eval.can_env import episode_tilt_stats
+
+        sampler, dyn = self.sampler(method)
+        env, pol = self.env, self.policy
+        keys = pol.config.obs_keys
+        gen = torch.Generator().manual_seed(seed)
+        state = env.reset(seed)
+        obs_hist = [np.concatenate([np.asarray(env.obs()[k]) for k in keys])] * pol.config.obs_horizon
+        states, in_bin, chunks, queue = [state], [env.in_target_bin(env.obs()["Can_pos"])], [], []
+        success_at = None
+        t0 = time.perf_counter()
+        for t in range(self.setup.horizon_steps):
+            if not queue:
+                obs = torch.as_tensor(np.stack(obs_hist[-pol.config.obs_horizon:]), dtype=torch.float32)
+                start = dyn.start_from(env) if dyn is not None else None
+                chunk, rec = sampler.sample(obs, start, gen)
+                queue = list(chunk[: pol.config.n_action_steps].numpy())
+                chunks.append({"t": t, **rec.as_dict()})
+            state, ok = env.step(queue.pop(0))
+            states.append(state)
+            in_bin.append(env.in_target_bin(env.obs()["Can_pos"]))
+            obs_hist.append(np.concatenate([np.asarray(env.obs()[k]) for k in keys]))
+            if ok and success_at is None:
+                success_at = t
+            if success_at is not None and t >= success_at + self.setup.steps_after_success:
+                break
+        stats = episode_tilt_stats(np.array(states), in_bin, env.can_z0, self.setup.limit_deg)
+        from eval.signals import can_signals
+
+        tilt = can_signals(np.array(states))["can_tilt_deg"]
+        return {
+            "method": method, "seed": seed, "success": success_at is not None, "success_step": success_at,
+            "steps": len(states) - 1, **stats,
+            "chunk_ms": float(np.mean([c["chunk_ms"] for c in chunks])),
+            "guidance_ms": float(np.mean([c["guidance_ms"] for c in chunks])),
+            "skipped_nonfinite": int(sum(c["skipped_nonfinite"] for c in chunks)),
+            "wall_s": round(time.perf_counter() - t0, 2),
+            "chunks": chunks,
+            "tilt_deg": [round(float(v), 3) for v in tilt],
+        }
+
+
+_runner: Runner | None = None
+
+
+def _init(setup: EvalSetup):
+    global _runner
+    _runner = Runner(setup)
+
+
+def _run(job):
+    method, seed = job
+    try:
+        return _runner.run(method, seed)
+    except Exception as e:  # one bad episode must not lose the others
+        log.exception("episode %s seed %d failed", method, seed)
+        return {"method": method, "seed": seed, "error": f"{type(e).__name__}: {e}"}
+
+
+def done_jobs(path: Path) -> set:
+    """(method, seed) of every complete line in ``episodes.jsonl``; a torn last line is ignored."""
+    out = set()
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if "error" not in r:
+                out.add((r["method"], r["seed"]))
+    return out
+
+
+def read_episodes(path: Path) -> list[dict]:
+    out = []
+    for line in Path(path).read_text().splitlines():
+        try:
+            r = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if "error" not in r:
+            out.append(r)
+    return out
+
+
+def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_dir, workers: int = 1, resume: bool = False) -> list[dict]:
+    """Run every (method, seed) not yet in ``out_dir/episodes.jsonl``; returns all episodes."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    path = out_dir / "episodes.jsonl"
+    if path.exists() and not resume:
+        raise FileExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
+    for m in methods:
+        parse_method(m)
+    done = done_jobs(path)
+    jobs = [(m, s) for m in methods for s in seeds if (m, s) not in done]
+    (out_dir / "setup.json").write_text(json.dumps({**asdict(setup), "methods": methods, "seeds": seeds}, indent=1))
+    bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - len(jobs), desc="eval", unit="ep")
+    with open(path, "a") as f:
+        if workers > 1:
+            ctx = mp.get_context("spawn")
+            with ctx.Pool(workers, initializer=_init, initargs=(setup,)) as pool:
+                for r in pool.imap_unordered(_run, jobs):
+                    _write(f, r, bar)
+        else:
+            _init(setup)
+            for job in jobs:
+                _write(f, _run(job), bar)
+    bar.close()
+    return read_episodes(path)
+
+
+def _write(f, r: dict, bar):
+    f.write(json.dumps(r) + "\n")
+    f.flush()
+    os.fsync(f.fileno())
+    bar.update(1)
+    if "error" in r:
+        tqdm.write(f"episode {r['method']} seed {r['seed']} failed: {r['error']}")
+    else:
+        bar.set_postfix(last=f"{r['method']} ok={int(r['success'])} tilt={r['max_tilt_deg']:.1f}")

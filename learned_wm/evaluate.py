@@ -1,0 +1,62 @@
+"""Open-loop prediction error of world models on held-out windows, per prediction step."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+import torch
+
+from learned_wm.model import WorldModel
+from learned_wm.train import state_windows
+
+
+@torch.no_grad()
+def prediction_errors(wm: WorldModel, states, actions, signal_fn: Callable, horizon: int | None = None,
+                      signals=("can_tilt_deg",), position_signals=("eef_x", "eef_y", "eef_z")) -> dict:
+    """Roll ``wm`` open-loop from every window start of the given episodes.
+
+    Returns per-step arrays ``[H]`` of the median and 90th percentile of the absolute error
+    of each signal in ``signals``, and of the Euclidean error of ``position_signals``
+    (named ``position``), plus their values at the last step.
+    """
+    H = horizon or wm.config.horizon
+    S, A = state_windows(states, actions, H)
+    preds = torch.cat([wm.rollout(S[i:i + 4096, 0], A[i:i + 4096]) for i in range(0, len(S), 4096)])
+    p, t = signal_fn(preds), signal_fn(S[:, 1:])
+    out = {"windows": len(S), "horizon": H}
+    errs = {name: (p[name] - t[name]).abs().numpy() for name in signals}
+    errs["position"] = torch.sqrt(sum((p[n] - t[n]) ** 2 for n in position_signals)).numpy()
+    for name, e in errs.items():  # e: [N, H]
+        out[name] = {
+            "median_per_step": np.median(e, 0).tolist(),
+            "p90_per_step": np.percentile(e, 90, 0).tolist(),
+            "median_at_H": float(np.median(e[:, -1])),
+            "p90_at_H": float(np.percentile(e[:, -1], 90)),
+            "median_all": float(np.median(e)),
+            "p90_all": float(np.percentile(e, 90)),
+        }
+    return out
+
+
+def plot_errors(reports: dict, path):
+    """reports: label -> prediction_errors(...) output. Two panels: tilt and position."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    for label, r in reports.items():
+        steps = np.arange(1, r["horizon"] + 1)
+        for ax, key, scale, unit in ((axes[0], "can_tilt_deg", 1.0, "deg"), (axes[1], "position", 100.0, "cm")):
+            ax.plot(steps, np.array(r[key]["median_per_step"]) * scale, "-", label=f"{label} median")
+            ax.plot(steps, np.array(r[key]["p90_per_step"]) * scale, "--", label=f"{label} p90")
+            ax.set_xlabel("prediction step")
+            ax.set_ylabel(f"error ({unit})")
+    axes[0].set_title("can tilt")
+    axes[1].set_title("end-effector position")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
