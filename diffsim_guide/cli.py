@@ -14,8 +14,13 @@ import argparse
 import json
 import logging
 import sys
+import time
+from pathlib import Path
 
 DEFAULT_DATA = "data/can_multimodal.hdf5"
+DEFAULT_POLICY = "checkpoints/policy.pt"
+DEFAULT_WM = "checkpoints/wm.pt"
+DEFAULT_SPEC = "G(can_tilt_deg < 5)"
 
 
 def _parse_mixture(text: str) -> dict:
@@ -38,6 +43,104 @@ def cmd_demos(args) -> int:
     return 0
 
 
+def cmd_arrays(args) -> int:
+    from diffsim_guide.policy.diffusion import ROBOMIMIC_OBS_KEYS
+    from eval.dataset import export_arrays
+
+    export_arrays(args.data, args.out, ROBOMIMIC_OBS_KEYS)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _training_arrays(path, obs_keys, split):
+    """(obs, actions, states) per episode from a robomimic HDF5 or an exported .npz."""
+    from eval.dataset import episode_arrays, load_arrays, read_dataset
+
+    if str(path).endswith(".npz"):
+        return load_arrays(path, split)
+    eps, _ = read_dataset(path, split=split)
+    return episode_arrays(eps, obs_keys)
+
+
+def cmd_train_policy(args) -> int:
+    from diffsim_guide.policy import PolicyConfig
+    from diffsim_guide.policy.train import TrainConfig, plot_loss, train_policy
+
+    cfg = PolicyConfig(denoiser=args.denoiser, down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden)
+    o, a, _ = _training_arrays(args.data, cfg.obs_keys, "train")
+    ov, av, _ = _training_arrays(args.data, cfg.obs_keys, "valid")
+    tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device)
+    report = train_policy(o, a, ov, av, args.out, cfg, tc, resume=args.resume)
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+def _wm_config(horizon=16, hidden=512, layers=4):
+    from eval.can_env import ACTION_DIM
+    from eval.signals import STATE_DIM, WM_MODELED
+    from learned_wm import WorldModelConfig
+
+    return WorldModelConfig(state_dim=STATE_DIM, action_dim=ACTION_DIM, modeled=WM_MODELED, hidden=hidden, layers=layers, horizon=horizon)
+
+
+def cmd_train_wm(args) -> int:
+    from learned_wm import WMTrainConfig, train_world_model
+
+    _, a, s = _training_arrays(args.data, (), "train")
+    _, av, sv = _training_arrays(args.data, (), "valid")
+    cfg = _wm_config(args.horizon, args.hidden, args.layers)
+    tc = WMTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, loss=args.loss, seed=args.seed, device=args.device)
+    print(json.dumps(train_world_model(s, a, sv, av, args.out, cfg, tc), indent=2))
+    return 0
+
+
+def cmd_eval_wm(args) -> int:
+    from eval.signals import can_signals
+    from learned_wm import WorldModel
+    from learned_wm.evaluate import plot_errors, prediction_errors
+
+    _, a, s = _training_arrays(args.data, (), args.split)
+    reports = {}
+    for path in args.wm:
+        wm = WorldModel.load(path)
+        reports[path] = prediction_errors(wm, s, a, can_signals)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(reports, indent=1))
+    if args.plot:
+        plot_errors(reports, args.plot)
+    for path, r in reports.items():
+        t, p = r["can_tilt_deg"], r["position"]
+        print(f"{path}: {r['windows']} windows of {r['horizon']} steps; tilt error median {t['median_all']:.2f} deg, "
+              f"p90 {t['p90_all']:.2f} deg (all steps), at step {r['horizon']}: median {t['median_at_H']:.2f}, p90 {t['p90_at_H']:.2f}; "
+              f"eef position error at step {r['horizon']}: median {100 * p['median_at_H']:.2f} cm")
+    return 0
+
+
+def cmd_eval(args) -> int:
+    import stl
+    from eval.demos import EVAL_SEED_BASE
+    from eval.report import markdown_table, write_report
+    from eval.runner import EvalSetup, run_evaluation
+
+    stl.parse(args.spec)  # a malformed formula fails here, before any process starts
+    methods = args.methods or ["base", "rank-learned", "guided-learned"]
+    for d in args.dynamics or []:
+        if d != "learned":
+            methods += [f"guided-{d}"]
+    guidance = {"scale": args.scale, "final_steps": args.final_steps, "final_lr": args.final_lr, "semantics": args.semantics,
+                "temperature": args.temperature, "rank_samples": args.rank_samples, "target": args.target,
+                "last_k": args.last_k, "truncate": args.truncate}
+    setup = EvalSetup(policy_path=args.policy, wm_path=args.wm, spec=args.spec, guidance=guidance, sampler=args.sampler)
+    seeds = [EVAL_SEED_BASE + i for i in range(args.episodes)]
+    t0 = time.time()
+    episodes = run_evaluation(setup, methods, seeds, args.out, workers=args.workers, resume=args.resume)
+    summary = write_report([e for e in episodes if e["method"] in methods and e["seed"] in seeds], args.out)
+    print(markdown_table(summary))
+    print(f"\nwall time {time.time() - t0:.0f} s; results in {args.out}/ (summary.json, table.md, episodes.jsonl, plots)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="diffsim-guide", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
@@ -52,6 +155,78 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--mixture", type=_parse_mixture, default=None, help="mode weights, e.g. 'upright=0.25,tilt=0.75' (the default)")
     d.add_argument("--workers", type=int, default=1, help="parallel processes (the result does not depend on it)")
     d.set_defaults(func=cmd_demos)
+
+    x = sub.add_parser("arrays", help="export a dataset's training arrays as .npz (trains without h5py or robosuite)")
+    x.add_argument("--data", default=DEFAULT_DATA)
+    x.add_argument("--out", default="data/can_arrays.npz")
+    x.set_defaults(func=cmd_arrays)
+
+    t = sub.add_parser("train-policy", help="train the action-only diffusion policy",
+                       description="Train the diffusion policy (obs horizon 2, prediction horizon 16, DDPM-100, EMA, AdamW, "
+                       "cosine schedule). Writes OUT (EMA weights with config and normalizer), OUT.last.pt (resume), "
+                       "OUT.loss.png and OUT.train.json.")
+    t.add_argument("--data", default=DEFAULT_DATA, help="robomimic HDF5 or exported .npz")
+    t.add_argument("--out", default=DEFAULT_POLICY)
+    t.add_argument("--steps", type=int, default=20000)
+    t.add_argument("--batch-size", type=int, default=256)
+    t.add_argument("--lr", type=float, default=1e-4)
+    t.add_argument("--denoiser", choices=["unet", "mlp"], default="unet")
+    t.add_argument("--down-dims", type=int, nargs="+", default=[48, 96, 192], help="U-Net channel widths")
+    t.add_argument("--mlp-hidden", type=int, default=512)
+    t.add_argument("--device", default="auto", help="auto (cuda if available), cpu or cuda")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--resume", action="store_true", help="continue from OUT.last.pt")
+    t.set_defaults(func=cmd_train_policy)
+
+    w = sub.add_parser("train-wm", help="train the MLP world model (multi-step rollout loss)",
+                       description="Train s_{t+1} = f(s_t, a_t) with a 16-step rollout loss (or --loss one-step, the baseline).")
+    w.add_argument("--data", default=DEFAULT_DATA)
+    w.add_argument("--out", default=DEFAULT_WM)
+    w.add_argument("--loss", choices=["rollout", "one-step"], default="rollout")
+    w.add_argument("--horizon", type=int, default=16)
+    w.add_argument("--hidden", type=int, default=512)
+    w.add_argument("--layers", type=int, default=4)
+    w.add_argument("--steps", type=int, default=20000)
+    w.add_argument("--batch-size", type=int, default=256)
+    w.add_argument("--lr", type=float, default=1e-3)
+    w.add_argument("--device", default="auto")
+    w.add_argument("--seed", type=int, default=0)
+    w.set_defaults(func=cmd_train_wm)
+
+    e = sub.add_parser("eval-wm", help="open-loop prediction errors of world models on held-out demonstrations")
+    e.add_argument("--data", default=DEFAULT_DATA)
+    e.add_argument("--wm", nargs="+", default=[DEFAULT_WM], help="one or more checkpoints, compared side by side")
+    e.add_argument("--split", default="valid", choices=["train", "valid"])
+    e.add_argument("--json", help="write the errors per step here")
+    e.add_argument("--plot", help="write error-against-step plot here (PNG)")
+    e.set_defaults(func=cmd_eval_wm)
+
+    v = sub.add_parser("eval", help="the main job: base, sample-and-rank and guidance over evaluation episodes",
+                       description="Run the methods in the real robosuite environment on fixed evaluation seeds "
+                       "(disjoint from the demonstrations') and print the paper's table. Example:\n"
+                       "  diffsim-guide eval --episodes 50 --workers 2 --out runs/eval\n"
+                       "  diffsim-guide eval --spec 'G(can_rzz > cos(5deg))' --methods base guided-learned",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    v.add_argument("--policy", default=DEFAULT_POLICY)
+    v.add_argument("--wm", default=DEFAULT_WM)
+    v.add_argument("--spec", default=DEFAULT_SPEC, help=f"STL formula over the Can signals (default {DEFAULT_SPEC!r})")
+    v.add_argument("--episodes", type=int, default=50)
+    v.add_argument("--methods", nargs="+", help="base, rank-<dynamics>, guided-<dynamics> (default: base rank-learned guided-learned)")
+    v.add_argument("--dynamics", nargs="+", help="add a guided row per simulator backend (mujoco, warp)")
+    v.add_argument("--scale", type=float, default=0.5, help="guidance scale lambda (normalized action units)")
+    v.add_argument("--final-steps", type=int, default=5)
+    v.add_argument("--final-lr", type=float, default=0.5)
+    v.add_argument("--semantics", choices=["exact", "smooth"], default="smooth")
+    v.add_argument("--temperature", type=float, default=0.5)
+    v.add_argument("--target", choices=["sample", "pred_x0"], default="sample")
+    v.add_argument("--last-k", type=int, default=None, help="guide only the last k reverse steps")
+    v.add_argument("--rank-samples", type=int, default=16)
+    v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
+    v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")
+    v.add_argument("--workers", type=int, default=1)
+    v.add_argument("--out", default="runs/eval")
+    v.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")
+    v.set_defaults(func=cmd_eval)
     return p
 
 
@@ -61,7 +236,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, RuntimeError) as e:
+    except (ValueError, FileNotFoundError, FileExistsError, RuntimeError, KeyError) as e:
         print(f"diffsim-guide {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -18,7 +18,6 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from eval.signals import STATE_LAYOUT, state_from_obs
@@ -47,6 +46,8 @@ class Episode:
 
 def write_dataset(path, episodes: list[Episode], env_args: dict, valid_fraction: float = 0.1, seed: int = 0) -> None:
     """Write ``episodes`` as ``data/demo_0..`` with a seeded train/valid split."""
+    import h5py
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
@@ -91,6 +92,8 @@ def read_dataset(path, split: str | None = None, keys=None) -> tuple[list[Episod
     Returns (episodes, env_args). Missing observation keys of the state layout raise a
     ValueError that lists what the file has.
     """
+    import h5py
+
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no dataset at {path}")
@@ -134,3 +137,34 @@ def read_dataset(path, split: str | None = None, keys=None) -> tuple[list[Episod
                 )
             )
     return out, env_args
+
+
+def episode_arrays(episodes: list[Episode], obs_keys) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """Per episode: policy observations [T, Do] (``obs_keys`` concatenated), actions [T, A]
+    and state vectors [T, STATE_DIM]."""
+    obs = [np.concatenate([np.asarray(e.obs[k], np.float64) for k in obs_keys] or [np.zeros((e.num_samples, 0))], -1)
+           for e in episodes]
+    return obs, [np.asarray(e.actions, np.float64) for e in episodes], [e.state_vectors() for e in episodes]
+
+
+def export_arrays(path, out, obs_keys) -> None:
+    """The training arrays of a dataset as one .npz (no h5py or robosuite needed to read it):
+    ``{split}_{obs|actions|states}`` concatenated over episodes, with ``{split}_lengths``."""
+    arrays = {}
+    for split in ("train", "valid"):
+        eps, _ = read_dataset(path, split=split)
+        obs, act, states = episode_arrays(eps, obs_keys)
+        arrays[f"{split}_lengths"] = np.array([len(a) for a in act], dtype=np.int64)
+        for name, parts in (("obs", obs), ("actions", act), ("states", states)):
+            arrays[f"{split}_{name}"] = np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, 1), np.float32)
+    np.savez_compressed(out, **arrays)
+
+
+def load_arrays(path, split: str) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """Inverse of ``export_arrays``: per-episode lists (obs, actions, states)."""
+    z = np.load(path)
+    lengths = z[f"{split}_lengths"]
+    if len(lengths) == 0:
+        return [], [], []
+    cuts = np.cumsum(lengths)[:-1]
+    return tuple(np.split(z[f"{split}_{k}"], cuts) for k in ("obs", "actions", "states"))

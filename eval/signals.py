@@ -46,6 +46,15 @@ def _offsets() -> dict[str, slice]:
 
 
 SLICES = _offsets()
+# The entries the learned world model predicts: can pose, eef position, gripper, joint state.
+# The relative can-to-eef pose and the eef quaternion (whose sign flips between equivalent
+# values) are derived quantities that no signal reads; the model holds them at their start.
+WM_MODELED = tuple(
+    i
+    for key, part in (("object", slice(0, 7)), ("robot0_eef_pos", None), ("robot0_gripper_qpos", None),
+                      ("robot0_joint_pos", None), ("robot0_joint_vel", None))
+    for i in range(STATE_DIM)[SLICES[key]][part or slice(None)]
+)
 SIGNALS = (
     "can_x", "can_y", "can_z", "can_rzz", "can_tilt_deg",
     "eef_x", "eef_y", "eef_z", "gripper_width", "can_eef_dist",
@@ -59,7 +68,7 @@ def tilt_deg_from_quat(q):
     finite at zero tilt (unlike acos(R_zz)).
     """
     lib = torch if isinstance(q, torch.Tensor) else np
-    s = lib.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2 + 1e-12)
+    s = lib.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2 + 1e-16)
     c = lib.sqrt(q[..., 2] ** 2 + q[..., 3] ** 2)
     return 2.0 * lib.arctan2(s, c) * (180.0 / math.pi)
 

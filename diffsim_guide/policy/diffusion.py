@@ -35,7 +35,7 @@ class PolicyConfig:
     horizon: int = 16  # H, the prediction horizon
     n_action_steps: int = 8  # executed per chunk
     denoiser: str = "unet"  # 'unet' | 'mlp'
-    down_dims: tuple = (64, 128, 256)
+    down_dims: tuple = (48, 96, 192)
     kernel_size: int = 5
     n_groups: int = 8
     step_embed_dim: int = 64

@@ -150,7 +150,11 @@ def _valid_loss(policy, O, A, seed: int, n: int = 4096) -> float:
 
 
 def plot_loss(history: dict, path, title: str):
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:  # e.g. on a bare GPU machine: the history is in the .train.json
+        log.warning("matplotlib missing: no plot %s", path)
+        return
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
