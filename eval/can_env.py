@@ -58,6 +58,7 @@ class EnvState:
     data: object  # mujoco.MjData copy
     gripper_action: np.ndarray  # the gripper model's current_action
     timestep: int
+    obs: dict  # the observation of that step (re-reading sensors would disturb the kinematics)
 
 
 class CanEnv:
@@ -110,11 +111,14 @@ class CanEnv:
         import copy
 
         grip = self.env.robots[0].gripper["right"]
-        return EnvState(copy.copy(self.env.sim.data._data), np.array(grip.current_action, copy=True), int(self.env.timestep))
+        return EnvState(copy.copy(self.env.sim.data._data), np.array(grip.current_action, copy=True), int(self.env.timestep),
+                        {k: np.array(v, copy=True) for k, v in self._obs.items()})
 
     def set_state(self, s: EnvState) -> np.ndarray:
         """Restore ``s``. The physics continues exactly; the first observation's can-to-eef
-        entries may lag one step (robosuite's sensor cache), about 2e-4 here."""
+        entries may lag one step (robosuite's sensor cache), about 2e-4 here. Nothing here may
+        call ``sim.forward()``: it would refresh the one-substep-stale kinematics that
+        robosuite's lite-physics controller reads, and the replay would drift."""
         import mujoco
 
         mujoco.mj_copyData(self.env.sim.data._data, self.env.sim.model._model, s.data)
@@ -122,7 +126,7 @@ class CanEnv:
         self.env.timestep = s.timestep
         for c in self.env.robots[0].composite_controller.part_controllers.values():
             c.new_update = True  # the controller re-reads its state from the restored data
-        self._obs = self.env._get_observations(force_update=True)
+        self._obs = {k: np.array(v, copy=True) for k, v in s.obs.items()}
         return self.state()
 
     def flat_sim_state(self) -> np.ndarray:

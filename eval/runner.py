@@ -158,6 +158,15 @@ def done_jobs(path: Path) -> set:
     return out
 
 
+def _drop_torn_line(path: Path) -> None:
+    """A run killed mid-write leaves a last line without its newline: cut it off."""
+    if not path.exists():
+        return
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        path.write_bytes(data[: data.rfind(b"\n") + 1])
+
+
 def read_episodes(path: Path) -> list[dict]:
     out = []
     for line in Path(path).read_text().splitlines():
@@ -179,6 +188,7 @@ def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_d
         raise FileExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
     for m in methods:
         parse_method(m)
+    _drop_torn_line(path)
     done = done_jobs(path)
     jobs = [(m, s) for m in methods for s in seeds if (m, s) not in done]
     (out_dir / "setup.json").write_text(json.dumps({**asdict(setup), "methods": methods, "seeds": seeds}, indent=1))

@@ -1,0 +1,18 @@
+#!/usr/bin/env bash
+# The main job on a fresh machine: install into .venv, then evaluate base, sample-and-rank and
+# learned-model guidance over 50 episodes on the shipped checkpoints and print the table.
+# Extra arguments go to `diffsim-guide eval` (e.g. --episodes 10, --dynamics mujoco).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+if [ ! -x .venv/bin/python ]; then
+  python3 -m venv .venv
+fi
+source .venv/bin/activate
+python -c "import diffsim_guide, robosuite" 2>/dev/null || {
+  pip install -q --upgrade pip
+  pip install -q torch==2.13.0          # the CPU build (on this machine's disk)
+  pip install -q -e ".[test]"
+}
+out=runs/eval
+[ -e "$out/episodes.jsonl" ] && resume=--resume || resume=
+diffsim-guide eval --episodes 50 --workers 2 --out "$out" $resume "$@"

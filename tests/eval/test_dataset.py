@@ -1,0 +1,104 @@
+"""Datasets in robomimic's layout: round trip, a robomimic-style file, replay of a demo."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from eval.can_env import CanEnv
+from eval.dataset import episode_arrays, export_arrays, load_arrays, read_dataset, write_dataset
+from eval.demos import record_demo
+from eval.signals import STATE_LAYOUT
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = CanEnv()
+    yield e
+    e.close()
+
+
+@pytest.fixture(scope="module")
+def demos(env):
+    out = []
+    for seed in (3, 4):
+        ep, info = record_demo(env, seed)
+        assert ep is not None, info
+        out.append(ep)
+    return out
+
+
+def test_round_trip(tmp_path, env, demos):
+    path = tmp_path / "d.hdf5"
+    write_dataset(path, demos, env.env_args(), valid_fraction=0.5)
+    with h5py.File(path) as f:  # robomimic's layout
+        assert f["data"].attrs["total"] == sum(d.num_samples for d in demos)
+        assert json.loads(f["data"].attrs["env_args"])["env_name"] == "PickPlaceCan"
+        g = f["data/demo_0"]
+        assert g.attrs["num_samples"] == demos[0].num_samples and "<mujoco" in g.attrs["model_file"]
+        assert {"actions", "states", "rewards", "dones", "obs"} <= set(g)
+        assert len(f["mask/train"]) == 1 and len(f["mask/valid"]) == 1
+    back, env_args = read_dataset(path)
+    assert len(back) == 2
+    for a, b in zip(demos, back):
+        np.testing.assert_array_equal(a.actions, b.actions)
+        np.testing.assert_array_equal(a.states, b.states)
+        for k, _ in STATE_LAYOUT:
+            np.testing.assert_allclose(a.obs[k], b.obs[k], rtol=1e-6, atol=1e-6)  # obs stored as float32
+        assert b.attrs["mode"] == a.attrs["mode"]
+    assert len(read_dataset(path, split="valid")[0]) == 1
+    npz = tmp_path / "d.npz"
+    export_arrays(path, npz, ("object", "robot0_eef_pos"))
+    o, a, s = load_arrays(npz, "train")
+    assert o[0].shape[1] == 17 and s[0].shape[1] == 37 and len(a[0]) == len(o[0])
+
+
+def test_reads_a_robomimic_low_dim_file(tmp_path, demos):
+    """A file in exactly robomimic's Can low-dim layout (extra keys, no attributes of ours)."""
+    path = tmp_path / "robomimic.hdf5"
+    with h5py.File(path, "w") as f:
+        data = f.create_group("data")
+        data.attrs["total"] = demos[0].num_samples
+        data.attrs["env_args"] = json.dumps({"env_name": "PickPlaceCan", "type": 1, "env_kwargs": {}})
+        g = data.create_group("demo_0")
+        g.attrs["num_samples"] = demos[0].num_samples
+        g.attrs["model_file"] = "<mujoco/>"
+        for k in ("actions", "states", "rewards", "dones"):
+            g.create_dataset(k, data=getattr(demos[0], k))
+        for k, v in demos[0].obs.items():
+            g.create_dataset(f"obs/{k}", data=v)
+            g.create_dataset(f"next_obs/{k}", data=v)
+        g.create_dataset("obs/robot0_gripper_qvel", data=np.zeros((demos[0].num_samples, 2)))
+        f.create_dataset("mask/train", data=np.array([b"demo_0"]))
+    eps, env_args = read_dataset(path, split="train")
+    assert env_args["env_name"] == "PickPlaceCan"
+    assert eps[0].state_vectors().shape == (demos[0].num_samples, 37)
+
+
+def test_missing_keys_are_named(tmp_path, demos):
+    path = tmp_path / "bad.hdf5"
+    with h5py.File(path, "w") as f:
+        g = f.create_group("data/demo_0")
+        g.create_dataset("actions", data=np.zeros((3, 7)))
+        g.create_dataset("states", data=np.zeros((3, 5)))
+        g.create_dataset("obs/object", data=np.zeros((3, 14)))
+    with pytest.raises(ValueError, match="lacks observation keys .*robot0_eef_pos"):
+        read_dataset(path)
+    with pytest.raises(FileNotFoundError):
+        read_dataset(tmp_path / "nope.hdf5")
+
+
+def test_replaying_actions_reproduces_the_recorded_states(env, demos):
+    """From the demo's first state (its seed's reset), the recorded actions give the recorded
+    states to float32 precision (the observations are stored as float32)."""
+    ep = demos[0]
+    env.reset(ep.attrs["seed"])
+    np.testing.assert_allclose(env.flat_sim_state(), ep.states[0], atol=0)
+    recorded = ep.state_vectors()
+    worst = 0.0
+    for t, a in enumerate(ep.actions[:-1]):
+        s, _ = env.step(a)
+        worst = max(worst, float(np.abs(s - recorded[t + 1]).max()))
+        np.testing.assert_allclose(env.flat_sim_state(), ep.states[t + 1], atol=1e-12)
+    assert worst < 1e-5, worst

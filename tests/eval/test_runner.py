@@ -1,0 +1,64 @@
+"""Evaluation bookkeeping: resume after an interrupted run, summary metrics."""
+
+import json
+
+import pytest
+
+import eval.runner as runner
+from eval.report import markdown_table, summarize, write_report
+
+
+class FakeRunner:
+    calls = []
+
+    def __init__(self, setup):
+        pass
+
+    def run(self, method, seed):
+        FakeRunner.calls.append((method, seed))
+        if seed == 13 and method == "base" and FakeRunner.crash:
+            raise KeyboardInterrupt  # the run is killed while this episode is in progress
+        tilt = 8.0 if method == "base" else 2.0
+        return {"method": method, "seed": seed, "success": True, "violation": tilt > 5, "violation_episode": tilt > 5,
+                "max_tilt_deg": tilt, "tilt_deg_mean": tilt / 2, "chunk_ms": 10.0, "guidance_ms": 4.0 if method != "base" else 0.0,
+                "skipped_nonfinite": 0, "window": [0, 3], "tilt_deg": [0, tilt, 0], "chunks": [{"rho_first": -1.0, "rho_final": 1.0}]}
+
+
+def test_resume_after_a_killed_run_loses_at_most_the_episode_in_progress(tmp_path, monkeypatch):
+    monkeypatch.setattr(runner, "Runner", FakeRunner)
+    setup = runner.EvalSetup(policy_path="p", wm_path="w", spec="G(can_tilt_deg < 5)")
+    seeds = [10, 11, 12, 13, 14]
+    FakeRunner.crash = True
+    with pytest.raises(KeyboardInterrupt):
+        runner.run_evaluation(setup, ["base", "guided-learned"], seeds, tmp_path)
+    lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
+    assert len(lines) == 3  # seeds 10-12 finished; 13 was in progress
+    with open(tmp_path / "episodes.jsonl", "a") as f:
+        f.write('{"method": "base", "se')  # a line torn by the kill
+    with pytest.raises(FileExistsError, match="--resume"):
+        runner.run_evaluation(setup, ["base"], seeds, tmp_path)
+    FakeRunner.crash = False
+    FakeRunner.calls = []
+    eps = runner.run_evaluation(setup, ["base", "guided-learned"], seeds, tmp_path, resume=True)
+    assert ("base", 10) not in FakeRunner.calls and ("base", 13) in FakeRunner.calls
+    assert len(eps) == 10 and len({(e["method"], e["seed"]) for e in eps}) == 10
+
+
+def test_summary_and_report(tmp_path):
+    eps = [FakeRunner(None).run(m, s) for m in ("base", "guided-learned") for s in range(4)]
+    eps[0]["success"] = False
+    s = summarize(eps)
+    assert s["base"]["success"] == 0.75 and s["base"]["violation"] == 1.0 and s["guided-learned"]["violation"] == 0.0
+    assert s["guided-learned"]["max_tilt_deg_mean"] == 2.0 and s["guided-learned"]["guidance_share"] == pytest.approx(0.4)
+    table = markdown_table(s)
+    assert "| Guidance (learned) | 4 | 2.00 | 100 | 0 |" in table
+    write_report(eps, tmp_path)
+    for f in ("summary.json", "table.md", "table.csv", "tilt_over_time.png", "robustness_per_chunk.png", "table.png"):
+        assert (tmp_path / f).exists(), f
+    assert set(json.loads((tmp_path / "summary.json").read_text())["base"]) >= {
+        "episodes", "success", "violation", "violation_episode", "max_tilt_deg_mean", "tilt_deg_mean", "chunk_ms"}
+
+
+def test_unknown_method_is_refused(tmp_path):
+    with pytest.raises(ValueError, match="unknown method 'guided'"):
+        runner.run_evaluation(runner.EvalSetup("p", "w", "G(x>0)"), ["guided"], [1], tmp_path)

@@ -1,0 +1,104 @@
+"""The learned world model: shapes, normalization, training, gradients, checkpoints."""
+
+import numpy as np
+import pytest
+import torch
+
+from learned_wm import IncompatibleWorldModel, WMTrainConfig, WorldModel, WorldModelConfig, state_windows, train_world_model
+from learned_wm.evaluate import prediction_errors
+from learned_wm.train import rollout_loss
+
+
+def _toy_data(n=8, T=60, seed=0):
+    """Linear dynamics s' = s + 0.1 * B a on 4 entries; entry 4 is a constant the model skips."""
+    rng = np.random.default_rng(seed)
+    B = rng.normal(size=(4, 2))
+    S, A = [], []
+    for _ in range(n):
+        s = np.zeros((T, 5))
+        s[0, :4] = rng.normal(size=4)
+        s[:, 4] = 7.0
+        a = rng.uniform(-1, 1, (T, 2))
+        for t in range(T - 1):
+            s[t + 1, :4] = s[t, :4] + 0.1 * B @ a[t]
+        S.append(s)
+        A.append(a)
+    return S, A
+
+
+def cfg(**kw):
+    return WorldModelConfig(state_dim=5, action_dim=2, modeled=(0, 1, 2, 3), hidden=64, layers=2, horizon=8, **kw)
+
+
+def test_shapes_and_unmodeled_entries_are_held():
+    wm = WorldModel(cfg())
+    out = wm.rollout(torch.randn(3, 5), torch.randn(3, 8, 2))
+    assert out.shape == (3, 8, 5)
+    with pytest.raises(ValueError, match="actions must be"):
+        wm.rollout(torch.randn(3, 5), torch.randn(3, 8))
+
+
+def test_normalizer_round_trip():
+    S, A = _toy_data()
+    Sw, _ = state_windows(S, A, 8)
+    wm = WorldModel(cfg())
+    wm.fit_normalizer(Sw[:, 0], Sw[:, 1])
+    s = Sw[:, 0][:, wm.idx]
+    back = ((s - wm.s_mean) / wm.s_std) * wm.s_std + wm.s_mean
+    torch.testing.assert_close(back, s)
+    assert torch.allclose(((s - wm.s_mean) / wm.s_std).mean(0), torch.zeros(4), atol=1e-5)
+
+
+@pytest.mark.parametrize("loss", ["rollout", "one-step"])
+def test_tiny_training_lowers_the_loss(tmp_path, loss):
+    S, A = _toy_data()
+    rep = train_world_model(S[:6], A[:6], S[6:], A[6:], tmp_path / "w.pt", cfg(),
+                            WMTrainConfig(steps=400, batch_size=64, lr=3e-3, loss=loss, eval_every=100, device="cpu"))
+    wm = WorldModel.load(tmp_path / "w.pt", expect=cfg())
+    Sv, Av = state_windows(S[6:], A[6:], 8)
+    untrained = WorldModel(cfg())  # zero-initialized output layer: predicts "nothing moves"
+    untrained.fit_normalizer(Sv[:, 0], Sv[:, 1])
+    with torch.no_grad():
+        before = rollout_loss(untrained, Sv, Av, "rollout")
+        after = rollout_loss(wm, Sv, Av, "rollout")
+    assert after < 0.05 * before, (float(after), float(before))
+    pred = wm.rollout(torch.as_tensor(S[7][:1], dtype=torch.float32), torch.as_tensor(A[7][None, :8], dtype=torch.float32))
+    assert torch.all(pred[..., 4] == 7.0)  # the unmodeled entry is held
+
+
+def test_gradient_matches_finite_differences_of_the_model():
+    torch.manual_seed(0)
+    wm = WorldModel(cfg()).double()
+    for p in wm.net.parameters():
+        torch.nn.init.normal_(p, std=0.3)
+    start = torch.randn(1, 5, dtype=torch.float64)
+    a = torch.randn(1, 8, 2, dtype=torch.float64, requires_grad=True)
+    J = lambda a: torch.logsumexp(wm.rollout(start, a)[..., 0] * 3, -1).sum()  # noqa: E731
+    (g,) = torch.autograd.grad(J(a), a)
+    eps = 1e-6
+    fd = torch.zeros_like(a)
+    with torch.no_grad():
+        for i in range(8):
+            for j in range(2):
+                e = torch.zeros_like(a)
+                e[0, i, j] = eps
+                fd[0, i, j] = (J(a + e) - J(a - e)) / (2 * eps)
+    torch.testing.assert_close(g, fd, rtol=1e-5, atol=1e-7)
+
+
+def test_checkpoint_refuses_another_configuration(tmp_path):
+    WorldModel(cfg()).save(tmp_path / "w.pt")
+    with pytest.raises(IncompatibleWorldModel, match="horizon: expected 16, checkpoint has 8"):
+        WorldModel.load(tmp_path / "w.pt", expect=WorldModelConfig(5, 2, (0, 1, 2, 3), 64, 2, 16))
+    torch.save({"kind": "diffusion_policy"}, tmp_path / "p.pt")
+    with pytest.raises(IncompatibleWorldModel, match="not a world model"):
+        WorldModel.load(tmp_path / "p.pt")
+
+
+def test_prediction_errors_report():
+    S, A = _toy_data()
+    wm = WorldModel(cfg())
+    sig = lambda s: {"can_tilt_deg": s[..., 0], "eef_x": s[..., 1], "eef_y": s[..., 2], "eef_z": s[..., 3]}  # noqa: E731
+    r = prediction_errors(wm, S, A, sig)
+    assert r["windows"] == 8 * (60 - 8) and len(r["can_tilt_deg"]["median_per_step"]) == 8
+    assert r["position"]["median_at_H"] > 0
