@@ -21,6 +21,7 @@ DEFAULT_DATA = "data/can_multimodal.hdf5"
 DEFAULT_POLICY = "checkpoints/policy.pt"
 DEFAULT_WM = "checkpoints/wm.pt"
 DEFAULT_SPEC = "G(can_tilt_deg < 5)"
+GRIPPER_DIM = 6
 
 
 def _parse_mixture(text: str) -> dict:
@@ -130,7 +131,10 @@ def cmd_eval(args) -> int:
             methods += [f"guided-{d}"]
     guidance = {"scale": args.scale, "final_steps": args.final_steps, "final_lr": args.final_lr, "semantics": args.semantics,
                 "temperature": args.temperature, "rank_samples": args.rank_samples, "target": args.target,
-                "last_k": args.last_k, "truncate": args.truncate}
+                "last_k": args.last_k, "truncate": args.truncate, "margin": args.margin,
+                # robosuite's gripper action goes through sign(): its true gradient is zero, and a
+                # guidance step across zero would drop the can. Guidance leaves it alone.
+                "frozen_dims": (GRIPPER_DIM,)}
     setup = EvalSetup(policy_path=args.policy, wm_path=args.wm, spec=args.spec, guidance=guidance, sampler=args.sampler)
     seeds = [EVAL_SEED_BASE + i for i in range(args.episodes)]
     t0 = time.time()
@@ -220,6 +224,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--temperature", type=float, default=0.5)
     v.add_argument("--target", choices=["sample", "pred_x0"], default="sample")
     v.add_argument("--last-k", type=int, default=None, help="guide only the last k reverse steps")
+    v.add_argument("--margin", type=float, default=None, help="guide only chunks whose predicted robustness is below this")
     v.add_argument("--rank-samples", type=int, default=16)
     v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
     v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")

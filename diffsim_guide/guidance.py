@@ -43,6 +43,8 @@ class GuidanceConfig:
     horizon: int | None = None  # steps of predicted future checked (None: the dynamics' horizon)
     truncate: bool = False  # allow a formula whose horizon exceeds the prediction, truncating windows
     rank_samples: int = 16  # N for sample-and-rank
+    frozen_dims: tuple = ()  # action dimensions guidance never changes (e.g. a sign-thresholded gripper)
+    margin: float | None = None  # guide only chunks whose predicted robustness is below this
 
     def __post_init__(self):
         if self.target not in ("sample", "pred_x0"):
@@ -103,6 +105,10 @@ class Objective:
             (g,) = torch.autograd.grad(J.sum(), a)
         if not torch.isfinite(g).all():
             return None, J.detach()
+        if self.cfg.frozen_dims:
+            g[..., list(self.cfg.frozen_dims)] = 0.0
+        if self.cfg.margin is not None:
+            g = g * (J.detach() < self.cfg.margin)[:, None, None]
         if self.cfg.clip is not None:
             norm = g.flatten(1).norm(dim=1).clamp(min=1e-12)[:, None, None]
             g = g * torch.clamp(self.cfg.clip / norm, max=1.0)

@@ -113,8 +113,8 @@ def plot_all(episodes, summary, out_dir):
     for m in methods:
         if m == "base":
             continue
-        first = [c["rho_first"] for e in episodes if e["method"] == m for c in e["chunks"]]
-        final = [c["rho_final"] for e in episodes if e["method"] == m for c in e["chunks"]]
+        first = [c["rho_first"] for e in episodes if e["method"] == m for c in e["chunks"] if c.get("guided", True)]
+        final = [c["rho_final"] for e in episodes if e["method"] == m for c in e["chunks"] if c.get("guided", True)]
         bins = np.linspace(-30, 10, 41)
         ax.hist(np.clip(first, -30, 10), bins=bins, histtype="step", label=f"{m}: policy's own")
         ax.hist(np.clip(final, -30, 10), bins=bins, histtype="step", lw=2, label=f"{m}: executed")

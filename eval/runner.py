@@ -38,6 +38,9 @@ class EvalSetup:
     sampler: str | None = None
     limit_deg: float = 5.0
     sim_options: dict = field(default_factory=dict)
+    # 'transport': guide (and rank) only once the can is lifted LIFT_M above its start, the
+    # window the specification is about; 'always': from the first step.
+    guide_during: str = "transport"
 
 
 def parse_method(method: str) -> tuple[str, str | None]:
@@ -67,6 +70,14 @@ class Runner:
         self.gcfg = GuidanceConfig(**setup.guidance)
         self.env = CanEnv()
         self._dynamics: dict = {}
+        if setup.guide_during not in ("transport", "always"):
+            raise ValueError(f"guide_during must be 'transport' or 'always', got {setup.guide_during!r}")
+
+    @property
+    def base_sampler(self):
+        from diffsim_guide.guidance import Sampler
+
+        return Sampler(self.policy, "base")
 
     def dynamics(self, name: str):
         if name not in self._dynamics:
@@ -85,7 +96,7 @@ class Runner:
         return Sampler(self.policy, kind, Objective(self.policy, d, self.formula, self.gcfg), self.gcfg), d
 
     def run(self, method: str, seed: int) -> dict:
-        from eval.can_env import episode_tilt_stats
+        from eval.can_env import LIFT_M, episode_tilt_stats
 
         sampler, dyn = self.sampler(method)
         env, pol = self.env, self.policy
@@ -95,14 +106,17 @@ class Runner:
         obs_hist = [np.concatenate([np.asarray(env.obs()[k]) for k in keys])] * pol.config.obs_horizon
         states, in_bin, chunks, queue = [state], [env.in_target_bin(env.obs()["Can_pos"])], [], []
         success_at = None
+        lifted = False
         t0 = time.perf_counter()
         for t in range(self.setup.horizon_steps):
+            lifted = lifted or env.obs()["Can_pos"][2] >= env.can_z0 + LIFT_M
             if not queue:
                 obs = torch.as_tensor(np.stack(obs_hist[-pol.config.obs_horizon:]), dtype=torch.float32)
-                start = dyn.start_from(env) if dyn is not None else None
-                chunk, rec = sampler.sample(obs, start, gen)
+                active = dyn is not None and (self.setup.guide_during == "always" or lifted)
+                start = dyn.start_from(env) if active else None
+                chunk, rec = (sampler if active else self.base_sampler).sample(obs, start, gen)
                 queue = list(chunk[: pol.config.n_action_steps].numpy())
-                chunks.append({"t": t, **rec.as_dict()})
+                chunks.append({"t": t, "guided": active, **rec.as_dict()})
             state, ok = env.step(queue.pop(0))
             states.append(state)
             in_bin.append(env.in_target_bin(env.obs()["Can_pos"]))

@@ -64,8 +64,9 @@ class EMA:
     def update(self, model: torch.nn.Module):
         self.step += 1
         decay = min(self.max_decay, max(0.0, 1 - (1 + self.step) ** -self.power))
-        for e, p in zip(self.model.parameters(), model.parameters()):
-            e.mul_(decay).add_(p.detach(), alpha=1 - decay)
+        ema, params = list(self.model.parameters()), [p.detach() for p in model.parameters()]
+        torch._foreach_mul_(ema, decay)
+        torch._foreach_add_(ema, params, alpha=1 - decay)
         for e, b in zip(self.model.buffers(), model.buffers()):
             e.copy_(b)
 

@@ -117,3 +117,16 @@ def test_learned_backend_returns_named_signals():
     assert sig["x"].shape == (4, 16)
     sig["x"].sum().backward()
     assert a.grad is not None
+
+
+def test_frozen_dims_and_margin(policy):
+    phi = stl.parse("F[0,15](x > 0.8) & G(y < 0.0)")
+    cfg = GuidanceConfig(frozen_dims=(1,))
+    obj = Objective(policy, Integrator(), phi, cfg)
+    a = torch.randn(3, 16, 2)
+    g, _ = obj.grad(0.0, a)
+    assert torch.all(g[..., 1] == 0) and torch.any(g[..., 0] != 0)
+    easy = stl.parse("G(x > -100)")
+    cfg = GuidanceConfig(margin=1.0)
+    g, J = Objective(policy, Integrator(), easy, cfg).grad(0.0, a)
+    assert torch.all(J > 1.0) and torch.all(g == 0)  # satisfied by more than the margin: left alone
