@@ -10,12 +10,18 @@ Run ``diffsim-guide COMMAND --help`` for each command's options.
 
 from __future__ import annotations
 
-import argparse
-import json
-import logging
-import sys
-import time
-from pathlib import Path
+import os
+
+# One BLAS thread: with robosuite's imports loaded, OpenBLAS's threads made a batched 7x7
+# inverse take 67 ms instead of 0.2 ms here. Must be set before numpy loads.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import logging  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 DEFAULT_DATA = "data/can_multimodal.hdf5"
 DEFAULT_POLICY = "checkpoints/policy.pt"

@@ -1,0 +1,157 @@
+"""Batched rollout of a scene with MuJoCo's C engine: N worlds, the controllers in numpy.
+
+Each 20 Hz action is ``substeps`` physics steps, split as robosuite's lite-physics loop does:
+``mj_step1`` (kinematics and velocities at the current state), the controllers recomputed from
+that, then ``mj_step2``. Worlds step in a thread pool: MuJoCo releases the GIL in its calls.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from diffsim_guide.sim.controller import ControllerParams, gripper_step, osc_goal, osc_torques
+
+
+@dataclass
+class Scene:
+    """What the simulator backends need, handed over by the task as data."""
+
+    model: mujoco.MjModel
+    controller: ControllerParams
+    substeps: int  # physics steps per action
+    observe: Callable[[mujoco.MjModel, mujoco.MjData], np.ndarray]  # fresh kinematics -> state vector [D]
+    state_dim: int
+    action_dim: int = 7
+
+
+@dataclass
+class SimStart:
+    """A live episode's state: a whole MjData (stale kinematics included) and the gripper's
+    accumulated action."""
+
+    data: mujoco.MjData
+    gripper_action: np.ndarray
+
+
+def copy_data(m: mujoco.MjModel, d: mujoco.MjData) -> mujoco.MjData:
+    out = mujoco.MjData(m)
+    mujoco.mj_copyData(out, m, d)
+    return out
+
+
+class MujocoEngine:
+    def __init__(self, scene: Scene, threads: int | None = None):
+        self.scene = scene
+        self.m = scene.model
+        self.worlds: list[mujoco.MjData] = []
+        self.scratch = mujoco.MjData(self.m)
+        self.threads = threads or min(4, os.cpu_count() or 1)
+        self.pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+        nv = self.m.nv
+        self._jacp = np.zeros((3, nv))
+        self._jacr = np.zeros((3, nv))
+        self._M = np.zeros((nv, nv))
+
+    def _ensure(self, n: int):
+        while len(self.worlds) < n:
+            self.worlds.append(mujoco.MjData(self.m))
+
+    def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False):
+        """Roll N worlds: actions [N, H, A] -> states [N, H, D] after each action.
+
+        ``starts``: one SimStart for all worlds, or one per world. World i begins at step
+        ``t0[i]`` (default 0) from its start, so a perturbation at step k re-simulates only
+        steps k..H-1; entries before ``t0[i]`` are NaN. With ``snapshots``, also returns world
+        0's SimStart before every step (to start perturbed worlds from).
+        """
+        N, H, _ = actions.shape
+        starts = [starts] * N if isinstance(starts, SimStart) else list(starts)
+        t0 = np.zeros(N, int) if t0 is None else np.asarray(t0, int)
+        self._ensure(N)
+        p = self.scene.controller
+        grip = np.zeros((N, 2))
+        out = np.full((N, H, self.scene.state_dim), np.nan)
+        snaps = []
+        for t in range(int(t0.min()), H):
+            for i in np.nonzero(t0 == t)[0]:
+                mujoco.mj_copyData(self.worlds[i], self.m, starts[i].data)
+                grip[i] = starts[i].gripper_action
+            act = np.nonzero(t0 <= t)[0]
+            if snapshots:
+                snaps.append(SimStart(copy_data(self.m, self.worlds[0]), grip[0].copy()))
+            worlds = [self.worlds[i] for i in act]
+            grip[act], grip_ctrl = gripper_step(p, grip[act], actions[act, t, 6])
+            gc = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
+            goal_pos = goal_ori = None
+            for s in range(self.scene.substeps):
+                self._step(worlds, mujoco.mj_step1)
+                ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr = self._read(worlds)
+                if s == 0:
+                    goal_pos, goal_ori = osc_goal(p, ref_pos, ref_ori, actions[act, t, :6])
+                tau = osc_torques(p, goal_pos, goal_ori, ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr)
+                tau = np.clip(tau, p.arm_ctrl_range[:, 0], p.arm_ctrl_range[:, 1])
+                for k, d in enumerate(worlds):
+                    d.ctrl[p.arm_actuators] = tau[k]
+                    d.ctrl[p.grip_actuators] = gc[k]
+                self._step(worlds, mujoco.mj_step2)
+            for k, i in enumerate(act):
+                out[i, t] = self._observe(worlds[k])
+        return (out, snaps) if snapshots else out
+
+    def _read(self, worlds):
+        p, m = self.scene.controller, self.m
+        N = len(worlds)
+        nv = m.nv
+        ref_pos = np.empty((N, 3))
+        ref_ori = np.empty((N, 3, 3))
+        Jp = np.empty((N, 3, nv))
+        Jr = np.empty((N, 3, nv))
+        M = np.empty((N, 7, 7))
+        bias = np.empty((N, 7))
+        q = np.empty((N, 7))
+        qd = np.empty((N, 7))
+        qv = np.empty((N, nv))
+        for i, d in enumerate(worlds):
+            ref_pos[i] = d.site_xpos[p.eef_site]
+            ref_ori[i] = d.site_xmat[p.eef_site].reshape(3, 3)
+            mujoco.mj_jacSite(m, d, self._jacp, self._jacr, p.eef_site)
+            Jp[i], Jr[i] = self._jacp, self._jacr
+            mujoco.mj_fullM(m, self._M, d.qM)
+            M[i] = self._M[np.ix_(p.qvel_idx, p.qvel_idx)]
+            bias[i] = d.qfrc_bias[p.qvel_idx]
+            q[i] = d.qpos[p.qpos_idx]
+            qd[i] = d.qvel[p.qvel_idx]
+            qv[i] = d.qvel
+        J = np.concatenate([Jp[:, :, p.qvel_idx], Jr[:, :, p.qvel_idx]], 1)
+        return ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr
+
+    def _step(self, worlds, fn):
+        m = self.m
+        if self.pool is None or len(worlds) < 2 * self.threads:
+            for d in worlds:
+                fn(m, d)
+            return
+
+        def run(part):
+            for d in part:
+                fn(m, d)
+
+        size = -(-len(worlds) // self.threads)
+        list(self.pool.map(run, [worlds[i:i + size] for i in range(0, len(worlds), size)]))
+
+    def _observe(self, d: mujoco.MjData) -> np.ndarray:
+        """The state vector from fresh kinematics of ``d``'s physics state (on a scratch copy,
+        so the world's stale kinematics stay as the controller expects them)."""
+        s = self.scratch
+        s.qpos[:] = d.qpos
+        s.qvel[:] = d.qvel
+        s.time = d.time
+        mujoco.mj_kinematics(self.m, s)
+        mujoco.mj_comPos(self.m, s)
+        return self.scene.observe(self.m, s)

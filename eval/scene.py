@@ -1,0 +1,69 @@
+"""The Can task's reference scene for the simulator backends, exported from a live robosuite
+environment: the MuJoCo model, the controllers' parameters and the observation function."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from diffsim_guide.sim.controller import ControllerParams
+from diffsim_guide.sim.mujoco_engine import Scene, SimStart, copy_data
+from eval.can_env import CanEnv
+from eval.signals import SLICES, STATE_DIM
+
+
+def _quat_xyzw(wxyz):
+    return np.asarray(wxyz)[[1, 2, 3, 0]]
+
+
+def export_scene(env: CanEnv) -> Scene:
+    """The scene of ``env``'s current episode (call after ``reset``)."""
+    e = env.env
+    robot = e.robots[0]
+    arm = robot.part_controllers["right"]
+    grip = robot.part_controllers["right_gripper"]
+    m = e.sim.model._model
+    arm_act = np.array(robot._ref_actuators_indexes_dict["right"])
+    grip_act = np.array(robot._ref_actuators_indexes_dict["right_gripper"])
+    params = ControllerParams(
+        qpos_idx=np.array(arm.qpos_index), qvel_idx=np.array(arm.qvel_index),
+        arm_actuators=arm_act, arm_ctrl_range=m.actuator_ctrlrange[arm_act].copy(),
+        grip_actuators=grip_act, grip_ctrl_range=m.actuator_ctrlrange[grip_act].copy(),
+        eef_site=m.site(arm.ref_name).id, origin_pos=np.array(arm.origin_pos), origin_ori=np.array(arm.origin_ori),
+        kp=np.array(arm.kp, float), kd=np.array(arm.kd, float), output_min=np.array(arm.output_min), output_max=np.array(arm.output_max),
+        input_min=np.array(arm.input_min), input_max=np.array(arm.input_max), initial_joint=np.array(arm.initial_joint),
+        uncoupling=bool(arm.uncoupling), grip_speed=float(robot.gripper["right"].speed),
+    )
+    can_body = e.obj_body_id["Can"]
+    eef_body = m.body(robot.robot_model.eef_name["right"] if isinstance(robot.robot_model.eef_name, dict) else robot.robot_model.eef_name).id
+    grip_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in robot.gripper["right"].joints])
+    eef_site = params.eef_site
+    arm_qpos, arm_qvel = params.qpos_idx, params.qvel_idx
+
+    def observe(m, d) -> np.ndarray:
+        s = np.zeros(STATE_DIM)
+        can_pos, can_q = d.xpos[can_body].copy(), _quat_xyzw(d.xquat[can_body])
+        eef_pos, eef_q = d.site_xpos[eef_site].copy(), _quat_xyzw(d.xquat[eef_body])
+        # can pose in the gripper's frame, as robosuite's relative-pose sensors define it
+        inv_q = np.zeros(4)
+        mujoco.mju_negQuat(inv_q, d.xquat[eef_body])
+        rel_p = np.zeros(3)
+        mujoco.mju_rotVecQuat(rel_p, can_pos - eef_pos, inv_q)
+        rel_q = np.zeros(4)
+        mujoco.mju_mulQuat(rel_q, inv_q, d.xquat[can_body])
+        s[SLICES["object"]] = np.concatenate([can_pos, can_q, rel_p, _quat_xyzw(rel_q)])
+        s[SLICES["robot0_eef_pos"]] = eef_pos
+        s[SLICES["robot0_eef_quat"]] = eef_q
+        s[SLICES["robot0_gripper_qpos"]] = d.qpos[grip_qpos]
+        s[SLICES["robot0_joint_pos"]] = d.qpos[arm_qpos]
+        s[SLICES["robot0_joint_vel"]] = d.qvel[arm_qvel]
+        return s
+
+    return Scene(model=m, controller=params, substeps=int(round(e.control_timestep / e.model_timestep)), observe=observe,
+                 state_dim=STATE_DIM)
+
+
+def sim_start(env: CanEnv) -> SimStart:
+    """The live episode's start for the simulator: a copy of its MjData and gripper action."""
+    e = env.env
+    return SimStart(copy_data(e.sim.model._model, e.sim.data._data), np.array(e.robots[0].gripper["right"].current_action, float))
