@@ -151,6 +151,21 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_check_sim(args) -> int:
+    if args.engine != "mujoco":
+        raise ValueError("only the 'mujoco' engine (MuJoCo C) is built so far; the Warp engine is not")
+    from eval.dataset import read_dataset
+    from eval.fidelity import check_fidelity, demo_starts
+
+    eps, _ = read_dataset(args.data, split="valid")
+    report = check_fidelity(demo_starts(eps, args.states, args.seed), seed=args.seed, threads=args.threads)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(report, indent=1))
+    print(json.dumps({k: report[k] for k in ("states", "max", "robosuite_s_per_chunk", "engine_s_per_chunk")}, indent=1))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="diffsim-guide", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
@@ -210,6 +225,17 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", help="write the errors per step here")
     e.add_argument("--plot", help="write error-against-step plot here (PNG)")
     e.set_defaults(func=cmd_eval_wm)
+
+    c = sub.add_parser("check-sim", help="fidelity of the simulator backend against robosuite's env.step",
+                       description="From recorded demonstration states, apply random 16-step chunks with robosuite and "
+                       "with the engine; report the largest position and rotation deviations per step.")
+    c.add_argument("--engine", default="mujoco", choices=["mujoco", "warp"])
+    c.add_argument("--states", type=int, default=100)
+    c.add_argument("--data", default=DEFAULT_DATA, help="robomimic HDF5 of the demonstrations (for their seeds and actions)")
+    c.add_argument("--json")
+    c.add_argument("--threads", type=int, default=1)
+    c.add_argument("--seed", type=int, default=0)
+    c.set_defaults(func=cmd_check_sim)
 
     v = sub.add_parser("eval", help="the main job: base, sample-and-rank and guidance over evaluation episodes",
                        description="Run the methods in the real robosuite environment on fixed evaluation seeds "

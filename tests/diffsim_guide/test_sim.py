@@ -1,0 +1,75 @@
+"""The simulator backend: matches robosuite's env.step; its gradients are consistent."""
+
+import numpy as np
+import pytest
+import torch
+
+from diffsim_guide.sim.controller import axisangle_to_mat
+from diffsim_guide.sim.gradients import jacobian_fd, jacobian_smooth
+from diffsim_guide.sim.mujoco_engine import MujocoEngine
+from eval.can_env import CanEnv
+from eval.fidelity import check_fidelity
+from eval.scene import export_scene, sim_start
+
+
+@pytest.fixture(scope="module")
+def env():
+    e = CanEnv()
+    yield e
+    e.close()
+
+
+def test_axis_angle_matches_scipy():
+    from scipy.spatial.transform import Rotation
+
+    v = np.random.default_rng(0).normal(size=(5, 3)) * 0.3
+    v[0] = 0.0
+    np.testing.assert_allclose(axisangle_to_mat(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-12)
+
+
+def test_engine_matches_robosuite_env_step(env):
+    rng = np.random.default_rng(1)
+    starts = [(3, rng.uniform(-1, 1, (k, 7))) for k in (0, 20, 45)]
+    rep = check_fidelity(starts, env=env)
+    assert rep["max"]["can_pos_m"] < 1e-4 and rep["max"]["eef_pos_m"] < 1e-4
+    assert rep["max"]["can_rot_rad"] < 1e-4 and rep["max"]["eef_rot_rad"] < 1e-4
+
+
+def test_batched_worlds_equal_single_worlds(env):
+    env.reset(4)
+    scene = export_scene(env)
+    start = sim_start(env)
+    acts = np.random.default_rng(2).uniform(-1, 1, (3, 4, 7))
+    batched = MujocoEngine(scene, threads=2).rollout(start, acts)
+    for i in range(3):
+        single = MujocoEngine(scene, threads=1).rollout(start, acts[i:i + 1])
+        np.testing.assert_allclose(batched[i], single[0], atol=1e-12)
+
+
+def test_partial_rollout_from_snapshot_equals_full(env):
+    env.reset(5)
+    scene = export_scene(env)
+    eng = MujocoEngine(scene, threads=1)
+    start = sim_start(env)
+    acts = np.random.default_rng(3).uniform(-1, 1, (1, 5, 7))
+    full, snaps = eng.rollout(start, acts, snapshots=True)
+    part = eng.rollout([snaps[2]], acts, t0=[2])
+    np.testing.assert_allclose(part[0, 2:], full[0, 2:], atol=1e-12)
+    assert np.isnan(part[0, :2]).all()
+
+
+def test_free_space_gradients_agree_across_step_sizes(env):
+    env.reset(6)
+    scene = export_scene(env)
+    eng = MujocoEngine(scene, threads=2)
+    start = sim_start(env)
+    a = np.random.default_rng(4).uniform(-0.3, 0.3, (4, 7))
+    _, j1 = jacobian_fd(eng, start, a, step=1e-2)
+    _, j2 = jacobian_fd(eng, start, a, step=1e-3)
+    cos = float(np.dot(j1.ravel(), j2.ravel()) / np.linalg.norm(j1) / np.linalg.norm(j2))
+    assert cos > 0.99
+    assert np.all(j1[..., 6] == 0)  # the gripper dimension is never perturbed
+    assert np.all(j1[0, :, 1:, :] == 0)  # causality: step 0 does not depend on later actions
+    _, js = jacobian_smooth(eng, start, a, sigma=1e-2, samples=64)
+    cs = float(np.dot(j1.ravel(), js.ravel()) / np.linalg.norm(j1) / np.linalg.norm(js))
+    assert cs > 0.5  # an unbiased but noisy estimate of the same Jacobian
