@@ -254,9 +254,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--final-lr", type=float, default=0.5)
     v.add_argument("--semantics", choices=["exact", "smooth"], default="smooth")
     v.add_argument("--temperature", type=float, default=0.5)
-    v.add_argument("--target", choices=["sample", "pred_x0"], default="sample")
+    v.add_argument("--target", choices=["sample", "pred_x0"], default="pred_x0",
+                   help="roll the dynamics over the noisy chunk or the predicted clean chunk (default)")
     v.add_argument("--last-k", type=int, default=None, help="guide only the last k reverse steps")
-    v.add_argument("--margin", type=float, default=None, help="guide only chunks whose predicted robustness is below this")
+    v.add_argument("--margin", type=float, default=1.0, help="guide only chunks whose predicted robustness is below this (default 1.0)")
+    v.add_argument("--no-margin", dest="margin", action="store_const", const=None, help="guide every chunk")
     v.add_argument("--rank-samples", type=int, default=16)
     v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
     v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")

@@ -7,8 +7,11 @@ At reverse step k the sampler adds the gradient of the objective to the step's m
 
 then takes a few plain gradient-ascent steps on J from the final chunk a^0. The gradient is
 taken in the policy's normalized action space. ``target="sample"`` rolls the dynamics over
-the current noisy chunk a^k (the paper's choice, the default); ``target="pred_x0"`` over
-the predicted clean chunk, with the denoiser's Jacobian taken as identity.
+the current noisy chunk a^k (the paper's formulation); ``target="pred_x0"`` (the default)
+over the predicted clean chunk, with the denoiser's Jacobian taken as identity, and
+``margin`` leaves chunks alone whose predicted robustness already exceeds it. On the Can task
+the noisy-chunk variant perturbed grasps and approaches (the learned model's gradients at
+noise-like chunks are out of its data) and lost episodes; see RESULTS.md.
 
 Baselines on the same policy: ``base`` (no guidance) and ``rank`` (draw N chunks, keep the one
 with the highest robustness under the same dynamics and formula).
@@ -34,7 +37,7 @@ log = logging.getLogger(__name__)
 class GuidanceConfig:
     scale: float = 0.5  # lambda: step along the (clipped) gradient, normalized action units
     last_k: int | None = None  # guide only the last k reverse steps (None: all)
-    target: str = "sample"  # 'sample' (noisy chunk a^k) | 'pred_x0'
+    target: str = "pred_x0"  # 'sample' (noisy chunk a^k) | 'pred_x0'
     final_steps: int = 5  # plain gradient-ascent steps on a^0
     final_lr: float = 0.5
     semantics: str = "smooth"
@@ -44,7 +47,7 @@ class GuidanceConfig:
     truncate: bool = False  # allow a formula whose horizon exceeds the prediction, truncating windows
     rank_samples: int = 16  # N for sample-and-rank
     frozen_dims: tuple = ()  # action dimensions guidance never changes (e.g. a sign-thresholded gripper)
-    margin: float | None = None  # guide only chunks whose predicted robustness is below this
+    margin: float | None = 1.0  # guide only chunks whose predicted robustness is below this (None: always)
 
     def __post_init__(self):
         if self.target not in ("sample", "pred_x0"):
