@@ -130,7 +130,13 @@ def cmd_eval(args) -> int:
     from eval.report import markdown_table, write_report
     from eval.runner import EvalSetup, run_evaluation
 
-    stl.parse(args.spec)  # a malformed formula fails here, before any process starts
+    from types import SimpleNamespace
+
+    from diffsim_guide.guidance import check_formula
+    from eval.signals import SIGNALS
+
+    # a malformed formula, an unknown signal or too long a horizon fails here, before any episode
+    check_formula(stl.parse(args.spec), SimpleNamespace(signals=SIGNALS, horizon=16), 16, args.truncate)
     methods = args.methods or ["base", "rank-learned", "guided-learned"]
     for d in args.dynamics or []:
         if d != "learned":
@@ -163,6 +169,19 @@ def cmd_check_sim(args) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=1))
     print(json.dumps({k: report[k] for k in ("states", "max", "robosuite_s_per_chunk", "engine_s_per_chunk")}, indent=1))
+    return 0
+
+
+def cmd_compare_gradients(args) -> int:
+    from diffsim_guide.policy import DiffusionPolicy
+    from eval.compare_gradients import compare, write_report
+    from eval.dataset import read_dataset
+
+    eps, _ = read_dataset(args.data, split="valid")
+    policy = DiffusionPolicy.load(args.policy)
+    report = compare(policy, args.wm, eps, args.spec, args.states, args.full, steps=tuple(args.steps), seed=args.seed, threads=args.threads)
+    summ = write_report(report, args.out)
+    print((Path(args.out) / "gradients.md").read_text())
     return 0
 
 
@@ -236,6 +255,22 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--threads", type=int, default=1)
     c.add_argument("--seed", type=int, default=0)
     c.set_defaults(func=cmd_check_sim)
+
+    g = sub.add_parser("compare-gradients", help="learned against simulated guidance gradients, state by state",
+                       description="For demonstration states and the policy's chunk at each: cosine, sign agreement and norm "
+                       "ratio of the learned model's gradient against the simulator's (finite differences at several steps, "
+                       "and the smoothed estimator), by phase; and the cheap directional check for every state.")
+    g.add_argument("--states", type=int, default=100, help="states for the cheap directional check")
+    g.add_argument("--full", type=int, default=20, help="of which this many get full simulator gradients")
+    g.add_argument("--steps", type=float, nargs="+", default=[1e-3, 1e-2, 5e-2], help="finite-difference steps (action units)")
+    g.add_argument("--spec", default=DEFAULT_SPEC)
+    g.add_argument("--data", default=DEFAULT_DATA)
+    g.add_argument("--policy", default=DEFAULT_POLICY)
+    g.add_argument("--wm", default=DEFAULT_WM)
+    g.add_argument("--threads", type=int, default=2)
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--out", default="results/gradients")
+    g.set_defaults(func=cmd_compare_gradients)
 
     v = sub.add_parser("eval", help="the main job: base, sample-and-rank and guidance over evaluation episodes",
                        description="Run the methods in the real robosuite environment on fixed evaluation seeds "

@@ -109,7 +109,7 @@ class Runner:
         lifted = False
         t0 = time.perf_counter()
         for t in range(self.setup.horizon_steps):
-            lifted = lifted or env.obs()["Can_pos"][2] >= env.can_z0 + LIFT_M
+            lifted = lifted or bool(env.obs()["Can_pos"][2] >= env.can_z0 + LIFT_M)
             if not queue:
                 obs = torch.as_tensor(np.stack(obs_hist[-pol.config.obs_horizon:]), dtype=torch.float32)
                 active = dyn is not None and (self.setup.guide_during == "always" or lifted)
@@ -221,8 +221,13 @@ def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_d
     return read_episodes(path)
 
 
+def _plain(o):
+    """numpy scalars and arrays as plain JSON values."""
+    return o.item() if hasattr(o, "item") and getattr(o, "ndim", 1) == 0 else o.tolist()
+
+
 def _write(f, r: dict, bar):
-    f.write(json.dumps(r) + "\n")
+    f.write(json.dumps(r, default=_plain) + "\n")
     f.flush()
     os.fsync(f.fileno())
     bar.update(1)

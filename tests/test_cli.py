@@ -1,0 +1,31 @@
+"""The command line: help that teaches, clear errors without tracebacks."""
+
+import pytest
+
+from diffsim_guide.cli import main
+
+
+def test_help_lists_the_commands(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    for cmd in ("demos", "train-policy", "train-wm", "eval-wm", "eval", "check-sim", "compare-gradients"):
+        assert cmd in out
+
+
+def test_malformed_formula_names_the_column(capsys, tmp_path):
+    assert main(["eval", "--spec", "G(can_tilt_deg < )", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "column 18" in err and "^" in err and "Traceback" not in err
+
+
+def test_unknown_signal_lists_the_known_ones(capsys, tmp_path):
+    rc = main(["eval", "--spec", "G(tilt < 5)", "--episodes", "1", "--methods", "guided-learned", "--out", str(tmp_path)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "unknown signal(s) ['tilt']" in err and "can_tilt_deg" in err
+
+
+def test_missing_dataset_is_a_clear_error(capsys, tmp_path):
+    assert main(["train-wm", "--data", str(tmp_path / "nope.hdf5"), "--out", str(tmp_path / "w.pt")]) == 2
+    assert "no dataset at" in capsys.readouterr().err
