@@ -147,7 +147,9 @@ def cmd_eval(args) -> int:
                 # robosuite's gripper action goes through sign(): its true gradient is zero, and a
                 # guidance step across zero would drop the can. Guidance leaves it alone.
                 "frozen_dims": (GRIPPER_DIM,)}
-    setup = EvalSetup(policy_path=args.policy, wm_path=args.wm, spec=args.spec, guidance=guidance, sampler=args.sampler)
+    sim = {"estimator": args.sim_estimator, "step": args.sim_step, "samples": args.sim_samples, "threads": args.sim_threads}
+    setup = EvalSetup(policy_path=args.policy, wm_path=args.wm, spec=args.spec, guidance=guidance, sampler=args.sampler,
+                      sim_options=sim, guide_during=args.guide_during)
     seeds = [EVAL_SEED_BASE + i for i in range(args.episodes)]
     t0 = time.time()
     episodes = run_evaluation(setup, methods, seeds, args.out, workers=args.workers, resume=args.resume)
@@ -297,6 +299,12 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--rank-samples", type=int, default=16)
     v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
     v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")
+    v.add_argument("--guide-during", choices=["transport", "always"], default="transport",
+                   help="guide once the can is lifted (default: the window the formula is about), or from the first step")
+    v.add_argument("--sim-estimator", choices=["fd", "smooth"], default="fd", help="simulator gradient: central differences or smoothing")
+    v.add_argument("--sim-step", type=float, default=1e-2, help="finite-difference step / smoothing sigma, action units")
+    v.add_argument("--sim-samples", type=int, default=32, help="antithetic pairs of the smoothing estimator")
+    v.add_argument("--sim-threads", type=int, default=2, help="threads stepping the simulator's worlds")
     v.add_argument("--workers", type=int, default=1)
     v.add_argument("--out", default="runs/eval")
     v.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")

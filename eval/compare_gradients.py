@@ -108,7 +108,7 @@ def compare(policy, wm_path: str, episodes, spec: str, n_states: int, full: int,
                     ("smooth", lambda: jacobian_smooth(sim.dynamics.engine, s_start, raw, sigma=1e-2, samples=samples))]:
                 tt = time.time()
                 states, jac = est()
-                s_t = torch.as_tensor(states, requires_grad=True)
+                s_t = torch.tensor(states, requires_grad=True)
                 sig = sig_fn(s_t)
                 J = phi.robustness({k: sig[k][None] for k in phi.signals}, semantics="smooth", temperature=cfg.temperature, bounds="weak")
                 (gs,) = torch.autograd.grad(J.sum(), s_t)

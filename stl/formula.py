@@ -157,6 +157,34 @@ class _Ctx:
         return torch.cummin(x, dim=dim).values
 
 
+class _WindowExtremum(torch.autograd.Function):
+    """Exact min (or max) over windows ``x[t+a .. t+b]`` with ``pad`` past the end: [..., T].
+
+    The backward shares the gradient equally between tied extrema (as ``amin`` does) and adds
+    window offsets back with W slice-adds, far cheaper than autograd through ``unfold``."""
+
+    @staticmethod
+    def forward(ctx, x, a: int, b: int, pad: float, is_max: bool):
+        w = _windows(x, a, b, pad)
+        out = w.amax(-1) if is_max else w.amin(-1)
+        ctx.save_for_backward(x, out)
+        ctx.args = (a, b, pad)
+        return out
+
+    @staticmethod
+    def backward(ctx, g):
+        x, out = ctx.saved_tensors
+        a, b, pad = ctx.args
+        T = x.shape[-1]
+        w = _windows(x, a, b, pad)
+        mask = w == out.unsqueeze(-1)
+        share = (g / mask.sum(-1).clamp(min=1)).unsqueeze(-1) * mask
+        gx = torch.zeros(x.shape[:-1] + (T + b + 1,), dtype=g.dtype, device=g.device)
+        for k in range(b - a + 1):
+            gx[..., a + k : a + k + T] += share[..., k]
+        return gx[..., :T], None, None, None, None
+
+
 def _windows(x: torch.Tensor, a: int, b: int, pad: float) -> torch.Tensor:
     """``[..., T] -> [..., T, b-a+1]``: entry (t, k) is ``x[t+a+k]``, ``pad`` past the end."""
     T = x.shape[-1]
@@ -347,6 +375,8 @@ class Always(_Temporal):
     def _eval(self, sig, ctx):
         x = self.phi._eval(sig, ctx)
         a, b = _interval(self.a, self.b, x.shape[-1])
+        if not ctx.smooth:
+            return _WindowExtremum.apply(x, a, b, ctx.inf, False)
         return ctx.min(_windows(x, a, b, ctx.inf), -1)
 
     def __str__(self) -> str:
@@ -360,6 +390,8 @@ class Eventually(_Temporal):
     def _eval(self, sig, ctx):
         x = self.phi._eval(sig, ctx)
         a, b = _interval(self.a, self.b, x.shape[-1])
+        if not ctx.smooth:
+            return _WindowExtremum.apply(x, a, b, -ctx.inf, True)
         return ctx.max(_windows(x, a, b, -ctx.inf), -1)
 
     def __str__(self) -> str:
