@@ -49,7 +49,8 @@ def main():
             share.append(rec.guidance_ms)
         times[name] = (np.mean(ms), np.sum(share) / np.sum(ms))
     base = times["base"][0]
-    print(f"policy {args.policy} ({policy.config.denoiser}, {policy.config.sampler}-{policy.config.num_inference_steps}), "
+    steps = policy.config.num_train_timesteps if policy.config.sampler == "ddpm" else policy.config.num_inference_steps
+    print(f"policy {args.policy} ({policy.config.denoiser}, {policy.config.sampler}-{steps}), "
           f"world model {args.wm}, {args.chunks} chunks, one thread")
     for name, (ms, share) in times.items():
         print(f"{name:32s} {ms:8.1f} ms per chunk  x{ms / base:5.2f} of base  (guidance share {100 * share:4.1f}%)")

@@ -96,13 +96,16 @@ def plot_all(episodes, summary, out_dir):
         M = np.full((len(traces), L), np.nan)
         for i, t in enumerate(traces):
             M[i, : len(t)] = t
-        mean, lo, hi = np.nanmean(M, 0), np.nanpercentile(M, 10, 0), np.nanpercentile(M, 90, 0)
-        x = np.arange(L)
-        ax.plot(x, mean, label=m)
+        keep = np.isfinite(M).sum(0) >= max(1, len(traces) // 4)  # steps where a quarter of episodes remain
+        M = M[:, keep]
+        med, lo, hi = np.nanmedian(M, 0), np.nanpercentile(M, 10, 0), np.nanpercentile(M, 90, 0)
+        x = np.arange(M.shape[1])
+        ax.plot(x, med, label=m)
         ax.fill_between(x, lo, hi, alpha=0.2)
     ax.axhline(5.0, color="k", ls="--", lw=1)
     ax.set_xlabel("step since the can was lifted")
-    ax.set_ylabel("can tilt (deg): mean, 10-90%")
+    ax.set_ylabel("can tilt (deg): median, 10-90%")
+    ax.set_title("while at least a quarter of the episodes are still in transport", fontsize=9)
     ax.legend()
     fig.tight_layout()
     fig.savefig(out_dir / "tilt_over_time.png", dpi=120)

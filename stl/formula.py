@@ -176,12 +176,14 @@ class _WindowExtremum(torch.autograd.Function):
         x, out = ctx.saved_tensors
         a, b, pad = ctx.args
         T = x.shape[-1]
-        w = _windows(x, a, b, pad)
-        mask = w == out.unsqueeze(-1)
-        share = (g / mask.sum(-1).clamp(min=1)).unsqueeze(-1) * mask
-        gx = torch.zeros(x.shape[:-1] + (T + b + 1,), dtype=g.dtype, device=g.device)
-        for k in range(b - a + 1):
-            gx[..., a + k : a + k + T] += share[..., k]
+        xp = torch.nn.functional.pad(x, (0, b + 1), value=pad)  # x[t + k] for every offset k <= b
+        cnt = torch.zeros_like(out)
+        for k in range(a, b + 1):  # a loop over window offsets on [..., T] slices, not over time
+            cnt += xp[..., k : k + T] == out
+        share = g / cnt.clamp(min=1)
+        gx = torch.zeros_like(xp)
+        for k in range(a, b + 1):
+            gx[..., k : k + T] += (xp[..., k : k + T] == out) * share
         return gx[..., :T], None, None, None, None
 
 
