@@ -170,7 +170,8 @@ def cmd_check_sim(args) -> int:
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=1))
-    print(json.dumps({k: report[k] for k in ("states", "max", "robosuite_s_per_chunk", "engine_s_per_chunk")}, indent=1))
+    keys = ("states", "max", "floor_max", "median", "floor_median", "fraction_within_1e-4", "robosuite_s_per_chunk", "engine_s_per_chunk")
+    print(json.dumps({k: report[k] for k in keys}, indent=1))
     return 0
 
 

@@ -101,7 +101,13 @@ class Objective:
                                        temperature=self.cfg.temperature, bounds="weak")
 
     def grad(self, start, a_norm: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor]:
-        """(dJ/da clipped, or None if non-finite; J)."""
+        """(dJ/da clipped, or None if non-finite; J). With a margin, chunks already above it get a
+        zero gradient without differentiating (one plain rollout: cheap for a simulator)."""
+        if self.cfg.margin is not None:
+            with torch.no_grad():
+                J = self(start, a_norm)
+            if bool(torch.all(J >= self.cfg.margin)):
+                return torch.zeros_like(a_norm), J
         a = a_norm.detach().clone().requires_grad_(True)
         with torch.enable_grad():
             J = self(start, a)

@@ -4,6 +4,11 @@ From a live state (a demonstration seed's episode advanced by some recorded acti
 random 16-step chunk is applied by robosuite and by the engine. Both states are read through
 the same observation function on fresh kinematics; the largest deviation of the can's and the
 end effector's position (m) and rotation (rad) is reported per step.
+
+The check also reports a floor: robosuite against itself, restarted from the same state with
+one joint velocity changed by 1e-12. Under contact with random actions the scene is chaotic,
+and rounding-level differences grow to about 1e-4 m in 16 steps. No reimplementation can
+match robosuite more closely than that floor there, whatever its arithmetic.
 """
 
 from __future__ import annotations
@@ -41,6 +46,8 @@ def check_fidelity(starts, horizon: int = 16, seed: int = 0, threads: int = 1, e
     env = env or CanEnv()
     rng = np.random.default_rng(seed)
     worst = {k: np.zeros(horizon) for k in KEYS}
+    floor = {k: np.zeros(horizon) for k in KEYS}
+    per_state = []
     t_rs = t_sim = 0.0
     for ep_seed, prefix in tqdm(starts, desc="check-sim", unit="state"):
         env.reset(ep_seed)
@@ -48,26 +55,44 @@ def check_fidelity(starts, horizon: int = 16, seed: int = 0, threads: int = 1, e
             env.step(a)
         scene = export_scene(env)
         engine = MujocoEngine(scene, threads=threads)
-        start = sim_start(env)
+        start, saved = sim_start(env), env.get_state()
         actions = rng.uniform(-1, 1, (horizon, 7))
         t = time.perf_counter()
         sim = engine.rollout(start, actions[None])[0]
         t_sim += time.perf_counter() - t
         m, scratch = scene.model, mujoco.MjData(scene.model)
-        ref = []
+
+        def robosuite_chunk(nudge: float):
+            env.set_state(saved)
+            env.env.sim.data._data.qvel[scene.controller.qvel_idx[0]] += nudge
+            out = []
+            for a in actions:
+                env.step(a)
+                d = env.env.sim.data._data
+                scratch.qpos[:], scratch.qvel[:] = d.qpos, d.qvel
+                mujoco.mj_kinematics(m, scratch)
+                out.append(scene.observe(m, scratch))
+            return np.array(out)
+
         t = time.perf_counter()
-        for a in actions:
-            env.step(a)
-            d = env.env.sim.data._data
-            scratch.qpos[:], scratch.qvel[:] = d.qpos, d.qvel
-            mujoco.mj_kinematics(m, scratch)
-            ref.append(scene.observe(m, scratch))
+        ref = robosuite_chunk(0.0)
         t_rs += time.perf_counter() - t
-        for k, v in _deviation(np.array(ref), sim).items():
-            worst[k] = np.maximum(worst[k], v)
+        nudged = robosuite_chunk(1e-12)
+        dev, fl = _deviation(ref, sim), _deviation(ref, nudged)
+        for k in KEYS:
+            worst[k] = np.maximum(worst[k], dev[k])
+            floor[k] = np.maximum(floor[k], fl[k])
+        per_state.append({"seed": int(ep_seed), "t": len(prefix), **{k: float(dev[k].max()) for k in KEYS},
+                          **{f"floor_{k}": float(fl[k].max()) for k in KEYS}})
     n = len(starts)
+    within = lambda tol: float(np.mean([max(r["can_pos_m"], r["eef_pos_m"]) < tol and max(r["can_rot_rad"], r["eef_rot_rad"]) < tol  # noqa: E731
+                                         for r in per_state]))
     return {"states": n, "horizon": horizon, "max_per_step": {k: v.tolist() for k, v in worst.items()},
             "max": {k: float(v.max()) for k, v in worst.items()},
+            "floor_max": {k: float(v.max()) for k, v in floor.items()},
+            "median": {k: float(np.median([r[k] for r in per_state])) for k in KEYS},
+            "floor_median": {k: float(np.median([r[f"floor_{k}"] for r in per_state])) for k in KEYS},
+            "fraction_within_1e-4": within(1e-4), "per_state": per_state,
             "robosuite_s_per_chunk": t_rs / max(n, 1), "engine_s_per_chunk": t_sim / max(n, 1)}
 
 
