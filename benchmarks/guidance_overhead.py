@@ -35,7 +35,7 @@ def main():
     rng = np.random.default_rng(0)
     picks = [(e, int(rng.integers(1, len(obs[e])))) for e in rng.integers(0, len(obs), args.chunks)]
     configs = {"base": None, "guided (all steps)": GuidanceConfig(), "guided (last 4 steps, 2 final)": GuidanceConfig(last_k=4, final_steps=2),
-               "rank (N=16)": GuidanceConfig()}
+               "guided (last 1 step, 1 final)": GuidanceConfig(last_k=1, final_steps=1), "rank (N=16)": GuidanceConfig()}
     times = {}
     for name, cfg in configs.items():
         kind = name.split(" ")[0]
