@@ -115,4 +115,28 @@ def train_world_model(train_states, train_actions, valid_states, valid_actions, 
               "wall_s": round(time.time() - t0, 1), "device": str(dev), "windows": len(S),
               "params": sum(p.numel() for p in wm.net.parameters())}
     out.with_suffix(".train.json").write_text(json.dumps({**report, "history": hist}, indent=1))
+    plot_history(hist, out.with_suffix(".loss.png"), f"world model ({tc.loss} loss)")
     return report
+
+
+def plot_history(hist: dict, path, title: str) -> None:
+    """Training loss and validation 16-step rollout error against step (skipped without matplotlib)."""
+    try:
+        import matplotlib
+    except ImportError:
+        return
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot(hist["step"], hist["loss"], label="train loss (smoothed)")
+    if hist["valid_rollout"]:
+        ax.plot(hist["valid_step"], hist["valid_rollout"], "o-", label="valid: rollout error")
+    ax.set_yscale("log")
+    ax.set_xlabel("step")
+    ax.set_ylabel("normalized squared error")
+    ax.set_title(title)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
