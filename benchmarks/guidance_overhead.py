@@ -7,7 +7,6 @@ Start states are taken from the shipped demonstrations' validation split.
 """
 
 import argparse
-import time
 
 import numpy as np
 import torch

@@ -71,7 +71,7 @@ def _training_arrays(path, obs_keys, split):
 
 def cmd_train_policy(args) -> int:
     from diffsim_guide.policy import PolicyConfig
-    from diffsim_guide.policy.train import TrainConfig, plot_loss, train_policy
+    from diffsim_guide.policy.train import TrainConfig, train_policy
 
     cfg = PolicyConfig(denoiser=args.denoiser, down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden)
     o, a, _ = _training_arrays(args.data, cfg.obs_keys, "train")
@@ -183,7 +183,7 @@ def cmd_compare_gradients(args) -> int:
     eps, _ = read_dataset(args.data, split="valid")
     policy = DiffusionPolicy.load(args.policy)
     report = compare(policy, args.wm, eps, args.spec, args.states, args.full, steps=tuple(args.steps), seed=args.seed, threads=args.threads)
-    summ = write_report(report, args.out)
+    write_report(report, args.out)
     print((Path(args.out) / "gradients.md").read_text())
     return 0
 

@@ -8,7 +8,6 @@ vector every dynamics backend uses.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 from dataclasses import dataclass
@@ -177,6 +176,3 @@ def episode_tilt_stats(states: np.ndarray, in_bin, can_z0: float, limit_deg: flo
         "max_tilt_deg_episode": float(tilt.max()),
     }
 
-
-def env_args_json(env: CanEnv) -> str:
-    return json.dumps(env.env_args(), default=lambda o: o.tolist() if hasattr(o, "tolist") else str(o))

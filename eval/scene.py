@@ -21,7 +21,6 @@ def export_scene(env: CanEnv) -> Scene:
     e = env.env
     robot = e.robots[0]
     arm = robot.part_controllers["right"]
-    grip = robot.part_controllers["right_gripper"]
     m = e.sim.model._model
     arm_act = np.array(robot._ref_actuators_indexes_dict["right"])
     grip_act = np.array(robot._ref_actuators_indexes_dict["right_gripper"])

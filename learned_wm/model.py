@@ -9,7 +9,7 @@ at their start value. The normalizer and the configuration live in the checkpoin
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch

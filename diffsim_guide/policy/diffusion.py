@@ -13,7 +13,7 @@ DDPMScheduler / DDIMScheduler and are checked against their ``step()`` in the te
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 

@@ -1,6 +1,5 @@
 """Guided sampling and the baselines on a toy problem with known dynamics."""
 
-import math
 
 import pytest
 import torch

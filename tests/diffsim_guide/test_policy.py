@@ -31,7 +31,6 @@ def test_reverse_step_matches_diffusers(kind, steps):
     for k in sched.timesteps.tolist()[::7] + [int(sched.timesteps[-1])]:
         x = torch.randn(2, 16, 7)
         eps = torch.randn(2, 16, 7)
-        noise = torch.randn(2, 16, 7)
         mean, std, x0 = step_mean_std(sched, eps, k, x)
         if kind == "ddpm":
             # diffusers adds std * noise drawn from its generator; reproduce with the same draw

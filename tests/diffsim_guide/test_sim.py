@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import torch
 
 from diffsim_guide.sim.controller import axisangle_to_mat
 from diffsim_guide.sim.gradients import jacobian_fd, jacobian_smooth

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from eval.can_env import CanEnv
-from eval.dataset import episode_arrays, export_arrays, load_arrays, read_dataset, write_dataset
+from eval.dataset import export_arrays, load_arrays, read_dataset, write_dataset
 from eval.demos import record_demo
 from eval.signals import STATE_LAYOUT
 

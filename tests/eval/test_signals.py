@@ -74,7 +74,6 @@ def test_transport_window():
 
 
 def test_episode_tilt_stats_count_only_the_window():
-    T = 10
     tilts = [0, 0, 0, 2, 3, 4, 4.5, 2, 12, 12]  # large tilt only after the window closes
     states = np.stack([_state_with_can(Rotation.from_euler("x", a, degrees=True).as_quat(), pos=(0.1, 0.2, z))
                        for a, z in zip(tilts, [0.86, 0.86, 0.86, 0.9, 1.0, 1.0, 1.0, 0.95, 0.85, 0.85])])

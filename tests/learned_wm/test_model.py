@@ -52,7 +52,7 @@ def test_normalizer_round_trip():
 @pytest.mark.parametrize("loss", ["rollout", "one-step"])
 def test_tiny_training_lowers_the_loss(tmp_path, loss):
     S, A = _toy_data()
-    rep = train_world_model(S[:6], A[:6], S[6:], A[6:], tmp_path / "w.pt", cfg(),
+    train_world_model(S[:6], A[:6], S[6:], A[6:], tmp_path / "w.pt", cfg(),
                             WMTrainConfig(steps=400, batch_size=64, lr=3e-3, loss=loss, eval_every=100, device="cpu"))
     wm = WorldModel.load(tmp_path / "w.pt", expect=cfg())
     Sv, Av = state_windows(S[6:], A[6:], 8)
