@@ -103,7 +103,8 @@ class Runner:
         keys = pol.config.obs_keys
         gen = torch.Generator().manual_seed(seed)
         state = env.reset(seed)
-        obs_hist = [np.concatenate([np.asarray(env.obs()[k]) for k in keys])] * pol.config.obs_horizon
+        policy_obs = lambda: np.concatenate([np.asarray(env.obs()[k]) for k in keys])  # noqa: E731
+        obs_hist = [policy_obs()] * pol.config.obs_horizon
         states, in_bin, chunks, queue = [state], [env.in_target_bin(env.obs()["Can_pos"])], [], []
         success_at = None
         lifted = False
@@ -120,7 +121,7 @@ class Runner:
             state, ok = env.step(queue.pop(0))
             states.append(state)
             in_bin.append(env.in_target_bin(env.obs()["Can_pos"]))
-            obs_hist.append(np.concatenate([np.asarray(env.obs()[k]) for k in keys]))
+            obs_hist.append(policy_obs())
             if ok and success_at is None:
                 success_at = t
             if success_at is not None and t >= success_at + self.setup.steps_after_success:

@@ -65,7 +65,8 @@ def rollout_loss(wm: WorldModel, S: torch.Tensor, A: torch.Tensor, mode: str) ->
     return wm.normalized_error(pred, S[:, 1:]).mean()
 
 
-def _device(name):
+def pick_device(name: str) -> torch.device:
+    """'auto' -> cuda when available, else cpu; any other name as given."""
     return torch.device("cuda" if (name == "auto" and torch.cuda.is_available()) else ("cpu" if name == "auto" else name))
 
 
@@ -75,7 +76,7 @@ def train_world_model(train_states, train_actions, valid_states, valid_actions, 
     loss is always the multi-step rollout error, whichever loss is trained)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    dev = _device(tc.device)
+    dev = pick_device(tc.device)
     torch.manual_seed(tc.seed)
     S, A = state_windows(train_states, train_actions, config.horizon)
     Sv, Av = state_windows(valid_states, valid_actions, config.horizon) if valid_states else (None, None)

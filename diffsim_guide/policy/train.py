@@ -19,6 +19,7 @@ import torch
 from tqdm import tqdm
 
 from diffsim_guide.policy.diffusion import DiffusionPolicy, PolicyConfig
+from learned_wm.train import pick_device
 
 log = logging.getLogger(__name__)
 
@@ -71,17 +72,13 @@ class EMA:
             e.copy_(b)
 
 
-def _device(name: str) -> torch.device:
-    return torch.device("cuda" if (name == "auto" and torch.cuda.is_available()) else ("cpu" if name == "auto" else name))
-
-
 def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: PolicyConfig, tc: TrainConfig, resume: bool = False) -> dict:
     """Train on per-episode arrays (obs [T, Do], actions [T, A]); write ``out`` (EMA policy),
     ``<out>.last.pt`` (resume state), ``<out>.loss.png`` and ``<out>.train.json``."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     last = out.with_suffix(".last.pt")
-    dev = _device(tc.device)
+    dev = pick_device(tc.device)
     torch.manual_seed(tc.seed)
     O, A = chunk_windows(train_obs, train_act, config.obs_horizon, config.horizon)
     Ov, Av = chunk_windows(valid_obs, valid_act, config.obs_horizon, config.horizon) if valid_obs else (None, None)
