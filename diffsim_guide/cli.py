@@ -76,7 +76,8 @@ def cmd_train_policy(args) -> int:
     cfg = PolicyConfig(denoiser=args.denoiser, down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden)
     o, a, _ = _training_arrays(args.data, cfg.obs_keys, "train")
     ov, av, _ = _training_arrays(args.data, cfg.obs_keys, "valid")
-    tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device)
+    tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
+                     time_limit_s=args.time_limit)
     report = train_policy(o, a, ov, av, args.out, cfg, tc, resume=args.resume)
     print(json.dumps(report, indent=2))
     return 0
@@ -96,7 +97,8 @@ def cmd_train_wm(args) -> int:
     _, a, s = _training_arrays(args.data, (), "train")
     _, av, sv = _training_arrays(args.data, (), "valid")
     cfg = _wm_config(args.horizon, args.hidden, args.layers)
-    tc = WMTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, loss=args.loss, seed=args.seed, device=args.device)
+    tc = WMTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, loss=args.loss, seed=args.seed,
+                       device=args.device, time_limit_s=args.time_limit)
     print(json.dumps(train_world_model(s, a, sv, av, args.out, cfg, tc), indent=2))
     return 0
 
@@ -223,6 +225,8 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--device", default="auto", help="auto (cuda if available), cpu or cuda")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", action="store_true", help="continue from OUT.last.pt")
+    t.add_argument("--time-limit", type=float, metavar="SECONDS",
+                   help="stop after this much wall time and save what was trained (the cosine schedule still spans --steps)")
     t.set_defaults(func=cmd_train_policy)
 
     w = sub.add_parser("train-wm", help="train the MLP world model (multi-step rollout loss)",
@@ -237,6 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--batch-size", type=int, default=256)
     w.add_argument("--lr", type=float, default=1e-3)
     w.add_argument("--device", default="auto")
+    w.add_argument("--time-limit", type=float, metavar="SECONDS",
+                   help="stop after this much wall time and save what was trained (the cosine schedule still spans --steps)")
     w.add_argument("--seed", type=int, default=0)
     w.set_defaults(func=cmd_train_wm)
 

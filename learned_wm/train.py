@@ -31,6 +31,7 @@ class WMTrainConfig:
     seed: int = 0
     eval_every: int = 1000
     device: str = "auto"
+    time_limit_s: float | None = None  # stop (and save) after this much wall time
 
     def __post_init__(self):
         if self.loss not in ("rollout", "one-step"):
@@ -91,7 +92,11 @@ def train_world_model(train_states, train_actions, valid_states, valid_actions, 
     hist = {"step": [], "loss": [], "valid_step": [], "valid_rollout": []}
     t0 = time.time()
     running = None
+    step, stopped = 0, "steps"
     for step in tqdm(range(1, tc.steps + 1), desc=f"train-wm ({tc.loss})", unit="step"):
+        if tc.time_limit_s is not None and time.time() - t0 > tc.time_limit_s:
+            step, stopped = step - 1, "time_limit"
+            break
         idx = torch.randint(0, len(S), (tc.batch_size,), device=dev, generator=gen)
         loss = rollout_loss(wm, S[idx], A[idx], tc.loss)
         opt.zero_grad(set_to_none=True)
@@ -111,7 +116,7 @@ def train_world_model(train_states, train_actions, valid_states, valid_actions, 
             hist["valid_rollout"].append(v)
     wm = wm.to("cpu").eval()
     wm.save(out, extra={"train_config": asdict(tc)})
-    report = {"loss": tc.loss, "steps": tc.steps, "final_loss": hist["loss"][-1] if hist["loss"] else None,
+    report = {"loss": tc.loss, "steps": step, "stopped": stopped, "final_loss": hist["loss"][-1] if hist["loss"] else None,
               "valid_rollout": hist["valid_rollout"][-1] if hist["valid_rollout"] else None,
               "wall_s": round(time.time() - t0, 1), "device": str(dev), "windows": len(S),
               "params": sum(p.numel() for p in wm.net.parameters())}

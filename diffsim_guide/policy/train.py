@@ -36,6 +36,7 @@ class TrainConfig:
     seed: int = 0
     eval_every: int = 1000
     device: str = "auto"
+    time_limit_s: float | None = None  # stop (and save) after this much wall time
 
 
 def chunk_windows(obs_list: list[np.ndarray], act_list: list[np.ndarray], obs_horizon: int, horizon: int):
@@ -106,7 +107,12 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
     t0 = time.time()
     bar = tqdm(total=tc.steps, initial=step, desc="train-policy", unit="step")
     running = None
+    stopped = "steps"
     while step < tc.steps:
+        if tc.time_limit_s is not None and time.time() - t0 > tc.time_limit_s:
+            stopped = "time_limit"
+            log.warning("time limit %.0f s reached at step %d of %d", tc.time_limit_s, step, tc.steps)
+            break
         idx = torch.randint(0, len(O), (tc.batch_size,), device=dev, generator=gen)
         loss = policy.loss(O[idx], A[idx], generator=gen)
         opt.zero_grad(set_to_none=True)
@@ -124,20 +130,26 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
             history["valid_step"].append(step)
             history["valid_loss"].append(_valid_loss(ema.model, Ov.to(dev), Av.to(dev), tc.seed))
         if step % tc.eval_every == 0 or step == tc.steps:
-            torch.save({"policy": policy.state_dict(), "ema": ema.model.state_dict(), "ema_step": ema.step,
-                        "opt": opt.state_dict(), "sched": sched.state_dict(), "step": step, "history": history,
-                        "rng": torch.get_rng_state()}, last)
+            _save_last(last, policy, ema, opt, sched, step, history)
         bar.update(1)
     bar.close()
+    if stopped == "time_limit":
+        _save_last(last, policy, ema, opt, sched, step, history)
     final = ema.model.to("cpu")
     final.save(out, extra={"train_config": tc.__dict__, "steps": step})
-    report = {"steps": step, "final_loss": history["loss"][-1] if history["loss"] else None,
+    report = {"steps": step, "stopped": stopped, "final_loss": history["loss"][-1] if history["loss"] else None,
               "valid_loss": history["valid_loss"][-1] if history["valid_loss"] else None,
               "wall_s": round(time.time() - t0, 1), "device": str(dev),
               "params": sum(p.numel() for p in final.model.parameters()), "windows": len(O)}
     out.with_suffix(".train.json").write_text(json.dumps({**report, "history": history}, indent=1))
     plot_loss(history, out.with_suffix(".loss.png"), "policy: epsilon MSE")
     return report
+
+
+def _save_last(last, policy, ema, opt, sched, step, history):
+    torch.save({"policy": policy.state_dict(), "ema": ema.model.state_dict(), "ema_step": ema.step,
+                "opt": opt.state_dict(), "sched": sched.state_dict(), "step": step, "history": history,
+                "rng": torch.get_rng_state()}, last)
 
 
 @torch.no_grad()
