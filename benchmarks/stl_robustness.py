@@ -3,8 +3,11 @@ stlcg++ (installed for the benchmark only, without its dependencies; never a dep
 
     python benchmarks/stl_robustness.py            # installs stlcgpp==0.0.2 --no-deps if missing
 
-Prints, per formula, the time of each and the ratio stlcg++ / ours. stlcg++ takes one trace
-[T] per call; it is batched with torch.vmap as its documentation does.
+Prints, per formula, the time of each and the ratio stlcg++ / ours, twice: robustness at time 0
+(what guidance differentiates; this package computes only the part of each sub-formula's trace
+that time 0 needs) and the robustness trace at every time step (both libraries compute all of
+it). stlcg++ takes one trace [T] per call; it is batched with torch.vmap as its documentation
+does.
 """
 
 from __future__ import annotations
@@ -29,13 +32,14 @@ def _timeit(fn, repeat=REPEAT):
     return (time.perf_counter() - t) / repeat
 
 
-def ours(text, semantics):
+def ours(text, semantics, trace):
     f = stl.parse(text)
     x = torch.randn(B, T, requires_grad=True)
     y = torch.randn(B, T, requires_grad=True)
+    fn = f.robustness_trace if trace else f.robustness
 
     def run():
-        r = f.robustness({"x": x, "y": y}, semantics=semantics, temperature=0.5, bounds="weak")
+        r = fn({"x": x, "y": y}, semantics=semantics, temperature=0.5, bounds="weak")
         r.sum().backward()
 
     return _timeit(run)
@@ -53,10 +57,11 @@ def stlcg_formulas(sg):
     }
 
 
-def theirs(formula, approx):
+def theirs(formula, approx, trace):
     s = torch.randn(B, T, 2, requires_grad=True)
     kw = {"approx_method": "logsumexp", "temperature": 0.5} if approx else {}
-    f = torch.vmap(lambda sig: formula.robustness(sig, **kw))
+    fn = formula.robustness_trace if trace else formula.robustness
+    f = torch.vmap(lambda sig: fn(sig, **kw))
 
     def run():
         f(s).sum().backward()
@@ -72,19 +77,21 @@ def main():
         subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "stlcgpp==0.0.2"], check=True)
         sg = importlib.import_module("stlcgpp.formula")
     print(f"forward+backward, batch {B}, T={T}, one thread; ms per call")
-    print(f"{'formula':34s} {'semantics':9s} {'ours':>9s} {'stlcg++':>9s} {'ratio':>7s}")
-    worst = float("inf")
+    print(f"{'formula':34s} {'semantics':9s} {'output':7s} {'ours':>9s} {'stlcg++':>9s} {'ratio':>7s}")
+    worst = {"time 0": float("inf"), "trace": float("inf")}
     for text, formula in stlcg_formulas(sg).items():
         for sem in ("exact", "smooth"):
-            a = ours(text, sem)
-            try:
-                b = theirs(formula, sem == "smooth")
-                ratio = b / a
-                worst = min(worst, ratio)
-                print(f"{text:34s} {sem:9s} {1e3 * a:9.3f} {1e3 * b:9.3f} {ratio:6.1f}x")
-            except Exception as e:  # report, do not hide
-                print(f"{text:34s} {sem:9s} {1e3 * a:9.3f}   stlcg++ failed: {type(e).__name__}: {e}")
-    print(f"smallest speed-up: {worst:.1f}x (target: at least 10x)")
+            for out in ("time 0", "trace"):
+                a = ours(text, sem, out == "trace")
+                try:
+                    b = theirs(formula, sem == "smooth", out == "trace")
+                    ratio = b / a
+                    worst[out] = min(worst[out], ratio)
+                    print(f"{text:34s} {sem:9s} {out:7s} {1e3 * a:9.3f} {1e3 * b:9.3f} {ratio:6.1f}x")
+                except Exception as e:  # report, do not hide
+                    print(f"{text:34s} {sem:9s} {out:7s} {1e3 * a:9.3f}   stlcg++ failed: {type(e).__name__}: {e}")
+    for out, w in worst.items():
+        print(f"smallest speed-up, {out}: {w:.1f}x (target: at least 10x)")
 
 
 if __name__ == "__main__":

@@ -73,7 +73,8 @@ def cmd_train_policy(args) -> int:
     from diffsim_guide.policy import PolicyConfig
     from diffsim_guide.policy.train import TrainConfig, train_policy
 
-    cfg = PolicyConfig(denoiser=args.denoiser, down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden)
+    cfg = PolicyConfig(denoiser=args.denoiser, down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden,
+                       mlp_layers=args.mlp_layers, sampler=args.sampler, num_inference_steps=args.inference_steps)
     o, a, _ = _training_arrays(args.data, cfg.obs_keys, "train")
     ov, av, _ = _training_arrays(args.data, cfg.obs_keys, "valid")
     tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
@@ -222,6 +223,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--denoiser", choices=["unet", "mlp"], default="unet")
     t.add_argument("--down-dims", type=int, nargs="+", default=[48, 96, 192], help="U-Net channel widths")
     t.add_argument("--mlp-hidden", type=int, default=512)
+    t.add_argument("--mlp-layers", type=int, default=4)
+    t.add_argument("--sampler", choices=["ddpm", "ddim"], default="ddpm",
+                   help="the sampler saved with the checkpoint (eval --sampler overrides it): DDPM-100 or DDIM")
+    t.add_argument("--inference-steps", type=int, default=16, help="DDIM inference steps")
     t.add_argument("--device", default="auto", help="auto (cuda if available), cpu or cuda")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", action="store_true", help="continue from OUT.last.pt")

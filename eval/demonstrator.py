@@ -66,9 +66,10 @@ def sample_params(rng: np.random.Generator, mixture: dict | None = None) -> Demo
         grasp_offset_m=tuple(float(v) for v in rng.uniform(-0.004, 0.004, 2)),
         grasp_dz_m=float(rng.uniform(0.0, 0.015)),
         lift_z_m=float(rng.uniform(1.03, 1.1)),
-        # the near part of the target quadrant, clear of the bin's dividers: the far part is at
-        # the edge of the Panda's reach
-        drop_xy_m=(float(rng.uniform(0.14, 0.20)), float(rng.uniform(0.34, 0.40))),
+        # the middle of the target quadrant (x 0.10-0.295, y 0.28-0.525), at least 7 cm clear
+        # of the dividers, so that a policy that misses the point by a few cm still drops the
+        # can inside rather than onto a divider; the far part is at the edge of the Panda's reach
+        drop_xy_m=(float(rng.uniform(0.17, 0.22)), float(rng.uniform(0.36, 0.42))),
         carry_speed=float(rng.uniform(0.22, 0.3)) if mode == "upright" else float(rng.uniform(0.4, 0.9)),
         approach_speed=float(rng.uniform(0.5, 1.0)),
     )
@@ -120,7 +121,7 @@ class ScriptedExpert:
                 self._next("descend")
         elif self.phase == "descend":
             goal = np.r_[grasp_xy, can[2] + p.grasp_dz_m]
-            a[:3] = _pos_action(eef, goal, 0.5)
+            a[:3] = _pos_action(eef, goal, 0.3)  # slow near the can: a fast descent knocks it over
             if np.linalg.norm(goal - eef) < 0.006 or self._count > 60:
                 self._next("close")
         elif self.phase == "close":

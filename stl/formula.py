@@ -83,6 +83,7 @@ class Formula:
         semantics: str = "exact",
         temperature: float = 0.1,
         bounds: str = "strict",
+        _steps: int | None = None,
     ) -> torch.Tensor:
         """Robustness at every time step.
 
@@ -118,17 +119,19 @@ class Formula:
         if not dtype.is_floating_point:
             dtype = torch.get_default_dtype()
         tensors = {k: v.to(dtype).expand(shape) for k, v in tensors.items()}
-        ctx = _Ctx(smooth=semantics == "smooth", tau=float(temperature))
-        out = self._eval(tensors, ctx)
+        ctx = _Ctx(smooth=semantics == "smooth", tau=float(temperature), T=T)
+        out = self._eval(tensors, ctx, T if _steps is None else _steps)
         if ctx.smooth:  # sentinel back to infinity
             out = torch.where(out >= _BIG / 2, math.inf, torch.where(out <= -_BIG / 2, -math.inf, out))
         return out
 
     def robustness(self, signals: Mapping[str, torch.Tensor], **kw) -> torch.Tensor:
-        """Robustness at time 0: ``[...]``."""
-        return self.robustness_trace(signals, **kw)[..., 0]
+        """Robustness at time 0: ``[...]``. Only the part of each sub-formula's trace that
+        time 0 depends on is computed (for ``G[0,15] phi``, phi over steps 0..15)."""
+        return self.robustness_trace(signals, _steps=1, **kw)[..., 0]
 
-    def _eval(self, sig: dict[str, torch.Tensor], ctx: "_Ctx") -> torch.Tensor:
+    def _eval(self, sig: dict[str, torch.Tensor], ctx: "_Ctx", n: int) -> torch.Tensor:
+        """Robustness at times ``0 .. n-1``: ``[..., n]`` (windows still end at ``ctx.T``)."""
         raise NotImplementedError(type(self).__name__)
 
 
@@ -136,6 +139,7 @@ class Formula:
 class _Ctx:
     smooth: bool
     tau: float
+    T: int  # length of the trace: windows are cut here
 
     @property
     def inf(self) -> float:
@@ -164,8 +168,8 @@ class _WindowExtremum(torch.autograd.Function):
     window offsets back with W slice-adds, far cheaper than autograd through ``unfold``."""
 
     @staticmethod
-    def forward(ctx, x, a: int, b: int, pad: float, is_max: bool):
-        w = _windows(x, a, b, pad)
+    def forward(ctx, x, a: int, b: int, pad: float, is_max: bool, n: int):
+        w = _windows(x, a, b, pad, n)
         out = w.amax(-1) if is_max else w.amin(-1)
         ctx.save_for_backward(x, out)
         ctx.args = (a, b, pad)
@@ -175,24 +179,41 @@ class _WindowExtremum(torch.autograd.Function):
     def backward(ctx, g):
         x, out = ctx.saved_tensors
         a, b, pad = ctx.args
-        T = x.shape[-1]
-        xp = torch.nn.functional.pad(x, (0, b + 1), value=pad)  # x[t + k] for every offset k <= b
+        m, n = x.shape[-1], out.shape[-1]
+        xp = torch.nn.functional.pad(x, (0, n + b + 1 - m), value=pad)  # x[t + k] for t < n, k <= b
         cnt = torch.zeros_like(out)
-        for k in range(a, b + 1):  # a loop over window offsets on [..., T] slices, not over time
-            cnt += xp[..., k : k + T] == out
+        for k in range(a, b + 1):  # a loop over window offsets on [..., n] slices, not over time
+            cnt += xp[..., k : k + n] == out
         share = g / cnt.clamp(min=1)
         gx = torch.zeros_like(xp)
         for k in range(a, b + 1):
-            gx[..., k : k + T] += (xp[..., k : k + T] == out) * share
-        return gx[..., :T], None, None, None, None
+            gx[..., k : k + n] += (xp[..., k : k + n] == out) * share
+        return gx[..., :m], None, None, None, None, None
 
 
-def _windows(x: torch.Tensor, a: int, b: int, pad: float) -> torch.Tensor:
-    """``[..., T] -> [..., T, b-a+1]``: entry (t, k) is ``x[t+a+k]``, ``pad`` past the end."""
-    T = x.shape[-1]
+def _window_extremum(x: torch.Tensor, a: int, b: int, pad: float, is_max: bool, n: int) -> torch.Tensor:
+    """Exact windowed min/max at times ``0..n-1``. Few outputs (robustness at time 0): autograd
+    through ``amin``/``amax``, which shares the gradient between ties the same way; many: the
+    slice-add backward above, which avoids autograd's [..., n, W] gradient of ``unfold``."""
+    if n * (b - a + 1) <= 64:
+        w = _windows(x, a, b, pad, n)
+        return w.amax(-1) if is_max else w.amin(-1)
+    return _WindowExtremum.apply(x, a, b, pad, is_max, n)
+
+
+def _windows(x: torch.Tensor, a: int, b: int, pad: float, n: int | None = None) -> torch.Tensor:
+    """``[..., m] -> [..., n, b-a+1]``: entry (t, k) is ``x[t+a+k]``, ``pad`` past the end of x
+    (n defaults to m)."""
+    m = x.shape[-1]
+    n = m if n is None else n
     width = b - a + 1
-    padded = torch.nn.functional.pad(x, (0, a + width), value=pad)
-    return padded[..., a:].unfold(-1, width, 1)[..., :T, :]
+    padded = torch.nn.functional.pad(x, (0, max(0, n + a + width - m)), value=pad)
+    return padded[..., a:].unfold(-1, width, 1)[..., :n, :]
+
+
+def _need(n: int, b: int, T: int) -> int:
+    """Steps of a child's trace that outputs at times ``0..n-1`` with windows up to ``+b`` read."""
+    return min(T, n + b)
 
 
 def _interval(a: int, b: float, T: int) -> tuple[int, int]:
@@ -245,7 +266,7 @@ class Predicate(Formula):
     def signals(self) -> frozenset[str]:
         return frozenset((self.name,))
 
-    def _eval(self, sig, ctx):
+    def _eval(self, sig, ctx, n):
         raise TypeError(f"Predicate({self.name!r}) is a signal, not a formula: compare it, e.g. > 0")
 
     def __str__(self) -> str:
@@ -268,8 +289,8 @@ class Comparison(Formula):
     def signals(self) -> frozenset[str]:
         return frozenset((self.name,))
 
-    def _eval(self, sig, ctx):
-        x = sig[self.name]
+    def _eval(self, sig, ctx, n):
+        x = sig[self.name][..., :n]
         return x - self.value if self.op in (">", ">=") else self.value - x
 
     def __str__(self) -> str:
@@ -287,8 +308,8 @@ class Not(Formula):
     def children(self):
         return (self.phi,)
 
-    def _eval(self, sig, ctx):
-        return -self.phi._eval(sig, ctx)
+    def _eval(self, sig, ctx, n):
+        return -self.phi._eval(sig, ctx, n)
 
     def __str__(self) -> str:
         return f"(not {self.phi})"
@@ -303,8 +324,8 @@ class And(Formula):
     def children(self):
         return (self.left, self.right)
 
-    def _eval(self, sig, ctx):
-        return ctx.min(torch.stack([self.left._eval(sig, ctx), self.right._eval(sig, ctx)], -1), -1)
+    def _eval(self, sig, ctx, n):
+        return ctx.min(torch.stack([self.left._eval(sig, ctx, n), self.right._eval(sig, ctx, n)], -1), -1)
 
     def __str__(self) -> str:
         return f"({self.left} and {self.right})"
@@ -319,8 +340,8 @@ class Or(Formula):
     def children(self):
         return (self.left, self.right)
 
-    def _eval(self, sig, ctx):
-        return ctx.max(torch.stack([self.left._eval(sig, ctx), self.right._eval(sig, ctx)], -1), -1)
+    def _eval(self, sig, ctx, n):
+        return ctx.max(torch.stack([self.left._eval(sig, ctx, n), self.right._eval(sig, ctx, n)], -1), -1)
 
     def __str__(self) -> str:
         return f"({self.left} or {self.right})"
@@ -335,8 +356,8 @@ class Implies(Formula):
     def children(self):
         return (self.left, self.right)
 
-    def _eval(self, sig, ctx):
-        return Or(Not(self.left), self.right)._eval(sig, ctx)
+    def _eval(self, sig, ctx, n):
+        return Or(Not(self.left), self.right)._eval(sig, ctx, n)
 
     def __str__(self) -> str:
         return f"({self.left} -> {self.right})"
@@ -374,12 +395,12 @@ class _Temporal(Formula):
 class Always(_Temporal):
     """``G[a,b] phi``: phi holds at every step of ``[t+a, t+b]``."""
 
-    def _eval(self, sig, ctx):
-        x = self.phi._eval(sig, ctx)
-        a, b = _interval(self.a, self.b, x.shape[-1])
+    def _eval(self, sig, ctx, n):
+        a, b = _interval(self.a, self.b, ctx.T)
+        x = self.phi._eval(sig, ctx, _need(n, b, ctx.T))
         if not ctx.smooth:
-            return _WindowExtremum.apply(x, a, b, ctx.inf, False)
-        return ctx.min(_windows(x, a, b, ctx.inf), -1)
+            return _window_extremum(x, a, b, ctx.inf, False, n)
+        return ctx.min(_windows(x, a, b, ctx.inf, n), -1)
 
     def __str__(self) -> str:
         return f"(G{_fmt_interval(self.a, self.b, self.a == 0 and self.b == math.inf)} {self.phi})"
@@ -389,12 +410,12 @@ class Always(_Temporal):
 class Eventually(_Temporal):
     """``F[a,b] phi``: phi holds at some step of ``[t+a, t+b]``."""
 
-    def _eval(self, sig, ctx):
-        x = self.phi._eval(sig, ctx)
-        a, b = _interval(self.a, self.b, x.shape[-1])
+    def _eval(self, sig, ctx, n):
+        a, b = _interval(self.a, self.b, ctx.T)
+        x = self.phi._eval(sig, ctx, _need(n, b, ctx.T))
         if not ctx.smooth:
-            return _WindowExtremum.apply(x, a, b, -ctx.inf, True)
-        return ctx.max(_windows(x, a, b, -ctx.inf), -1)
+            return _window_extremum(x, a, b, -ctx.inf, True, n)
+        return ctx.max(_windows(x, a, b, -ctx.inf, n), -1)
 
     def __str__(self) -> str:
         return f"(F{_fmt_interval(self.a, self.b, self.a == 0 and self.b == math.inf)} {self.phi})"
@@ -427,16 +448,16 @@ class Until(Formula):
         own = self.a if self.b == math.inf else self.b
         return own + max(self.phi.bounded_horizon, self.psi.bounded_horizon)
 
-    def _eval(self, sig, ctx):
-        x = self.phi._eval(sig, ctx)
-        y = self.psi._eval(sig, ctx)
-        _, b = _interval(self.a, self.b, x.shape[-1])
+    def _eval(self, sig, ctx, n):
+        _, b = _interval(self.a, self.b, ctx.T)
         b = max(b, self.a)
+        x = self.phi._eval(sig, ctx, _need(n, b, ctx.T))
+        y = self.psi._eval(sig, ctx, _need(n, b, ctx.T))
         # phi over [t, t+k) for k = 0..b: exclusive running min of windows starting at t.
-        phi_w = _windows(x, 0, b, ctx.inf)  # [..., T, b+1]: phi[t+k]
+        phi_w = _windows(x, 0, b, ctx.inf, n)  # [..., n, b+1]: phi[t+k]
         first = torch.full_like(phi_w[..., :1], ctx.inf)
         phi_before = ctx.cummin(torch.cat([first, phi_w[..., :-1]], -1), -1)  # min phi[t..t+k-1]
-        psi_w = _windows(y, 0, b, -ctx.inf)  # psi[t+k], -inf past the end
+        psi_w = _windows(y, 0, b, -ctx.inf, n)  # psi[t+k], -inf past the end
         both = ctx.min(torch.stack([psi_w, phi_before], -1), -1)[..., self.a :]
         return ctx.max(both, -1)
 

@@ -45,7 +45,7 @@ class PolicyConfig:
     beta_schedule: str = "squaredcos_cap_v2"
     prediction_type: str = "epsilon"
     clip_sample: bool = True
-    sampler: str = "ddim"  # 'ddpm' | 'ddim'
+    sampler: str = "ddpm"  # 'ddpm' | 'ddim'
     num_inference_steps: int = 16  # for DDIM; DDPM always uses every training step
 
     def __post_init__(self):

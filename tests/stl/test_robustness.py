@@ -87,8 +87,31 @@ def test_exact_matches_rtamt(f, data, T):
     expected = rtamt_trace(f, traces)
     got = f.robustness_trace({k: torch.tensor(v, dtype=torch.float64) for k, v in traces.items()}, bounds="weak")
     assert got.tolist() == expected, (str(f), traces)
+    # time 0 alone (computed from only the prefixes it needs) is the trace's first entry
+    at0 = f.robustness({k: torch.tensor(v, dtype=torch.float64) for k, v in traces.items()}, bounds="weak")
+    assert at0.item() == expected[0], (str(f), traces)
     # and the text form parses back to the same formula
     assert stl.parse(str(f)) == f
+
+
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(f=formulas(), data=st.data(), T=st.integers(1, 12), semantics=st.sampled_from(["exact", "smooth"]))
+def test_time_zero_has_the_trace_gradient(f, data, T, semantics):
+    """robustness() evaluates only the prefixes time 0 needs; its gradient is the full trace's."""
+    vals = {v: data.draw(st.lists(st.integers(-3, 3), min_size=T, max_size=T)) for v in SIGNALS}
+    grads = []
+    for at0 in (True, False):
+        sig = {k: torch.tensor(v, dtype=torch.float64, requires_grad=True) for k, v in vals.items()}
+        kw = dict(semantics=semantics, temperature=0.5, bounds="weak")
+        r = f.robustness(sig, **kw) if at0 else f.robustness_trace(sig, **kw)[..., 0]
+        if r.requires_grad and torch.isfinite(r):
+            r.backward()
+        grads.append((r.item(), [sig[k].grad for k in SIGNALS]))
+    (r0, g0), (r1, g1) = grads
+    assert r0 == pytest.approx(r1, rel=1e-12, abs=1e-12) or (math.isinf(r0) and r0 == r1)
+    for a, b in zip(g0, g1):
+        assert (a is None and b is None) or torch.allclose(a if a is not None else torch.zeros_like(b),
+                                                           b if b is not None else torch.zeros_like(a), atol=1e-12)
 
 
 def test_batched_equals_one_by_one():
