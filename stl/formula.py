@@ -180,14 +180,11 @@ class _WindowExtremum(torch.autograd.Function):
         x, out = ctx.saved_tensors
         a, b, pad = ctx.args
         m, n = x.shape[-1], out.shape[-1]
-        xp = torch.nn.functional.pad(x, (0, n + b + 1 - m), value=pad)  # x[t + k] for t < n, k <= b
-        cnt = torch.zeros_like(out)
-        for k in range(a, b + 1):  # a loop over window offsets on [..., n] slices, not over time
-            cnt += xp[..., k : k + n] == out
-        share = g / cnt.clamp(min=1)
-        gx = torch.zeros_like(xp)
-        for k in range(a, b + 1):
-            gx[..., k : k + n] += (xp[..., k : k + n] == out) * share
+        hit = (_windows(x, a, b, pad, n) == out.unsqueeze(-1)).to(g.dtype)  # [..., n, W]: ties
+        share = hit * (g / hit.sum(-1).clamp(min=1)).unsqueeze(-1)
+        gx = g.new_zeros(*out.shape[:-1], n + b + 1)
+        for k in range(b - a + 1):  # a loop over window offsets on [..., n] slices, not over time
+            gx[..., a + k : a + k + n] += share[..., k]
         return gx[..., :m], None, None, None, None, None
 
 

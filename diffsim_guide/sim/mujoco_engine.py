@@ -1,8 +1,11 @@
-"""Batched rollout of a scene with MuJoCo's C engine: N worlds, the controllers in numpy.
+"""Batched rollout of a scene with MuJoCo's C engine: N worlds.
 
 Each 20 Hz action is ``substeps`` physics steps, split as robosuite's lite-physics loop does:
 ``mj_step1`` (kinematics and velocities at the current state), the controllers recomputed from
-that, then ``mj_step2``. Worlds step in a thread pool: MuJoCo releases the GIL in its calls.
+that, then ``mj_step2``. Two controller paths give the same result: ``compiled=True`` (the
+default) runs each world's whole action step in compiled code (``sim/compiled.py``), worlds
+spread over a thread pool (MuJoCo and the compiled controller release the GIL);
+``compiled=False`` runs the numpy reference of ``sim/controller.py`` batched over worlds.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from typing import Callable
 import mujoco
 import numpy as np
 
+from diffsim_guide.sim.compiled import CompiledController
 from diffsim_guide.sim.controller import ControllerParams, gripper_step, osc_goal, osc_torques
 
 
@@ -46,9 +50,10 @@ def copy_data(m: mujoco.MjModel, d: mujoco.MjData) -> mujoco.MjData:
 
 
 class MujocoEngine:
-    def __init__(self, scene: Scene, threads: int | None = None):
+    def __init__(self, scene: Scene, threads: int | None = None, compiled: bool = True):
         self.scene = scene
         self.m = scene.model
+        self.compiled = CompiledController(self.m, scene.controller) if compiled else None
         self.worlds: list[mujoco.MjData] = []
         self.scratch = mujoco.MjData(self.m)
         self.threads = threads or min(4, os.cpu_count() or 1)
@@ -87,6 +92,11 @@ class MujocoEngine:
                 snaps.append(SimStart(copy_data(self.m, self.worlds[0]), grip[0].copy()))
             worlds = [self.worlds[i] for i in act]
             grip[act], grip_ctrl = gripper_step(p, grip[act], actions[act, t, 6])
+            if self.compiled is not None:
+                self._compiled_step(worlds, actions[act, t, :6], grip_ctrl)
+                for k, i in enumerate(act):
+                    out[i, t] = self._observe(worlds[k])
+                continue
             gc = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
             goal_pos = goal_ori = None
             for s in range(self.scene.substeps):
@@ -130,6 +140,21 @@ class MujocoEngine:
             qv[i] = d.qvel
         J = np.concatenate([Jp[:, :, p.qvel_idx], Jr[:, :, p.qvel_idx]], 1)
         return ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr
+
+    def _compiled_step(self, worlds, arm_actions, grip_ctrl):
+        cc, n_sub = self.compiled, self.scene.substeps
+
+        def run(lo, hi):
+            buf = cc.scratch()
+            for k in range(lo, hi):
+                cc.action_step(worlds[k], arm_actions[k], grip_ctrl[k], n_sub, buf)
+
+        N = len(worlds)
+        if self.pool is None or N < 2:
+            run(0, N)
+            return
+        size = -(-N // self.threads)
+        list(self.pool.map(lambda lo: run(lo, min(N, lo + size)), range(0, N, size)))
 
     def _step(self, worlds, fn):
         m = self.m

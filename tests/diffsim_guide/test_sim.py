@@ -45,6 +45,22 @@ def test_batched_worlds_equal_single_worlds(env):
         np.testing.assert_allclose(batched[i], single[0], atol=1e-12)
 
 
+def test_compiled_controller_equals_numpy_reference(env):
+    """The compiled per-world controller (the default) and the batched numpy one agree, also
+    across grasp contact and with worlds starting at different steps."""
+    env.reset(6)
+    rng = np.random.default_rng(4)
+    for _ in range(30):
+        env.step(rng.uniform(-1, 1, 7))
+    scene, start = export_scene(env), sim_start(env)
+    acts = rng.uniform(-1, 1, (5, 8, 7))
+    t0 = np.array([0, 0, 1, 3, 7])
+    ref = MujocoEngine(scene, threads=1, compiled=False).rollout(start, acts, t0=t0)
+    got = MujocoEngine(scene, threads=2, compiled=True).rollout(start, acts, t0=t0)
+    np.testing.assert_allclose(got, ref, atol=1e-9)
+    assert np.isnan(got[4, :7]).all() and not np.isnan(got[4, 7]).any()
+
+
 def test_partial_rollout_from_snapshot_equals_full(env):
     env.reset(5)
     scene = export_scene(env)

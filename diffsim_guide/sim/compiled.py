@@ -1,0 +1,164 @@
+"""The controllers of ``controller.py`` for one world, compiled with numba, and the substep loop.
+
+``controller.py`` states robosuite's OSC_POSE and gripper controllers over a batch of worlds in
+numpy: the reference, clear to read and tested against robosuite. For one world, numpy's
+per-call overhead on 7x7 matrices costs more than MuJoCo's physics step. These are the same
+formulas over one world's arrays, compiled (``nogil``) so that a thread can run a world's
+whole action step (``mj_step1``, the controller, ``mj_step2`` for every substep) while other
+threads run other worlds. ``tests/diffsim_guide/test_sim.py`` checks them against the numpy
+reference.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numba
+import numpy as np
+
+from diffsim_guide.sim.controller import ControllerParams
+
+_jit = numba.njit(cache=True, nogil=True, fastmath=False)
+
+
+@_jit
+def _quat_to_mat(x, y, z, w):
+    """robosuite's quat2mat for one (x, y, z, w) quaternion."""
+    n = w * w + x * x + y * y + z * z
+    R = np.eye(3)
+    if n < 1e-12:
+        return R
+    s = np.sqrt(2.0 / n)
+    w, x, y, z = w * s, x * s, y * s, z * s
+    R[0, 0] = 1.0 - y * y - z * z
+    R[0, 1] = x * y - z * w
+    R[0, 2] = x * z + y * w
+    R[1, 0] = x * y + z * w
+    R[1, 1] = 1.0 - x * x - z * z
+    R[1, 2] = y * z - x * w
+    R[2, 0] = x * z - y * w
+    R[2, 1] = y * z + x * w
+    R[2, 2] = 1.0 - x * x - y * y
+    return R
+
+
+@_jit
+def _axisangle_to_mat(v):
+    angle = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    if abs(angle) <= 1e-8:  # np.isclose(angle, 0.0) of the numpy version
+        return np.eye(3)
+    s = np.sin(angle / 2.0) / angle
+    return _quat_to_mat(v[0] * s, v[1] * s, v[2] * s, np.cos(angle / 2.0))
+
+
+@_jit
+def osc_goal_one(ref_pos, ref_ori, arm_action, origin_pos, origin_ori, in_min, in_max, out_min, out_max):
+    """Goal position [3] and orientation [3, 3] in the world frame, as ``controller.osc_goal``."""
+    d = np.empty(6)
+    for i in range(6):
+        scale = abs(out_max[i] - out_min[i]) / abs(in_max[i] - in_min[i])
+        a = min(max(arm_action[i], in_min[i]), in_max[i])
+        d[i] = (a - (in_max[i] + in_min[i]) / 2.0) * scale + (out_max[i] + out_min[i]) / 2.0
+    goal_pos_base = (ref_pos - origin_pos) @ origin_ori + d[:3]
+    cur_base = origin_ori.T @ ref_ori
+    goal_ori_base = _axisangle_to_mat(d[3:6]) @ cur_base
+    return origin_pos + goal_pos_base @ origin_ori.T, origin_ori @ goal_ori_base
+
+
+@_jit
+def _cross(a, b):
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+@_jit
+def osc_torque_one(goal_pos, goal_ori, ref_pos, ref_ori, jacp, jacr, qvel, M_full, qfrc_bias, qpos,
+                   qpos_idx, qvel_idx, kp, kd, initial_joint, nullspace_kp, uncoupling):
+    """Arm torques [7] (before clipping), as ``controller.osc_torques`` for one world.
+
+    jacp, jacr [3, nv]: the site Jacobian; M_full [nv, nv]; the rest are MjData's arrays."""
+    n = len(qvel_idx)
+    J = np.empty((6, n))
+    M = np.empty((n, n))
+    for j in range(n):
+        for i in range(3):
+            J[i, j] = jacp[i, qvel_idx[j]]
+            J[3 + i, j] = jacr[i, qvel_idx[j]]
+        for i in range(n):
+            M[i, j] = M_full[qvel_idx[i], qvel_idx[j]]
+    q = np.empty(n)
+    qd = np.empty(n)
+    bias = np.empty(n)
+    for j in range(n):
+        q[j] = qpos[qpos_idx[j]]
+        qd[j] = qvel[qvel_idx[j]]
+        bias[j] = qfrc_bias[qvel_idx[j]]
+    vel = jacp @ qvel
+    wvel = jacr @ qvel
+    force = (goal_pos - ref_pos) * kp[:3] - vel * kd[:3]
+    err = 0.5 * (_cross(ref_ori[:, 0], goal_ori[:, 0]) + _cross(ref_ori[:, 1], goal_ori[:, 1])
+                 + _cross(ref_ori[:, 2], goal_ori[:, 2]))
+    torque = err * kp[3:] - wvel * kd[3:]
+    Minv = np.linalg.inv(M)
+    lam_full = np.linalg.pinv(J @ Minv @ J.T)
+    wrench = np.empty(6)
+    if uncoupling:
+        Jp = J[:3].copy()
+        Jr = J[3:].copy()
+        wrench[:3] = np.linalg.pinv(Jp @ Minv @ Jp.T) @ force
+        wrench[3:] = np.linalg.pinv(Jr @ Minv @ Jr.T) @ torque
+    else:
+        wrench[:3] = force
+        wrench[3:] = torque
+        wrench = lam_full @ wrench
+    tau = J.T @ wrench + bias
+    Jbar = Minv @ J.T @ lam_full
+    null = np.eye(n) - Jbar @ J
+    kv = np.sqrt(nullspace_kp) * 2.0
+    pose = M @ (nullspace_kp * (initial_joint - q) - kv * qd)
+    return tau + null.T @ pose
+
+
+@_jit
+def _clip_into(ctrl, idx, values, rng):
+    for k in range(len(idx)):
+        ctrl[idx[k]] = min(max(values[k], rng[k, 0]), rng[k, 1])
+
+
+class CompiledController:
+    """One world's action step: ``substeps`` x (``mj_step1``, OSC torques, ``mj_step2``)."""
+
+    def __init__(self, m: mujoco.MjModel, p: ControllerParams):
+        self.m, self.p = m, p
+        f = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
+        i = lambda a: np.ascontiguousarray(a, np.int64)  # noqa: E731
+        self.goal_args = (f(p.origin_pos), f(p.origin_ori), f(p.input_min), f(p.input_max), f(p.output_min), f(p.output_max))
+        self.torque_args = (i(p.qpos_idx), i(p.qvel_idx), f(p.kp), f(p.kd), f(p.initial_joint), float(p.nullspace_kp),
+                            bool(p.uncoupling))
+        self.arm = (i(p.arm_actuators), f(p.arm_ctrl_range))
+        self.grip = (i(p.grip_actuators), f(p.grip_ctrl_range))
+
+    def scratch(self):
+        """Per-thread buffers for the Jacobian and the mass matrix."""
+        nv = self.m.nv
+        return np.zeros((3, nv)), np.zeros((3, nv)), np.zeros((nv, nv))
+
+    def action_step(self, d: mujoco.MjData, arm_action: np.ndarray, grip_ctrl: np.ndarray, substeps: int, buf):
+        """Advance world ``d`` by one action: arm_action [6] in [-1, 1], grip_ctrl [2] (the
+        gripper controller's output, clipped here to the actuators' range as robosuite does)."""
+        m, site = self.m, self.p.eef_site
+        jacp, jacr, M = buf
+        arm_action = np.ascontiguousarray(arm_action, np.float64)
+        grip_ctrl = np.ascontiguousarray(grip_ctrl, np.float64)
+        goal_pos = goal_ori = None
+        for s in range(substeps):
+            mujoco.mj_step1(m, d)
+            ref_pos = d.site_xpos[site]
+            ref_ori = d.site_xmat[site].reshape(3, 3)
+            if s == 0:
+                goal_pos, goal_ori = osc_goal_one(ref_pos, ref_ori, arm_action, *self.goal_args)
+            mujoco.mj_jacSite(m, d, jacp, jacr, site)
+            mujoco.mj_fullM(m, M, d.qM)
+            tau = osc_torque_one(goal_pos, goal_ori, ref_pos, ref_ori, jacp, jacr, d.qvel, M, d.qfrc_bias, d.qpos,
+                                 *self.torque_args)
+            _clip_into(d.ctrl, self.arm[0], tau, self.arm[1])
+            _clip_into(d.ctrl, self.grip[0], grip_ctrl, self.grip[1])
+            mujoco.mj_step2(m, d)
