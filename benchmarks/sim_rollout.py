@@ -1,6 +1,8 @@
 """The simulator backend on this CPU, side by side with robosuite's own env.step:
 
-- one 16-step rollout of one world (engine) against robosuite's env.step over the same chunk;
+- one 16-step rollout of one world (engine, compiled and numpy controllers) against robosuite's
+  env.step over the same chunk, and the physics alone (400 x mj_step1 + mj_step2), the floor
+  for any engine of this scene;
 - world-steps per second of the engine for batches of worlds;
 - one central-difference gradient of a 16x7 chunk (96 perturbed entries, gripper skipped).
 
@@ -10,6 +12,7 @@
 import argparse
 import time
 
+import mujoco
 import numpy as np
 
 from diffsim_guide.sim.gradients import jacobian_fd, jacobian_smooth
@@ -34,13 +37,26 @@ def main():
         env.step(a)
     t_rs = time.perf_counter() - t
     env.set_state(saved)
-    eng1 = MujocoEngine(scene, threads=1)
-    eng1.rollout(start, actions[None])
+    d = mujoco.MjData(scene.model)
+    mujoco.mj_copyData(d, scene.model, start.data)
     t = time.perf_counter()
-    eng1.rollout(start, actions[None])
-    t_one = time.perf_counter() - t
-    print(f"16-step chunk, one world: robosuite env.step {1e3 * t_rs:.0f} ms, engine {1e3 * t_one:.0f} ms "
-          f"-> {t_rs / t_one:.1f}x faster (target: at least 5x)")
+    for _ in range(16 * scene.substeps):
+        mujoco.mj_step1(scene.model, d)
+        mujoco.mj_step2(scene.model, d)
+    t_phys = time.perf_counter() - t
+    times = {}
+    for compiled in (False, True):
+        eng1 = MujocoEngine(scene, threads=1, compiled=compiled)
+        eng1.rollout(start, actions[None])  # warm-up (and the compile, if not cached)
+        t = time.perf_counter()
+        eng1.rollout(start, actions[None])
+        times[compiled] = time.perf_counter() - t
+    t_one = times[True]
+    print(f"16-step chunk, one world: robosuite env.step {1e3 * t_rs:.0f} ms; engine, compiled controller "
+          f"{1e3 * t_one:.0f} ms -> {t_rs / t_one:.1f}x faster (target: at least 5x); numpy controller "
+          f"{1e3 * times[False]:.0f} ms -> {t_rs / times[False]:.1f}x")
+    print(f"physics alone ({16 * scene.substeps} x mj_step1 + mj_step2): {1e3 * t_phys:.0f} ms, so no engine of this "
+          f"scene can be more than {t_rs / t_phys:.1f}x faster than env.step on this machine")
     eng = MujocoEngine(scene, threads=args.threads)
     for n in (1, 16, 64, 193):
         t = time.perf_counter()

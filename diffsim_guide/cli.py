@@ -311,8 +311,8 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--rank-samples", type=int, default=16)
     v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
     v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")
-    v.add_argument("--guide-during", choices=["transport", "always"], default="transport",
-                   help="guide once the can is lifted (default: the window the formula is about), or from the first step")
+    v.add_argument("--guide-during", choices=["always", "transport"], default="always",
+                   help="guide from the first step (default), or only once the can is lifted (the window the formula is about)")
     v.add_argument("--sim-estimator", choices=["fd", "smooth"], default="fd", help="simulator gradient: central differences or smoothing")
     v.add_argument("--sim-step", type=float, default=1e-2, help="finite-difference step / smoothing sigma, action units")
     v.add_argument("--sim-samples", type=int, default=32, help="antithetic pairs of the smoothing estimator")

@@ -38,9 +38,10 @@ class EvalSetup:
     sampler: str | None = None
     limit_deg: float = 5.0
     sim_options: dict = field(default_factory=dict)
-    # 'transport': guide (and rank) only once the can is lifted LIFT_M above its start, the
-    # window the specification is about; 'always': from the first step.
-    guide_during: str = "transport"
+    # 'always': guide (and rank) from the first step; 'transport': only once the can is lifted
+    # LIFT_M above its start, the window the specification is about (tilts from the grasp are
+    # then already there when guidance starts).
+    guide_during: str = "always"
 
 
 def parse_method(method: str) -> tuple[str, str | None]:

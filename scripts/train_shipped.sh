@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# The exact commands that produced the shipped checkpoints (run from the project root).
-# On this project they ran on one H100 through the device tool, from data/can_arrays.npz
-# (made here by `diffsim-guide arrays` from data/can_multimodal.hdf5); `--device cpu` works too,
-# slowly. Usage: bash scripts/train_shipped.sh [python]
+# The exact commands that produced the shipped checkpoints, run from the project root on this
+# project's 2-core CPU (no GPU could be started in these sessions), from data/can_arrays.npz
+# (`diffsim-guide arrays` of data/can_multimodal.hdf5). Usage: bash scripts/train_shipped.sh
 set -euo pipefail
-PY=${1:-python}
-$PY -m diffsim_guide.cli train-policy --data data/can_arrays.npz --out checkpoints/policy.pt --steps 30000 --seed 0
-$PY -m diffsim_guide.cli train-wm --data data/can_arrays.npz --out checkpoints/wm.pt --loss rollout --steps 20000 --seed 0
-$PY -m diffsim_guide.cli train-wm --data data/can_arrays.npz --out checkpoints/wm_onestep.pt --loss one-step --steps 20000 --seed 0
+export OMP_NUM_THREADS=2
+diffsim-guide train-policy --data data/can_arrays.npz --out checkpoints/policy.pt --denoiser mlp --mlp-hidden 512 \
+  --steps 60000 --sampler ddpm --device cpu --seed 0
+diffsim-guide train-wm --data data/can_arrays.npz --out checkpoints/wm.pt --hidden 256 --layers 3 --loss rollout \
+  --steps 8000 --device cpu --seed 0
+diffsim-guide train-wm --data data/can_arrays.npz --out checkpoints/wm_onestep.pt --hidden 256 --layers 3 --loss one-step \
+  --steps 8000 --device cpu --seed 0

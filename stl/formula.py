@@ -155,6 +155,17 @@ class _Ctx:
             return self.tau * torch.logsumexp(x / self.tau, dim=dim)
         return torch.amax(x, dim=dim)
 
+    def min2(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """min of two traces (``&``); ties share the gradient equally, as for ``amin``."""
+        if self.smooth:
+            return -self.tau * torch.logaddexp(-a / self.tau, -b / self.tau)
+        return torch.minimum(a, b)
+
+    def max2(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        if self.smooth:
+            return self.tau * torch.logaddexp(a / self.tau, b / self.tau)
+        return torch.maximum(a, b)
+
     def cummin(self, x: torch.Tensor, dim: int) -> torch.Tensor:
         if self.smooth:
             return -self.tau * torch.logcumsumexp(-x / self.tau, dim=dim)
@@ -162,27 +173,41 @@ class _Ctx:
 
 
 class _WindowExtremum(torch.autograd.Function):
-    """Exact min (or max) over windows ``x[t+a .. t+b]`` with ``pad`` past the end: [..., T].
+    """Exact min (or max) over windows ``x[t+a .. t+b]`` at times ``0..n-1``, ``pad`` past the
+    end of x: [..., n].
 
-    The backward shares the gradient equally between tied extrema (as ``amin`` does) and adds
-    window offsets back with W slice-adds, far cheaper than autograd through ``unfold``."""
+    Forward: ``max_pool1d`` twice, from the left and from the right, which gives each window's
+    first and last extremal index. The backward shares the gradient equally between tied
+    extrema (as ``amin`` does). Where no window holds a tie (first == last everywhere, the
+    usual case for real-valued signals) that is one scatter-add to the extremal indices;
+    otherwise every tie is found and shared with W slice-adds."""
 
     @staticmethod
     def forward(ctx, x, a: int, b: int, pad: float, is_max: bool, n: int):
-        w = _windows(x, a, b, pad, n)
-        out = w.amax(-1) if is_max else w.amin(-1)
-        ctx.save_for_backward(x, out)
-        ctx.args = (a, b, pad)
+        m, W = x.shape[-1], b - a + 1
+        L = n + W - 1  # x[a .. a+n+W-2], padded
+        xp = torch.nn.functional.pad(x, (0, max(0, a + L - m)), value=pad)[..., a : a + L]
+        v = xp.reshape(-1, 1, L)
+        v = v if is_max else -v
+        out, first = torch.nn.functional.max_pool1d(v, W, 1, return_indices=True)
+        _, last = torch.nn.functional.max_pool1d(v.flip(-1), W, 1, return_indices=True)
+        ties = bool((first != (L - 1) - last.flip(-1)).any())
+        out = (out if is_max else -out).reshape(*x.shape[:-1], n)
+        ctx.save_for_backward(x, out, first.reshape(*x.shape[:-1], n))
+        ctx.args = (a, b, pad, ties)
         return out
 
     @staticmethod
     def backward(ctx, g):
-        x, out = ctx.saved_tensors
-        a, b, pad = ctx.args
+        x, out, first = ctx.saved_tensors
+        a, b, pad, ties = ctx.args
         m, n = x.shape[-1], out.shape[-1]
+        gx = g.new_zeros(*out.shape[:-1], n + b + 1)
+        if not ties:
+            gx[..., a:].scatter_add_(-1, first, g)
+            return gx[..., :m], None, None, None, None, None
         hit = (_windows(x, a, b, pad, n) == out.unsqueeze(-1)).to(g.dtype)  # [..., n, W]: ties
         share = hit * (g / hit.sum(-1).clamp(min=1)).unsqueeze(-1)
-        gx = g.new_zeros(*out.shape[:-1], n + b + 1)
         for k in range(b - a + 1):  # a loop over window offsets on [..., n] slices, not over time
             gx[..., a + k : a + k + n] += share[..., k]
         return gx[..., :m], None, None, None, None, None
@@ -191,7 +216,8 @@ class _WindowExtremum(torch.autograd.Function):
 def _window_extremum(x: torch.Tensor, a: int, b: int, pad: float, is_max: bool, n: int) -> torch.Tensor:
     """Exact windowed min/max at times ``0..n-1``. Few outputs (robustness at time 0): autograd
     through ``amin``/``amax``, which shares the gradient between ties the same way; many: the
-    slice-add backward above, which avoids autograd's [..., n, W] gradient of ``unfold``."""
+    pooling forward and scatter backward above, which avoid autograd's [..., n, W] gradient of
+    ``unfold``."""
     if n * (b - a + 1) <= 64:
         w = _windows(x, a, b, pad, n)
         return w.amax(-1) if is_max else w.amin(-1)
@@ -322,7 +348,7 @@ class And(Formula):
         return (self.left, self.right)
 
     def _eval(self, sig, ctx, n):
-        return ctx.min(torch.stack([self.left._eval(sig, ctx, n), self.right._eval(sig, ctx, n)], -1), -1)
+        return ctx.min2(self.left._eval(sig, ctx, n), self.right._eval(sig, ctx, n))
 
     def __str__(self) -> str:
         return f"({self.left} and {self.right})"
@@ -338,7 +364,7 @@ class Or(Formula):
         return (self.left, self.right)
 
     def _eval(self, sig, ctx, n):
-        return ctx.max(torch.stack([self.left._eval(sig, ctx, n), self.right._eval(sig, ctx, n)], -1), -1)
+        return ctx.max2(self.left._eval(sig, ctx, n), self.right._eval(sig, ctx, n))
 
     def __str__(self) -> str:
         return f"({self.left} or {self.right})"
@@ -455,7 +481,7 @@ class Until(Formula):
         first = torch.full_like(phi_w[..., :1], ctx.inf)
         phi_before = ctx.cummin(torch.cat([first, phi_w[..., :-1]], -1), -1)  # min phi[t..t+k-1]
         psi_w = _windows(y, 0, b, -ctx.inf, n)  # psi[t+k], -inf past the end
-        both = ctx.min(torch.stack([psi_w, phi_before], -1), -1)[..., self.a :]
+        both = ctx.min2(psi_w, phi_before)[..., self.a :]
         return ctx.max(both, -1)
 
     def __str__(self) -> str:

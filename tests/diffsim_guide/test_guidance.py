@@ -29,7 +29,7 @@ class Integrator:
 @pytest.fixture(scope="module")
 def policy():
     torch.manual_seed(0)
-    cfg = PolicyConfig(obs_dim=3, action_dim=2, denoiser="mlp", mlp_hidden=32, mlp_layers=1, step_embed_dim=16, num_inference_steps=8)
+    cfg = PolicyConfig(obs_dim=3, action_dim=2, denoiser="mlp", mlp_hidden=32, mlp_layers=1, step_embed_dim=16, sampler="ddim", num_inference_steps=8)
     p = DiffusionPolicy(cfg).eval()
     return p
 
