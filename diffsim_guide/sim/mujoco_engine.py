@@ -4,7 +4,8 @@ Each 20 Hz action is ``substeps`` physics steps, split as robosuite's lite-physi
 ``mj_step1`` (kinematics and velocities at the current state), the controllers recomputed from
 that, then ``mj_step2``. Two controller paths give the same result: ``compiled=True`` (the
 default) runs each world's whole action step in compiled code (``sim/compiled.py``), worlds
-spread over a thread pool (MuJoCo and the compiled controller release the GIL);
+spread over a thread pool (MuJoCo's calls and the compiled controller release the GIL, the
+Python between them does not: on 2 cores the second thread has not been seen to help);
 ``compiled=False`` runs the numpy reference of ``sim/controller.py`` batched over worlds.
 """
 
@@ -92,24 +93,8 @@ class MujocoEngine:
                 snaps.append(SimStart(copy_data(self.m, self.worlds[0]), grip[0].copy()))
             worlds = [self.worlds[i] for i in act]
             grip[act], grip_ctrl = gripper_step(p, grip[act], actions[act, t, 6])
-            if self.compiled is not None:
-                self._compiled_step(worlds, actions[act, t, :6], grip_ctrl)
-                for k, i in enumerate(act):
-                    out[i, t] = self._observe(worlds[k])
-                continue
-            gc = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
-            goal_pos = goal_ori = None
-            for s in range(self.scene.substeps):
-                self._step(worlds, mujoco.mj_step1)
-                ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr = self._read(worlds)
-                if s == 0:
-                    goal_pos, goal_ori = osc_goal(p, ref_pos, ref_ori, actions[act, t, :6])
-                tau = osc_torques(p, goal_pos, goal_ori, ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr)
-                tau = np.clip(tau, p.arm_ctrl_range[:, 0], p.arm_ctrl_range[:, 1])
-                for k, d in enumerate(worlds):
-                    d.ctrl[p.arm_actuators] = tau[k]
-                    d.ctrl[p.grip_actuators] = gc[k]
-                self._step(worlds, mujoco.mj_step2)
+            action_step = self._compiled_step if self.compiled is not None else self._numpy_step
+            action_step(worlds, actions[act, t, :6], grip_ctrl)
             for k, i in enumerate(act):
                 out[i, t] = self._observe(worlds[k])
         return (out, snaps) if snapshots else out
@@ -141,34 +126,49 @@ class MujocoEngine:
         J = np.concatenate([Jp[:, :, p.qvel_idx], Jr[:, :, p.qvel_idx]], 1)
         return ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr
 
+    def _numpy_step(self, worlds, arm_actions, grip_ctrl):
+        """One action for every world: the batched numpy controller between MuJoCo's calls."""
+        p = self.scene.controller
+        gc = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
+        goal_pos = goal_ori = None
+        for s in range(self.scene.substeps):
+            self._step(worlds, mujoco.mj_step1)
+            ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr = self._read(worlds)
+            if s == 0:
+                goal_pos, goal_ori = osc_goal(p, ref_pos, ref_ori, arm_actions)
+            tau = osc_torques(p, goal_pos, goal_ori, ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr)
+            tau = np.clip(tau, p.arm_ctrl_range[:, 0], p.arm_ctrl_range[:, 1])
+            for k, d in enumerate(worlds):
+                d.ctrl[p.arm_actuators] = tau[k]
+                d.ctrl[p.grip_actuators] = gc[k]
+            self._step(worlds, mujoco.mj_step2)
+
     def _compiled_step(self, worlds, arm_actions, grip_ctrl):
+        """One action for every world: each world's whole action step in compiled code."""
         cc, n_sub = self.compiled, self.scene.substeps
 
-        def run(lo, hi):
+        def run(part):
             buf = cc.scratch()
-            for k in range(lo, hi):
+            for k in part:
                 cc.action_step(worlds[k], arm_actions[k], grip_ctrl[k], n_sub, buf)
 
-        N = len(worlds)
-        if self.pool is None or N < 2:
-            run(0, N)
-            return
-        size = -(-N // self.threads)
-        list(self.pool.map(lambda lo: run(lo, min(N, lo + size)), range(0, N, size)))
+        self._in_chunks(range(len(worlds)), run, min_parallel=2)
 
     def _step(self, worlds, fn):
-        m = self.m
-        if self.pool is None or len(worlds) < 2 * self.threads:
-            for d in worlds:
-                fn(m, d)
-            return
-
         def run(part):
             for d in part:
-                fn(m, d)
+                fn(self.m, d)
 
-        size = -(-len(worlds) // self.threads)
-        list(self.pool.map(run, [worlds[i:i + size] for i in range(0, len(worlds), size)]))
+        self._in_chunks(worlds, run, min_parallel=2 * self.threads)
+
+    def _in_chunks(self, items, run, min_parallel: int):
+        """``run(part)`` over ``items`` split into one part per thread (serially when fewer
+        than ``min_parallel`` items or no pool)."""
+        if self.pool is None or len(items) < min_parallel:
+            run(items)
+            return
+        size = -(-len(items) // self.threads)
+        list(self.pool.map(run, [items[i:i + size] for i in range(0, len(items), size)]))
 
     def _observe(self, d: mujoco.MjData) -> np.ndarray:
         """The state vector from fresh kinematics of ``d``'s physics state (on a scratch copy,
