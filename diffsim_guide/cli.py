@@ -92,11 +92,20 @@ def _wm_config(horizon=16, hidden=512, layers=4):
     return WorldModelConfig(state_dim=STATE_DIM, action_dim=ACTION_DIM, modeled=WM_MODELED, hidden=hidden, layers=layers, horizon=horizon)
 
 
+def _joined_arrays(paths, split):
+    """(actions, states) per episode, the episodes of every path in turn."""
+    a, s = [], []
+    for path in paths:
+        _, ai, si = _training_arrays(path, (), split)
+        a, s = a + list(ai), s + list(si)
+    return a, s
+
+
 def cmd_train_wm(args) -> int:
     from learned_wm import WMTrainConfig, train_world_model
 
-    _, a, s = _training_arrays(args.data, (), "train")
-    _, av, sv = _training_arrays(args.data, (), "valid")
+    a, s = _joined_arrays(args.data, "train")
+    av, sv = _joined_arrays(args.data, "valid")
     cfg = _wm_config(args.horizon, args.hidden, args.layers)
     tc = WMTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, loss=args.loss, seed=args.seed,
                        device=args.device, time_limit_s=args.time_limit)
@@ -109,7 +118,7 @@ def cmd_eval_wm(args) -> int:
     from learned_wm import WorldModel
     from learned_wm.evaluate import plot_errors, prediction_errors
 
-    _, a, s = _training_arrays(args.data, (), args.split)
+    a, s = _joined_arrays(args.data, args.split)
     reports = {}
     for path in args.wm:
         wm = WorldModel.load(path)
@@ -127,15 +136,29 @@ def cmd_eval_wm(args) -> int:
     return 0
 
 
-def cmd_eval(args) -> int:
-    import stl
-    from eval.demos import EVAL_SEED_BASE
-    from eval.report import markdown_table, write_report
-    from eval.runner import EvalSetup, run_evaluation
+def _eval_setup(args, **extra):
+    """The EvalSetup of the options shared by ``eval`` and ``rollouts``."""
+    from eval.runner import EvalSetup
 
+    guidance = {"scale": args.scale, "final_steps": args.final_steps, "final_lr": args.final_lr, "semantics": args.semantics,
+                "temperature": args.temperature, "rank_samples": args.rank_samples, "target": args.target,
+                "last_k": args.last_k, "truncate": args.truncate, "margin": args.margin,
+                # robosuite's gripper action goes through sign(): its true gradient is zero, and a
+                # guidance step across zero would drop the can. Guidance leaves it alone.
+                "frozen_dims": (GRIPPER_DIM,)}
+    sim = {"estimator": args.sim_estimator, "step": args.sim_step, "samples": args.sim_samples, "threads": args.sim_threads}
+    return EvalSetup(policy_path=args.policy, wm_path=args.wm, spec=args.spec, guidance=guidance, sampler=args.sampler,
+                     sim_options=sim, guide_during=args.guide_during, **extra)
+
+
+def cmd_eval(args) -> int:
     from types import SimpleNamespace
 
+    import stl
     from diffsim_guide.guidance import check_formula
+    from eval.demos import EVAL_SEED_BASE
+    from eval.report import markdown_table, write_report
+    from eval.runner import run_evaluation
     from eval.signals import SIGNALS
 
     # a malformed formula, an unknown signal or too long a horizon fails here, before any episode
@@ -144,15 +167,7 @@ def cmd_eval(args) -> int:
     for d in args.dynamics or []:
         if d != "learned":
             methods += [f"guided-{d}"]
-    guidance = {"scale": args.scale, "final_steps": args.final_steps, "final_lr": args.final_lr, "semantics": args.semantics,
-                "temperature": args.temperature, "rank_samples": args.rank_samples, "target": args.target,
-                "last_k": args.last_k, "truncate": args.truncate, "margin": args.margin,
-                # robosuite's gripper action goes through sign(): its true gradient is zero, and a
-                # guidance step across zero would drop the can. Guidance leaves it alone.
-                "frozen_dims": (GRIPPER_DIM,)}
-    sim = {"estimator": args.sim_estimator, "step": args.sim_step, "samples": args.sim_samples, "threads": args.sim_threads}
-    setup = EvalSetup(policy_path=args.policy, wm_path=args.wm, spec=args.spec, guidance=guidance, sampler=args.sampler,
-                      sim_options=sim, guide_during=args.guide_during)
+    setup = _eval_setup(args)
     seeds = [EVAL_SEED_BASE + i for i in range(args.episodes)]
     t0 = time.time()
     episodes = run_evaluation(setup, methods, seeds, args.out, workers=args.workers, resume=args.resume)
@@ -162,18 +177,47 @@ def cmd_eval(args) -> int:
     return 0
 
 
-def cmd_check_sim(args) -> int:
-    if args.engine != "mujoco":
-        raise ValueError("only the 'mujoco' engine (MuJoCo C) is built so far; the Warp engine is not")
-    from eval.dataset import read_dataset
-    from eval.fidelity import check_fidelity, demo_starts
+def cmd_rollouts(args) -> int:
+    from eval.rollouts import collect
 
-    eps, _ = read_dataset(args.data, split="valid")
-    report = check_fidelity(demo_starts(eps, args.states, args.seed), seed=args.seed, threads=args.threads)
+    setup = _eval_setup(args, action_noise=args.action_noise)
+    summary = collect(setup, args.methods, args.episodes, args.out, workers=args.workers, resume=args.resume,
+                      successful_only=args.successful_only, first=args.first_seed)
+    print(json.dumps(summary, indent=2))
+    name = "rollouts_successful.npz" if args.successful_only else "rollouts.npz"
+    print(f"wrote {args.out}/{name}: train a world model on it with "
+          f"'diffsim-guide train-wm --data data/can_arrays.npz {args.out}/{name}'")
+    return 0
+
+
+def cmd_check_sim(args) -> int:
+    from eval.fidelity import (
+        compare_cases,
+        demo_starts,
+        load_cases,
+        record_cases,
+        save_cases,
+    )
+
+    if args.cases:  # recorded elsewhere: no robosuite needed here
+        cases = load_cases(args.cases)
+    else:
+        from eval.dataset import read_dataset
+
+        eps, _ = read_dataset(args.data, split="valid")
+        cases = record_cases(demo_starts(eps, args.states, args.seed), seed=args.seed)
+    if args.save_cases:
+        save_cases(args.save_cases, cases)
+        print(f"wrote {len(cases)} cases to {args.save_cases}")
+        if args.no_engine:
+            return 0
+    options = {"device": args.device} if args.engine == "warp" and args.device else {}
+    report = compare_cases(cases, engine=args.engine, threads=args.threads, engine_options=options)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=1))
-    keys = ("states", "max", "floor_max", "median", "floor_median", "fraction_within_1e-4", "robosuite_s_per_chunk", "engine_s_per_chunk")
+    keys = ("engine", "states", "max", "floor_max", "median", "p90", "floor_median", "fraction_within_1e-4",
+            "fraction_within_1e-3", "robosuite_s_per_chunk", "engine_s_per_chunk")
     print(json.dumps({k: report[k] for k in keys}, indent=1))
     return 0
 
@@ -189,6 +233,32 @@ def cmd_compare_gradients(args) -> int:
     write_report(report, args.out)
     print((Path(args.out) / "gradients.md").read_text())
     return 0
+
+
+def _add_run_options(v) -> None:
+    """Checkpoints, formula, guidance and simulator options of ``eval`` and ``rollouts``."""
+    v.add_argument("--policy", default=DEFAULT_POLICY)
+    v.add_argument("--wm", default=DEFAULT_WM)
+    v.add_argument("--spec", default=DEFAULT_SPEC, help=f"STL formula over the Can signals (default {DEFAULT_SPEC!r})")
+    v.add_argument("--scale", type=float, default=0.5, help="guidance scale lambda (normalized action units)")
+    v.add_argument("--final-steps", type=int, default=5)
+    v.add_argument("--final-lr", type=float, default=0.5)
+    v.add_argument("--semantics", choices=["exact", "smooth"], default="smooth")
+    v.add_argument("--temperature", type=float, default=0.5)
+    v.add_argument("--target", choices=["sample", "pred_x0"], default="pred_x0",
+                   help="roll the dynamics over the noisy chunk or the predicted clean chunk (default)")
+    v.add_argument("--last-k", type=int, default=None, help="guide only the last k reverse steps")
+    v.add_argument("--margin", type=float, default=1.0, help="guide only chunks whose predicted robustness is below this (default 1.0)")
+    v.add_argument("--no-margin", dest="margin", action="store_const", const=None, help="guide every chunk")
+    v.add_argument("--rank-samples", type=int, default=16)
+    v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
+    v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")
+    v.add_argument("--guide-during", choices=["always", "transport"], default="always",
+                   help="guide from the first step (default), or only once the can is lifted (the window the formula is about)")
+    v.add_argument("--sim-estimator", choices=["fd", "smooth"], default="fd", help="simulator gradient: central differences or smoothing")
+    v.add_argument("--sim-step", type=float, default=1e-2, help="finite-difference step / smoothing sigma, action units")
+    v.add_argument("--sim-samples", type=int, default=32, help="antithetic pairs of the smoothing estimator")
+    v.add_argument("--sim-threads", type=int, default=2, help="threads stepping the simulator's worlds")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -236,7 +306,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     w = sub.add_parser("train-wm", help="train the MLP world model (multi-step rollout loss)",
                        description="Train s_{t+1} = f(s_t, a_t) with a 16-step rollout loss (or --loss one-step, the baseline).")
-    w.add_argument("--data", default=DEFAULT_DATA)
+    w.add_argument("--data", nargs="+", default=[DEFAULT_DATA],
+                   help="one or more datasets (HDF5 or .npz), joined: demonstrations and rollouts of the policy")
     w.add_argument("--out", default=DEFAULT_WM)
     w.add_argument("--loss", choices=["rollout", "one-step"], default="rollout")
     w.add_argument("--horizon", type=int, default=16)
@@ -252,7 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.set_defaults(func=cmd_train_wm)
 
     e = sub.add_parser("eval-wm", help="open-loop prediction errors of world models on held-out demonstrations")
-    e.add_argument("--data", default=DEFAULT_DATA)
+    e.add_argument("--data", nargs="+", default=[DEFAULT_DATA], help="one or more datasets, joined")
     e.add_argument("--wm", nargs="+", default=[DEFAULT_WM], help="one or more checkpoints, compared side by side")
     e.add_argument("--split", default="valid", choices=["train", "valid"])
     e.add_argument("--json", help="write the errors per step here")
@@ -266,7 +337,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--states", type=int, default=100)
     c.add_argument("--data", default=DEFAULT_DATA, help="robomimic HDF5 of the demonstrations (for their seeds and actions)")
     c.add_argument("--json")
-    c.add_argument("--threads", type=int, default=1)
+    c.add_argument("--threads", type=int, default=1, help="threads of the mujoco engine")
+    c.add_argument("--device", help="Warp device of the warp engine (cuda:0, cpu; default Warp's)")
+    c.add_argument("--save-cases", metavar="FILE", help="also pickle robosuite's side (states, chunks, its trajectories)")
+    c.add_argument("--no-engine", action="store_true", help="with --save-cases: record only, roll no engine")
+    c.add_argument("--cases", metavar="FILE", help="check against cases saved with --save-cases (robosuite not needed)")
     c.add_argument("--seed", type=int, default=0)
     c.set_defaults(func=cmd_check_sim)
 
@@ -292,35 +367,35 @@ def build_parser() -> argparse.ArgumentParser:
                        "  diffsim-guide eval --episodes 50 --workers 2 --out runs/eval\n"
                        "  diffsim-guide eval --spec 'G(can_rzz > cos(5deg))' --methods base guided-learned",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    v.add_argument("--policy", default=DEFAULT_POLICY)
-    v.add_argument("--wm", default=DEFAULT_WM)
-    v.add_argument("--spec", default=DEFAULT_SPEC, help=f"STL formula over the Can signals (default {DEFAULT_SPEC!r})")
     v.add_argument("--episodes", type=int, default=50)
     v.add_argument("--methods", nargs="+", help="base, rank-<dynamics>, guided-<dynamics> (default: base rank-learned guided-learned)")
     v.add_argument("--dynamics", nargs="+", help="add a guided row per simulator backend (mujoco, warp)")
-    v.add_argument("--scale", type=float, default=0.5, help="guidance scale lambda (normalized action units)")
-    v.add_argument("--final-steps", type=int, default=5)
-    v.add_argument("--final-lr", type=float, default=0.5)
-    v.add_argument("--semantics", choices=["exact", "smooth"], default="smooth")
-    v.add_argument("--temperature", type=float, default=0.5)
-    v.add_argument("--target", choices=["sample", "pred_x0"], default="pred_x0",
-                   help="roll the dynamics over the noisy chunk or the predicted clean chunk (default)")
-    v.add_argument("--last-k", type=int, default=None, help="guide only the last k reverse steps")
-    v.add_argument("--margin", type=float, default=1.0, help="guide only chunks whose predicted robustness is below this (default 1.0)")
-    v.add_argument("--no-margin", dest="margin", action="store_const", const=None, help="guide every chunk")
-    v.add_argument("--rank-samples", type=int, default=16)
-    v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
-    v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")
-    v.add_argument("--guide-during", choices=["always", "transport"], default="always",
-                   help="guide from the first step (default), or only once the can is lifted (the window the formula is about)")
-    v.add_argument("--sim-estimator", choices=["fd", "smooth"], default="fd", help="simulator gradient: central differences or smoothing")
-    v.add_argument("--sim-step", type=float, default=1e-2, help="finite-difference step / smoothing sigma, action units")
-    v.add_argument("--sim-samples", type=int, default=32, help="antithetic pairs of the smoothing estimator")
-    v.add_argument("--sim-threads", type=int, default=2, help="threads stepping the simulator's worlds")
+    _add_run_options(v)
     v.add_argument("--workers", type=int, default=1)
     v.add_argument("--out", default="runs/eval")
     v.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")
     v.set_defaults(func=cmd_eval)
+
+    r = sub.add_parser("rollouts", help="record the policy's own episodes as world-model training data",
+                       description="Run the policy (base and guided, with noise on the executed arm actions) on seeds "
+                       "disjoint from the demonstrations' and the evaluation's, and write the state vectors and "
+                       "executed actions as OUT/rollouts.npz (train/valid split by seed). A world model trained on "
+                       "demonstrations and rollouts has seen the policy's own grasps. Example:\n"
+                       "  diffsim-guide rollouts --methods base guided-learned --episodes 100 --action-noise 0.1 "
+                       "--last-k 1 --final-steps 1 --workers 2 --out data/rollouts\n"
+                       "  diffsim-guide train-wm --data data/can_arrays.npz data/rollouts/rollouts.npz --out checkpoints/wm.pt",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.add_argument("--methods", nargs="+", default=["base", "guided-learned"], help="methods whose episodes to record")
+    r.add_argument("--episodes", type=int, default=100, help="seeds per method (the methods share them)")
+    r.add_argument("--first-seed", type=int, default=0, help="index of the first rollout seed (a new round: new scenes)")
+    r.add_argument("--action-noise", type=float, default=0.1, help="std of Gaussian noise on executed arm actions")
+    r.add_argument("--successful-only", action="store_true",
+                   help="keep only successful episodes (OUT/rollouts_successful.npz); with --resume, re-exports a finished run")
+    _add_run_options(r)
+    r.add_argument("--workers", type=int, default=1)
+    r.add_argument("--out", default="data/rollouts")
+    r.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")
+    r.set_defaults(func=cmd_rollouts)
     return p
 
 

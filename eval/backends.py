@@ -24,20 +24,20 @@ class CanBackend:
 
 
 def make_can_dynamics(name: str, wm_path=None, env=None, **options) -> CanBackend:
-    """``learned`` (the world model at ``wm_path``) or ``mujoco`` (the live scene of ``env``;
-    options: estimator 'fd'|'smooth', step, samples, threads)."""
+    """``learned`` (the world model at ``wm_path``), or ``mujoco`` / ``warp`` (the live scene of
+    ``env`` in MuJoCo C or MuJoCo Warp; options: estimator 'fd'|'smooth', step, samples, threads)."""
     if name == "learned":
         d = make_dynamics("learned", checkpoint=wm_path, signal_fn=can_signals, signal_names=SIGNALS)
         return CanBackend(d, lambda env: torch.as_tensor(env.state(), dtype=torch.float32))
-    if name == "mujoco":
-        import diffsim_guide.sim.backend  # noqa: F401  (registers the backend)
+    if name in ("mujoco", "warp"):
+        import diffsim_guide.sim.backend  # noqa: F401  (registers the backends)
         from eval.scene import export_scene, sim_start
 
-        d = make_dynamics("mujoco", scene=export_scene(env), signal_fn=can_signals, signal_names=SIGNALS, **options)
+        d = make_dynamics(name, scene=export_scene(env), signal_fn=can_signals, signal_names=SIGNALS, **options)
 
         def start(env):
             d.set_scene(export_scene(env))
             return sim_start(env)
 
         return CanBackend(d, start)
-    raise ValueError(f"unknown dynamics {name!r} for the Can task; available: learned, mujoco")
+    raise ValueError(f"unknown dynamics {name!r} for the Can task; available: learned, mujoco, warp")

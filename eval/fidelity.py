@@ -13,26 +13,38 @@ match robosuite more closely than that floor there, whatever its arithmetic.
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import lzma
+import pickle
 import time
+from pathlib import Path
 
 import mujoco
 import numpy as np
-from scipy.spatial.transform import Rotation
 from tqdm import tqdm
 
-from diffsim_guide.sim.mujoco_engine import MujocoEngine
-from eval.can_env import CanEnv
-from eval.scene import export_scene, sim_start
+from diffsim_guide.sim.backend import make_engine
 from eval.signals import SLICES
 
 KEYS = ("can_pos_m", "can_rot_rad", "eef_pos_m", "eef_rot_rad")
+
+
+def _angle_between(q1, q2):
+    """Rotation angle (rad) of q1^-1 q2 for (x, y, z, w) quaternions [..., 4], accurate near 0."""
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    q2 = q2 / np.linalg.norm(q2, axis=-1, keepdims=True)
+    v1, w1, v2, w2 = -q1[..., :3], q1[..., 3:], q2[..., :3], q2[..., 3:]  # conj(q1) * q2
+    v = w1 * v2 + w2 * v1 + np.cross(v1, v2)
+    w = (w1 * w2)[..., 0] - np.sum(v1 * v2, -1)
+    return 2 * np.arctan2(np.linalg.norm(v, axis=-1), np.abs(w))
 
 
 def _deviation(a: np.ndarray, b: np.ndarray) -> dict:
     """a, b: state vectors [H, D] -> per step deviations [H] for each key."""
     obj_a, obj_b = a[:, SLICES["object"]], b[:, SLICES["object"]]
     qa, qb = a[:, SLICES["robot0_eef_quat"]], b[:, SLICES["robot0_eef_quat"]]
-    rot = lambda q1, q2: (Rotation.from_quat(q1).inv() * Rotation.from_quat(q2)).magnitude()  # noqa: E731
+    rot = _angle_between
     return {
         "can_pos_m": np.abs(obj_a[:, :3] - obj_b[:, :3]).max(1),
         "can_rot_rad": rot(obj_a[:, 3:7], obj_b[:, 3:7]),
@@ -41,25 +53,24 @@ def _deviation(a: np.ndarray, b: np.ndarray) -> dict:
     }
 
 
-def check_fidelity(starts, horizon: int = 16, seed: int = 0, threads: int = 1, env: CanEnv | None = None) -> dict:
-    """``starts``: list of (episode seed, actions [T, 7] to replay before the check)."""
+def record_cases(starts, horizon: int = 16, seed: int = 0, env=None) -> list[dict]:
+    """robosuite's side of the check, per start: the scene, the simulator start, a random chunk,
+    robosuite's states under it and under the 1e-12 nudge (the floor).
+
+    ``starts``: list of (episode seed, actions [T, 7] to replay before the check)."""
+    from eval.can_env import CanEnv
+    from eval.scene import export_scene, sim_start
+
     env = env or CanEnv()
     rng = np.random.default_rng(seed)
-    worst = {k: np.zeros(horizon) for k in KEYS}
-    floor = {k: np.zeros(horizon) for k in KEYS}
-    per_state = []
-    t_rs = t_sim = 0.0
-    for ep_seed, prefix in tqdm(starts, desc="check-sim", unit="state"):
+    cases = []
+    for ep_seed, prefix in tqdm(starts, desc="robosuite", unit="state"):
         env.reset(ep_seed)
         for a in prefix:
             env.step(a)
         scene = export_scene(env)
-        engine = MujocoEngine(scene, threads=threads)
         start, saved = sim_start(env), env.get_state()
         actions = rng.uniform(-1, 1, (horizon, 7))
-        t = time.perf_counter()
-        sim = engine.rollout(start, actions[None])[0]
-        t_sim += time.perf_counter() - t
         m, scratch = scene.model, mujoco.MjData(scene.model)
 
         def robosuite_chunk(nudge: float):
@@ -76,24 +87,112 @@ def check_fidelity(starts, horizon: int = 16, seed: int = 0, threads: int = 1, e
 
         t = time.perf_counter()
         ref = robosuite_chunk(0.0)
-        t_rs += time.perf_counter() - t
-        nudged = robosuite_chunk(1e-12)
-        dev, fl = _deviation(ref, sim), _deviation(ref, nudged)
+        t_rs = time.perf_counter() - t
+        cases.append({"seed": int(ep_seed), "t": len(prefix), "scene": scene, "start": start, "actions": actions,
+                      "robosuite": ref, "nudged": robosuite_chunk(1e-12), "robosuite_s": t_rs})
+    return cases
+
+
+def compare_cases(cases: list[dict], engine: str = "mujoco", threads: int = 1, engine_options: dict | None = None) -> dict:
+    """The engine's side: roll each case's chunk and report deviations from robosuite's states.
+    Needs no robosuite (cases may come from ``load_cases``)."""
+    horizon = len(cases[0]["actions"]) if cases else 0
+    worst = {k: np.zeros(horizon) for k in KEYS}
+    floor = {k: np.zeros(horizon) for k in KEYS}
+    per_state = []
+    t_rs = t_sim = 0.0
+    engines = {}
+    for c in tqdm(cases, desc=f"check-sim ({engine})", unit="state"):
+        key = id(c["scene"].model)
+        if key not in engines:  # one engine per model (a hard reset may rebuild it)
+            engines[key] = make_engine(engine, c["scene"], threads=threads, **(engine_options or {}))
+        engines[key].set_scene(c["scene"])
+        t = time.perf_counter()
+        sim = engines[key].rollout(c["start"], c["actions"][None])[0]
+        t_sim += time.perf_counter() - t
+        t_rs += c["robosuite_s"]
+        dev, fl = _deviation(c["robosuite"], sim), _deviation(c["robosuite"], c["nudged"])
         for k in KEYS:
             worst[k] = np.maximum(worst[k], dev[k])
             floor[k] = np.maximum(floor[k], fl[k])
-        per_state.append({"seed": int(ep_seed), "t": len(prefix), **{k: float(dev[k].max()) for k in KEYS},
+        per_state.append({"seed": c["seed"], "t": c["t"], **{k: float(dev[k].max()) for k in KEYS},
                           **{f"floor_{k}": float(fl[k].max()) for k in KEYS}})
-    n = len(starts)
-    within = lambda tol: float(np.mean([max(r["can_pos_m"], r["eef_pos_m"]) < tol and max(r["can_rot_rad"], r["eef_rot_rad"]) < tol  # noqa: E731
-                                         for r in per_state]))
-    return {"states": n, "horizon": horizon, "max_per_step": {k: v.tolist() for k, v in worst.items()},
+    n = len(cases)
+
+    def within(tol):
+        return float(np.mean([max(r["can_pos_m"], r["eef_pos_m"]) < tol and max(r["can_rot_rad"], r["eef_rot_rad"]) < tol
+                              for r in per_state]))
+
+    return {"engine": engine, "states": n, "horizon": horizon, "max_per_step": {k: v.tolist() for k, v in worst.items()},
             "max": {k: float(v.max()) for k, v in worst.items()},
             "floor_max": {k: float(v.max()) for k, v in floor.items()},
             "median": {k: float(np.median([r[k] for r in per_state])) for k in KEYS},
+            "p90": {k: float(np.percentile([r[k] for r in per_state], 90)) for k in KEYS},
             "floor_median": {k: float(np.median([r[f"floor_{k}"] for r in per_state])) for k in KEYS},
-            "fraction_within_1e-4": within(1e-4), "per_state": per_state,
+            "fraction_within_1e-4": within(1e-4), "fraction_within_1e-3": within(1e-3), "per_state": per_state,
             "robosuite_s_per_chunk": t_rs / max(n, 1), "engine_s_per_chunk": t_sim / max(n, 1)}
+
+
+def check_fidelity(starts, horizon: int = 16, seed: int = 0, threads: int = 1, env=None,
+                   engine: str = "mujoco", engine_options: dict | None = None) -> dict:
+    """``record_cases`` then ``compare_cases``: the engine against robosuite's ``env.step``."""
+    return compare_cases(record_cases(starts, horizon, seed, env), engine, threads, engine_options)
+
+
+def save_cases(path, cases: list[dict]) -> None:
+    """Pickle recorded cases, xz-compressed, for a machine without robosuite. Each distinct
+    model is stored once, with its texture pixels zeroed: physics never reads them, and they
+    are a quarter of the model's bytes."""
+    models, index, out = [], {}, []
+    for c in cases:
+        k = _model_digest(c["scene"].model)
+        if k not in index:
+            index[k] = len(models)
+            m = copy.copy(c["scene"].model)
+            m.tex_data[:] = 0
+            models.append(m)
+        # the controller's parameters stay per case: the robot's initial joints (its nullspace
+        # posture) are randomized at every reset
+        out.append({**c, "scene": (index[k], dataclasses.replace(c["scene"], model=None)),
+                    "start": (mujoco_state(c["start"].data, c["scene"].model), c["start"].gripper_action)})
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    with lzma.open(path, "wb", preset=6) as f:
+        pickle.dump({"models": models, "cases": out}, f)
+
+
+def _model_digest(m) -> str:
+    """Content hash of a model (robosuite's hard reset rebuilds equal models as new objects)."""
+    import hashlib
+
+    buf = np.zeros(mujoco.mj_sizeModel(m), np.uint8)
+    mujoco.mj_saveModel(m, None, buf)
+    return hashlib.sha1(buf.tobytes()).hexdigest()
+
+
+def load_cases(path) -> list[dict]:
+    """Cases written by ``save_cases``: each with its Scene and a SimStart rebuilt from its state."""
+    from diffsim_guide.sim.mujoco_engine import SimStart
+
+    with lzma.open(path, "rb") as f:
+        blob = pickle.load(f)
+    out = []
+    for c in blob["cases"]:
+        k, scene = c["scene"]
+        scene = dataclasses.replace(scene, model=blob["models"][k])
+        state, grip = c["start"]
+        d = mujoco.MjData(scene.model)
+        mujoco.mj_setState(scene.model, d, state, STATE_SPEC)
+        out.append({**c, "scene": scene, "start": SimStart(d, np.asarray(grip))})
+    return out
+
+
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION  # everything a bit-exact continuation needs, warm start included
+
+
+def mujoco_state(d, m) -> np.ndarray:
+    out = np.empty(mujoco.mj_stateSize(m, STATE_SPEC))
+    mujoco.mj_getState(m, d, out, STATE_SPEC)
+    return out
 
 
 def demo_starts(episodes, n: int, seed: int = 0):

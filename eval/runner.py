@@ -42,6 +42,11 @@ class EvalSetup:
     # LIFT_M above its start, the window the specification is about (tilts from the grasp are
     # then already there when guidance starts).
     guide_during: str = "always"
+    # world-model data collection (eval/rollouts.py): keep each episode's state vectors and the
+    # executed actions, and add Gaussian noise of this standard deviation to the executed arm
+    # actions (not the gripper's) so that the data also shows actions off the policy's own
+    record: bool = False
+    action_noise: float = 0.0
 
 
 def parse_method(method: str) -> tuple[str, str | None]:
@@ -106,7 +111,7 @@ class Runner:
         state = env.reset(seed)
         policy_obs = lambda: np.concatenate([np.asarray(env.obs()[k]) for k in keys])  # noqa: E731
         obs_hist = [policy_obs()] * pol.config.obs_horizon
-        states, in_bin, chunks, queue = [state], [env.in_target_bin(env.obs()["Can_pos"])], [], []
+        states, in_bin, chunks, queue, executed = [state], [env.in_target_bin(env.obs()["Can_pos"])], [], [], []
         success_at = None
         lifted = False
         t0 = time.perf_counter()
@@ -119,7 +124,12 @@ class Runner:
                 chunk, rec = (sampler if active else self.base_sampler).sample(obs, start, gen)
                 queue = list(chunk[: pol.config.n_action_steps].numpy())
                 chunks.append({"t": t, "guided": active, **rec.as_dict()})
-            state, ok = env.step(queue.pop(0))
+            action = queue.pop(0)
+            if self.setup.action_noise > 0:
+                noise = torch.randn(len(action) - 1, generator=gen).numpy() * self.setup.action_noise
+                action = np.r_[np.clip(action[:-1] + noise, -1.0, 1.0), action[-1:]]
+            executed.append(np.asarray(action, np.float32))
+            state, ok = env.step(action)
             states.append(state)
             in_bin.append(env.in_target_bin(env.obs()["Can_pos"]))
             obs_hist.append(policy_obs())
@@ -131,6 +141,7 @@ class Runner:
         from eval.signals import can_signals
 
         tilt = can_signals(np.array(states))["can_tilt_deg"]
+        recorded = {"states": np.array(states[:-1], np.float32), "actions": np.array(executed)} if self.setup.record else {}
         return {
             "method": method, "seed": seed, "success": success_at is not None, "success_step": success_at,
             "steps": len(states) - 1, **stats,
@@ -140,6 +151,7 @@ class Runner:
             "wall_s": round(time.perf_counter() - t0, 2),
             "chunks": chunks,
             "tilt_deg": [round(float(v), 3) for v in tilt],
+            **recorded,
         }
 
 

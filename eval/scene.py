@@ -3,17 +3,54 @@ environment: the MuJoCo model, the controllers' parameters and the observation f
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 import mujoco
 import numpy as np
 
 from diffsim_guide.sim.controller import ControllerParams
 from diffsim_guide.sim.mujoco_engine import Scene, SimStart, copy_data
-from eval.can_env import CanEnv
 from eval.signals import SLICES, STATE_DIM
+
+if TYPE_CHECKING:  # robosuite is imported only where an environment is built
+    from eval.can_env import CanEnv
 
 
 def _quat_xyzw(wxyz):
     return np.asarray(wxyz)[[1, 2, 3, 0]]
+
+
+@dataclass
+class CanObserver:
+    """The Can task's state vector from an MjData with fresh kinematics (plain data, so that a
+    scene can be pickled and checked on a machine without robosuite)."""
+
+    can_body: int
+    eef_body: int
+    eef_site: int
+    grip_qpos: np.ndarray
+    arm_qpos: np.ndarray
+    arm_qvel: np.ndarray
+
+    def __call__(self, m, d) -> np.ndarray:
+        s = np.zeros(STATE_DIM)
+        can_pos, can_q = d.xpos[self.can_body].copy(), _quat_xyzw(d.xquat[self.can_body])
+        eef_pos, eef_q = d.site_xpos[self.eef_site].copy(), _quat_xyzw(d.xquat[self.eef_body])
+        # can pose in the gripper's frame, as robosuite's relative-pose sensors define it
+        inv_q = np.zeros(4)
+        mujoco.mju_negQuat(inv_q, d.xquat[self.eef_body])
+        rel_p = np.zeros(3)
+        mujoco.mju_rotVecQuat(rel_p, can_pos - eef_pos, inv_q)
+        rel_q = np.zeros(4)
+        mujoco.mju_mulQuat(rel_q, inv_q, d.xquat[self.can_body])
+        s[SLICES["object"]] = np.concatenate([can_pos, can_q, rel_p, _quat_xyzw(rel_q)])
+        s[SLICES["robot0_eef_pos"]] = eef_pos
+        s[SLICES["robot0_eef_quat"]] = eef_q
+        s[SLICES["robot0_gripper_qpos"]] = d.qpos[self.grip_qpos]
+        s[SLICES["robot0_joint_pos"]] = d.qpos[self.arm_qpos]
+        s[SLICES["robot0_joint_vel"]] = d.qvel[self.arm_qvel]
+        return s
 
 
 def export_scene(env: CanEnv) -> Scene:
@@ -33,31 +70,13 @@ def export_scene(env: CanEnv) -> Scene:
         input_min=np.array(arm.input_min), input_max=np.array(arm.input_max), initial_joint=np.array(arm.initial_joint),
         uncoupling=bool(arm.uncoupling), grip_speed=float(robot.gripper["right"].speed),
     )
-    can_body = e.obj_body_id["Can"]
-    eef_body = m.body(robot.robot_model.eef_name["right"] if isinstance(robot.robot_model.eef_name, dict) else robot.robot_model.eef_name).id
-    grip_qpos = np.array([m.jnt_qposadr[m.joint(j).id] for j in robot.gripper["right"].joints])
-    eef_site = params.eef_site
-    arm_qpos, arm_qvel = params.qpos_idx, params.qvel_idx
-
-    def observe(m, d) -> np.ndarray:
-        s = np.zeros(STATE_DIM)
-        can_pos, can_q = d.xpos[can_body].copy(), _quat_xyzw(d.xquat[can_body])
-        eef_pos, eef_q = d.site_xpos[eef_site].copy(), _quat_xyzw(d.xquat[eef_body])
-        # can pose in the gripper's frame, as robosuite's relative-pose sensors define it
-        inv_q = np.zeros(4)
-        mujoco.mju_negQuat(inv_q, d.xquat[eef_body])
-        rel_p = np.zeros(3)
-        mujoco.mju_rotVecQuat(rel_p, can_pos - eef_pos, inv_q)
-        rel_q = np.zeros(4)
-        mujoco.mju_mulQuat(rel_q, inv_q, d.xquat[can_body])
-        s[SLICES["object"]] = np.concatenate([can_pos, can_q, rel_p, _quat_xyzw(rel_q)])
-        s[SLICES["robot0_eef_pos"]] = eef_pos
-        s[SLICES["robot0_eef_quat"]] = eef_q
-        s[SLICES["robot0_gripper_qpos"]] = d.qpos[grip_qpos]
-        s[SLICES["robot0_joint_pos"]] = d.qpos[arm_qpos]
-        s[SLICES["robot0_joint_vel"]] = d.qvel[arm_qvel]
-        return s
-
+    eef_name = robot.robot_model.eef_name
+    observe = CanObserver(
+        can_body=int(e.obj_body_id["Can"]),
+        eef_body=int(m.body(eef_name["right"] if isinstance(eef_name, dict) else eef_name).id),
+        eef_site=int(params.eef_site),
+        grip_qpos=np.array([m.jnt_qposadr[m.joint(j).id] for j in robot.gripper["right"].joints]),
+        arm_qpos=np.asarray(params.qpos_idx), arm_qvel=np.asarray(params.qvel_idx))
     return Scene(model=m, controller=params, substeps=int(round(e.control_timestep / e.model_timestep)), observe=observe,
                  state_dim=STATE_DIM)
 

@@ -23,24 +23,30 @@ from diffsim_guide.sim.mujoco_engine import MujocoEngine, SimStart
 
 
 def jacobian_fd(engine: MujocoEngine, start: SimStart, actions: np.ndarray, step: float = 1e-2, frozen=(6,)):
-    """actions [H, A] -> (states [H, D], jacobian [H, D, H, A]) by central differences."""
+    """actions [H, A] -> (states [H, D], jacobian [H, D, H, A]) by central differences.
+
+    An engine with ``one_batch`` (the Warp engine: a batch of worlds costs about what one does)
+    rolls the nominal chunk and every perturbed one together from the first step; otherwise
+    the nominal rollout comes first and each perturbation re-simulates from its step."""
     H, A = actions.shape
-    nominal, snaps = engine.rollout(start, actions[None], snapshots=True)
     dims = [j for j in range(A) if j not in frozen]
     entries = [(k, j) for k in range(H) for j in dims]
     acts = np.repeat(actions[None], 2 * len(entries), 0)
-    t0 = np.empty(2 * len(entries), int)
-    starts = []
     for n, (k, j) in enumerate(entries):
         acts[2 * n, k, j] += step
         acts[2 * n + 1, k, j] -= step
-        t0[2 * n] = t0[2 * n + 1] = k
-        starts += [snaps[k], snaps[k]]
-    out = engine.rollout(starts, acts, t0=t0)
+    if getattr(engine, "one_batch", False):
+        out = engine.rollout(start, np.concatenate([actions[None], acts]))
+        nominal, out = out[0], out[1:]
+    else:
+        nominal, snaps = engine.rollout(start, actions[None], snapshots=True)
+        t0 = np.repeat([k for k, _ in entries], 2)
+        out = engine.rollout([snaps[k] for k in t0], acts, t0=t0)
+        nominal = nominal[0]
     jac = np.zeros((H, nominal.shape[-1], H, A))
     for n, (k, j) in enumerate(entries):
         jac[k:, :, k, j] = (out[2 * n, k:] - out[2 * n + 1, k:]) / (2 * step)
-    return nominal[0], jac
+    return nominal, jac
 
 
 def jacobian_smooth(engine: MujocoEngine, start: SimStart, actions: np.ndarray, sigma: float = 1e-2, samples: int = 32,

@@ -19,8 +19,12 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from diffsim_guide.sim.compiled import CompiledController
-from diffsim_guide.sim.controller import ControllerParams, gripper_step, osc_goal, osc_torques
+from diffsim_guide.sim.controller import (
+    ControllerParams,
+    gripper_step,
+    osc_goal,
+    osc_torques,
+)
 
 
 @dataclass
@@ -51,10 +55,20 @@ def copy_data(m: mujoco.MjModel, d: mujoco.MjData) -> mujoco.MjData:
 
 
 class MujocoEngine:
-    def __init__(self, scene: Scene, threads: int | None = None, compiled: bool = True):
+    def __init__(self, scene: Scene, threads: int | None = None, compiled: bool | None = None):
+        """``compiled``: the numba controller (True), the numpy one (False), or the numba one
+        where numba is installed (None, the default)."""
+        if compiled is None:
+            try:
+                import numba  # noqa: F401
+            except ImportError:
+                compiled = False
+            else:
+                compiled = True
         self.scene = scene
         self.m = scene.model
-        self.compiled = CompiledController(self.m, scene.controller) if compiled else None
+        self.use_compiled = compiled
+        self.set_scene(scene)
         self.worlds: list[mujoco.MjData] = []
         self.scratch = mujoco.MjData(self.m)
         self.threads = threads or min(4, os.cpu_count() or 1)
@@ -63,6 +77,21 @@ class MujocoEngine:
         self._jacp = np.zeros((3, nv))
         self._jacr = np.zeros((3, nv))
         self._M = np.zeros((nv, nv))
+
+    def set_scene(self, scene: Scene):
+        """The same model with another episode's controller parameters (robosuite randomizes the
+        robot's initial joints, the controller's nullspace posture, at every reset)."""
+        if scene.model is not self.m:
+            raise ValueError("set_scene keeps the model: build a new engine for another model")
+        self.scene = scene
+        if self.use_compiled:
+            from diffsim_guide.sim.compiled import (
+                CompiledController,  # numba, imported only when used
+            )
+
+            self.compiled = CompiledController(self.m, scene.controller)
+        else:
+            self.compiled = None
 
     def _ensure(self, n: int):
         while len(self.worlds) < n:

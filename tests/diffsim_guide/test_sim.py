@@ -88,3 +88,66 @@ def test_free_space_gradients_agree_across_step_sizes(env):
     _, js = jacobian_smooth(eng, start, a, sigma=1e-2, samples=64)
     cs = float(np.dot(j1.ravel(), js.ravel()) / np.linalg.norm(j1) / np.linalg.norm(js))
     assert cs > 0.5  # an unbiased but noisy estimate of the same Jacobian
+
+
+def test_fd_in_one_batch_equals_staggered_restarts(env):
+    """The Warp engine's way (nominal and every perturbation rolled together from the first
+    step) gives the C engine's Jacobian (perturbations restarted from snapshots)."""
+    env.reset(7)
+    scene, start = export_scene(env), sim_start(env)
+    a = np.random.default_rng(5).uniform(-0.5, 0.5, (3, 7))
+    eng = MujocoEngine(scene, threads=2)
+    s1, j1 = jacobian_fd(eng, start, a)
+    eng.one_batch = True
+    s2, j2 = jacobian_fd(eng, start, a)
+    np.testing.assert_allclose(s2, s1, atol=1e-12)
+    np.testing.assert_allclose(j2, j1, atol=1e-7)
+
+
+def test_saved_cases_check_the_same_without_robosuite(env, tmp_path):
+    """check-sim --save-cases / --cases: the C engine on reloaded cases reports what it did live."""
+    from eval.fidelity import compare_cases, load_cases, record_cases, save_cases
+
+    rng = np.random.default_rng(6)
+    cases = record_cases([(8, rng.uniform(-1, 1, (10, 7))), (9, np.zeros((0, 7)))], horizon=4, env=env)
+    live = compare_cases(cases, "mujoco")
+    save_cases(tmp_path / "c.pkl.xz", cases)
+    again = compare_cases(load_cases(tmp_path / "c.pkl.xz"), "mujoco")
+    assert again["max"] == live["max"]
+    assert live["max"]["eef_pos_m"] < 1e-4
+
+
+def test_engine_keeps_model_refuses_another(env):
+    env.reset(10)
+    scene = export_scene(env)
+    eng = MujocoEngine(scene, threads=1)
+    env.reset(11)  # robosuite's hard reset builds a new model
+    other = export_scene(env)
+    if other.model is not scene.model:
+        with pytest.raises(ValueError, match="new engine"):
+            eng.set_scene(other)
+
+
+def test_warp_engine_without_warp_is_a_clear_error(env):
+    pytest.importorskip("mujoco")
+    import importlib.util
+
+    if importlib.util.find_spec("warp") is not None:
+        pytest.skip("warp is installed here")
+    from diffsim_guide.sim.backend import make_engine
+
+    env.reset(3)
+    with pytest.raises(RuntimeError, match="warp-lang and mujoco-warp"):
+        make_engine("warp", export_scene(env))
+
+
+@pytest.mark.slow
+def test_warp_engine_matches_robosuite_within_float32(env):
+    """MuJoCo Warp on the CPU (minutes of compile on first use): float32 physics, one contact
+    per cylinder pair (its CCD has no multi-contact for them), against robosuite's env.step."""
+    pytest.importorskip("warp")
+    pytest.importorskip("mujoco_warp")
+    rng = np.random.default_rng(7)
+    rep = check_fidelity([(3, rng.uniform(-1, 1, (20, 7)))], env=env, engine="warp", engine_options={"device": "cpu"})
+    assert rep["max"]["eef_pos_m"] < 1e-4 and rep["max"]["eef_rot_rad"] < 1e-3
+    assert rep["max"]["can_pos_m"] < 1e-3 and rep["max"]["can_rot_rad"] < 1e-2

@@ -1,0 +1,379 @@
+"""Batched rollout of a scene with MuJoCo Warp: N worlds stepped together on a GPU (or the CPU).
+
+The same contract as ``MujocoEngine.rollout`` and the same substep loop as robosuite's
+lite-physics step: ``step1`` (kinematics, velocities), the OSC_POSE torques, then ``step2``,
+``substeps`` times per action. The controller is a Warp kernel, one thread per world: the site
+Jacobian from MuJoCo Warp's ``jac_dof``, the arm's block of the CSR mass matrix, a 7x7
+Gauss-Jordan inverse, then the formulas of ``controller.osc_torques`` in float32. The parts
+that are per action and cheap (the OSC goal's delta from the scaled action, the gripper
+controller's output) are computed for all worlds and steps on the host in float64, as in
+``controller.py``, and uploaded once per rollout.
+
+On a CUDA device one action step (all substeps) is captured once as a CUDA graph and replayed
+per step. After each step the worlds' ``qpos``, ``qvel`` and ``qacc_warmstart`` are copied into
+a device history; the state vectors are computed on the host at the end with MuJoCo C's
+kinematics and the scene's ``observe`` (the same function every backend uses).
+
+MuJoCo Warp is float32 and resolves contacts with its own (batched) solver, so it matches
+robosuite to a float32 tolerance, not to 1e-9 as the C engine does; ``check-sim --engine warp``
+measures it. Its first use compiles MuJoCo Warp's kernels (minutes; cached afterwards).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from diffsim_guide.sim.controller import axisangle_to_mat, gripper_step, scale_action
+from diffsim_guide.sim.mujoco_engine import Scene, SimStart, copy_data
+
+try:  # optional: the engine is built only when asked for
+    import mujoco_warp as mjw
+    import warp as wp
+    from mujoco_warp._src.support import jac_dof
+except ImportError as e:  # pragma: no cover - depends on the installation
+    wp = None
+    _IMPORT_ERROR = e
+else:
+    _IMPORT_ERROR = None
+
+    mat77 = wp.types.matrix(shape=(7, 7), dtype=float)
+    mat67 = wp.types.matrix(shape=(6, 7), dtype=float)
+    mat66 = wp.types.matrix(shape=(6, 6), dtype=float)
+    vec7 = wp.types.vector(length=7, dtype=float)
+    vec6 = wp.types.vector(length=6, dtype=float)
+
+    @wp.func
+    def _inv7(A: mat77) -> mat77:
+        """Gauss-Jordan without pivoting: for the symmetric positive definite matrices here."""
+        B = mat77()
+        X = mat77()
+        for i in range(7):
+            X[i, i] = 1.0
+            for j in range(7):
+                B[i, j] = A[i, j]
+        for k in range(7):
+            p = 1.0 / B[k, k]
+            for j in range(7):
+                B[k, j] = B[k, j] * p
+                X[k, j] = X[k, j] * p
+            for i in range(7):
+                if i != k:
+                    f = B[i, k]
+                    for j in range(7):
+                        B[i, j] = B[i, j] - f * B[k, j]
+                        X[i, j] = X[i, j] - f * X[k, j]
+        return X
+
+    @wp.func
+    def _inv6(A: mat66) -> mat66:
+        """A 6x6 inverse through ``_inv7`` of [[A, 0], [0, 1]]."""
+        B = mat77()
+        B[6, 6] = 1.0
+        for i in range(6):
+            for j in range(6):
+                B[i, j] = A[i, j]
+        X = _inv7(B)
+        out = mat66()
+        for i in range(6):
+            for j in range(6):
+                out[i, j] = X[i, j]
+        return out
+
+    @wp.func
+    def _col(R: wp.mat33, j: int) -> wp.vec3:
+        return wp.vec3(R[0, j], R[1, j], R[2, j])
+
+    @wp.kernel(enable_backward=False)
+    def _goal_kernel(site: int, site_xpos: wp.array2d(dtype=wp.vec3), site_xmat: wp.array2d(dtype=wp.mat33),
+                     dpos: wp.array(dtype=wp.vec3), drot: wp.array(dtype=wp.mat33),
+                     goal_pos: wp.array(dtype=wp.vec3), goal_ori: wp.array(dtype=wp.mat33)):
+        """At an action's first substep: the goal from the pose the controller reads (world frame)."""
+        w = wp.tid()
+        goal_pos[w] = site_xpos[w, site] + dpos[w]
+        goal_ori[w] = drot[w] * site_xmat[w, site]
+
+    @wp.kernel(enable_backward=False)
+    def _osc_kernel(
+        body_parentid: wp.array(dtype=int), body_rootid: wp.array(dtype=int), dof_bodyid: wp.array(dtype=int),
+        body_isdofancestor: wp.array2d(dtype=int),
+        subtree_com: wp.array2d(dtype=wp.vec3), cdof: wp.array2d(dtype=wp.spatial_vector),
+        site_xpos: wp.array2d(dtype=wp.vec3), site_xmat: wp.array2d(dtype=wp.mat33),
+        qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), qfrc_bias: wp.array2d(dtype=float),
+        M: wp.array2d(dtype=float),
+        nv: int, site: int, site_body: int, qpos_idx: wp.array(dtype=int), qvel_idx: wp.array(dtype=int),
+        m_idx: wp.array2d(dtype=int), kp: wp.array(dtype=float), kd: wp.array(dtype=float),
+        initial_joint: wp.array(dtype=float), nullspace_kp: float, uncoupling: int,
+        arm_act: wp.array(dtype=int), arm_lo: wp.array(dtype=float), arm_hi: wp.array(dtype=float),
+        grip_act: wp.array(dtype=int), grip_ctrl: wp.array2d(dtype=float),
+        goal_pos: wp.array(dtype=wp.vec3), goal_ori: wp.array(dtype=wp.mat33),
+        ctrl: wp.array2d(dtype=float),
+    ):
+        """One world's OSC_POSE torques (``controller.osc_torques``), clipped into ``ctrl``."""
+        w = wp.tid()
+        ref_pos = site_xpos[w, site]
+        ref_ori = site_xmat[w, site]
+        J = mat67()
+        vel = wp.vec3()
+        wvel = wp.vec3()
+        for dof in range(nv):  # the end effector's velocity: the full Jacobian times the full qvel
+            jp, jr = jac_dof(body_parentid, body_rootid, dof_bodyid, body_isdofancestor, subtree_com, cdof,
+                             ref_pos, site_body, dof, w)
+            vel += jp * qvel[w, dof]
+            wvel += jr * qvel[w, dof]
+        Ma = mat77()
+        q = vec7()
+        qd = vec7()
+        bias = vec7()
+        for j in range(7):
+            jp, jr = jac_dof(body_parentid, body_rootid, dof_bodyid, body_isdofancestor, subtree_com, cdof,
+                             ref_pos, site_body, qvel_idx[j], w)
+            for i in range(3):
+                J[i, j] = jp[i]
+                J[3 + i, j] = jr[i]
+            for i in range(7):
+                Ma[i, j] = M[w, m_idx[i, j]]
+            q[j] = qpos[w, qpos_idx[j]]
+            qd[j] = qvel[w, qvel_idx[j]]
+            bias[j] = qfrc_bias[w, qvel_idx[j]]
+        gp = goal_pos[w]
+        go = goal_ori[w]
+        force = wp.cw_mul(gp - ref_pos, wp.vec3(kp[0], kp[1], kp[2])) - wp.cw_mul(vel, wp.vec3(kd[0], kd[1], kd[2]))
+        err = 0.5 * (wp.cross(_col(ref_ori, 0), _col(go, 0)) + wp.cross(_col(ref_ori, 1), _col(go, 1))
+                     + wp.cross(_col(ref_ori, 2), _col(go, 2)))
+        torque = wp.cw_mul(err, wp.vec3(kp[3], kp[4], kp[5])) - wp.cw_mul(wvel, wp.vec3(kd[3], kd[4], kd[5]))
+        Minv = _inv7(Ma)
+        JT = wp.transpose(J)
+        lam_inv = J * Minv * JT
+        lam_full = _inv6(lam_inv)
+        wrench = vec6()
+        if uncoupling != 0:
+            Lp = wp.mat33()
+            Lr = wp.mat33()
+            for i in range(3):
+                for j in range(3):
+                    Lp[i, j] = lam_inv[i, j]
+                    Lr[i, j] = lam_inv[3 + i, 3 + j]
+            fp = wp.inverse(Lp) * force
+            fr = wp.inverse(Lr) * torque
+            for i in range(3):
+                wrench[i] = fp[i]
+                wrench[3 + i] = fr[i]
+        else:
+            ft = vec6()
+            for i in range(3):
+                ft[i] = force[i]
+                ft[3 + i] = torque[i]
+            wrench = lam_full * ft
+        tau = JT * wrench + bias
+        Jbar = Minv * JT * lam_full
+        null = wp.identity(n=7, dtype=float) - Jbar * J
+        kv = wp.sqrt(nullspace_kp) * 2.0
+        pose_err = vec7()
+        for j in range(7):
+            pose_err[j] = nullspace_kp * (initial_joint[j] - q[j]) - kv * qd[j]
+        tau = tau + wp.transpose(null) * (Ma * pose_err)
+        for j in range(7):
+            ctrl[w, arm_act[j]] = wp.clamp(tau[j], arm_lo[j], arm_hi[j])
+        for k in range(2):
+            ctrl[w, grip_act[k]] = grip_ctrl[w, k]
+
+    @wp.kernel(enable_backward=False)
+    def _load_kernel(idx: wp.array(dtype=int), qpos_src: wp.array2d(dtype=float), qvel_src: wp.array2d(dtype=float),
+                     qacc_src: wp.array2d(dtype=float), qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float),
+                     qacc_warmstart: wp.array2d(dtype=float)):
+        """Worlds ``idx[k]`` restart from row k of the sources."""
+        k = wp.tid()
+        w = idx[k]
+        for i in range(qpos_src.shape[1]):
+            qpos[w, i] = qpos_src[k, i]
+        for i in range(qvel_src.shape[1]):
+            qvel[w, i] = qvel_src[k, i]
+            qacc_warmstart[w, i] = qacc_src[k, i]
+
+
+def _arm_mass_index(m, qvel_idx) -> np.ndarray:
+    """[7, 7] addresses into the CSR mass matrix (lower triangle, MuJoCo's ``M``) of the arm block."""
+    out = np.empty((len(qvel_idx), len(qvel_idx)), np.int32)
+    for a, i in enumerate(qvel_idx):
+        for b, j in enumerate(qvel_idx):
+            r, c = max(i, j), min(i, j)
+            cols = m.M_colind[m.M_rowadr[r]:m.M_rowadr[r] + m.M_rownnz[r]]
+            hit = np.nonzero(cols == c)[0]
+            if len(hit) != 1:
+                raise ValueError(f"mass matrix entry ({r}, {c}) is not in MuJoCo's sparsity pattern")
+            out[a, b] = m.M_rowadr[r] + hit[0]
+    return out
+
+
+class WarpEngine:
+    """``rollout(starts, actions, t0, snapshots)`` as ``MujocoEngine``'s, over MuJoCo Warp worlds.
+
+    ``device``: a Warp device name ("cuda:0", "cpu"; default Warp's). ``nconmax``/``njmax``:
+    contacts and constraint rows per world. ``graph``: capture an action step as a CUDA graph
+    (CUDA devices only). ``one_batch = True`` tells the gradient estimators to roll the nominal
+    chunk and every perturbation together from the first step: on a GPU, one batch of 2*96+1
+    worlds costs about as much as one world.
+    """
+
+    one_batch = True
+
+    def __init__(self, scene: Scene, device: str | None = None, nconmax: int = 64, njmax: int = 256, graph: bool = True,
+                 threads: int | None = None):
+        if wp is None:
+            raise RuntimeError(f"the warp engine needs warp-lang and mujoco-warp ({_IMPORT_ERROR}); "
+                               "pip install 'diffsim-guide[warp]'")
+        del threads  # the C engine's option; Warp parallelizes over worlds itself
+        wp.init()
+        self.scene, self.m = scene, scene.model
+        self.device = wp.get_device(device)
+        self.graph = graph and self.device.is_cuda
+        self.nconmax, self.njmax = nconmax, njmax
+        p = scene.controller
+        self.p = p
+        with wp.ScopedDevice(self.device):
+            self.mw = mjw.put_model(self.m)
+            self.c = self._controller_arrays(p)
+        self.n = 0
+        self._graph = None
+        self.scratch = None
+
+    def _controller_arrays(self, p) -> dict:
+        i32 = lambda a: wp.array(np.asarray(a, np.int32), dtype=int)  # noqa: E731
+        f32 = lambda a: wp.array(np.asarray(a, np.float32), dtype=float)  # noqa: E731
+        return dict(
+            nv=self.m.nv, site=int(p.eef_site), site_body=int(self.m.site_bodyid[p.eef_site]),
+            qpos_idx=i32(p.qpos_idx), qvel_idx=i32(p.qvel_idx),
+            m_idx=wp.array(_arm_mass_index(self.m, p.qvel_idx), dtype=int), kp=f32(p.kp), kd=f32(p.kd),
+            initial_joint=f32(p.initial_joint), nullspace_kp=float(p.nullspace_kp), uncoupling=int(p.uncoupling),
+            arm_act=i32(p.arm_actuators), arm_lo=f32(p.arm_ctrl_range[:, 0]), arm_hi=f32(p.arm_ctrl_range[:, 1]),
+            grip_act=i32(p.grip_actuators),
+        )
+
+    def set_scene(self, scene: Scene):
+        """The same model with another episode's controller parameters: new values into the same
+        device arrays, so that a captured graph stays valid."""
+        if scene.model is not self.m:
+            raise ValueError("set_scene keeps the model: build a new engine for another model")
+        with wp.ScopedDevice(self.device):
+            new = self._controller_arrays(scene.controller)
+        for k, v in new.items():
+            if isinstance(v, wp.array):
+                self.c[k].assign(v)
+            elif v != self.c[k]:
+                raise ValueError(f"controller parameter {k} changed ({self.c[k]} -> {v}): build a new engine")
+        self.scene, self.p = scene, scene.controller
+
+    # -- worlds ---------------------------------------------------------------------------------------
+    def _ensure(self, n: int, start: SimStart):
+        """(Re)allocate n worlds when the batch size changes, and capture their action step."""
+        if n == self.n:
+            return
+        with wp.ScopedDevice(self.device):
+            self.d = mjw.put_data(self.m, start.data, nworld=n, nconmax=self.nconmax, njmax=self.njmax)
+            self.dpos = wp.zeros(n, dtype=wp.vec3)
+            self.drot = wp.zeros(n, dtype=wp.mat33)
+            self.grip = wp.zeros((n, 2), dtype=float)
+            self.goal_pos = wp.zeros(n, dtype=wp.vec3)
+            self.goal_ori = wp.zeros(n, dtype=wp.mat33)
+            self.n, self._graph = n, None
+            if self.graph:
+                # a first, uncaptured run loads every kernel; it steps the worlds, which is harmless:
+                # every rollout loads its worlds' states before their first step
+                self._substeps()
+                with wp.ScopedCapture(device=self.device) as cap:
+                    self._substeps()
+                self._graph = cap.graph
+
+    def _substeps(self):
+        m, d, c = self.mw, self.d, self.c
+        for s in range(self.scene.substeps):
+            mjw.step1(m, d)
+            if s == 0:
+                wp.launch(_goal_kernel, dim=self.n, inputs=[c["site"], d.site_xpos, d.site_xmat, self.dpos, self.drot,
+                                                            self.goal_pos, self.goal_ori])
+            wp.launch(_osc_kernel, dim=self.n, inputs=[
+                m.body_parentid, m.body_rootid, m.dof_bodyid, m.body_isdofancestor, d.subtree_com, d.cdof,
+                d.site_xpos, d.site_xmat, d.qpos, d.qvel, d.qfrc_bias, d.M,
+                c["nv"], c["site"], c["site_body"], c["qpos_idx"], c["qvel_idx"], c["m_idx"], c["kp"], c["kd"],
+                c["initial_joint"], c["nullspace_kp"], c["uncoupling"], c["arm_act"], c["arm_lo"], c["arm_hi"],
+                c["grip_act"], self.grip, self.goal_pos, self.goal_ori, d.ctrl])
+            mjw.step2(m, d)
+
+    def _action_step(self):
+        if self._graph is not None:
+            wp.capture_launch(self._graph)
+        else:
+            self._substeps()
+
+    def _load(self, worlds: np.ndarray, starts: list[SimStart]):
+        qpos = np.stack([s.data.qpos for s in starts]).astype(np.float32)
+        qvel = np.stack([s.data.qvel for s in starts]).astype(np.float32)
+        qacc = np.stack([s.data.qacc_warmstart for s in starts]).astype(np.float32)
+        with wp.ScopedDevice(self.device):
+            wp.launch(_load_kernel, dim=len(worlds), inputs=[wp.array(worlds.astype(np.int32), dtype=int),
+                      wp.array(qpos, dtype=float), wp.array(qvel, dtype=float), wp.array(qacc, dtype=float),
+                      self.d.qpos, self.d.qvel, self.d.qacc_warmstart])
+
+    # -- the rollout ----------------------------------------------------------------------------------
+    def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False):
+        """Roll N worlds: actions [N, H, A] -> states [N, H, D] after each action (see
+        ``MujocoEngine.rollout``; entries before ``t0[i]`` are NaN)."""
+        N, H, _ = actions.shape
+        starts = [starts] * N if isinstance(starts, SimStart) else list(starts)
+        t0 = np.zeros(N, int) if t0 is None else np.asarray(t0, int)
+        self._ensure(N, starts[0])
+        p = self.p
+        # per action, on the host in float64: the goal's deltas in the world frame, the gripper's ctrl
+        Ro = p.origin_ori
+        delta = scale_action(p, actions[..., :6].reshape(-1, 6))
+        dpos = (delta[:, :3] @ Ro.T).reshape(N, H, 3)
+        drot = (Ro @ axisangle_to_mat(delta[:, 3:6]) @ Ro.T).reshape(N, H, 3, 3)
+        grip_ctrl = np.empty((N, H, 2))
+        grip_cur = np.empty((N, H, 2))  # the gripper controller's accumulated action after each step
+        cur = np.zeros((N, 2))
+        for t in range(H):
+            for i in np.nonzero(t0 == t)[0]:
+                cur[i] = starts[i].gripper_action
+            cur, grip_ctrl[:, t] = gripper_step(p, cur, actions[:, t, 6])
+            grip_cur[:, t] = cur
+        grip_ctrl = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
+        nq, nv = self.m.nq, self.m.nv
+        hist = {k: np.empty((H, N, n), np.float32) for k, n in (("qpos", nq), ("qvel", nv), ("qacc", nv))}
+        with wp.ScopedDevice(self.device):
+            for t in range(int(t0.min()), H):
+                fresh = np.nonzero(t0 == t)[0]
+                if len(fresh):
+                    self._load(fresh, [starts[i] for i in fresh])
+                self.dpos.assign(dpos[:, t].astype(np.float32))
+                self.drot.assign(drot[:, t].astype(np.float32))
+                self.grip.assign(grip_ctrl[:, t].astype(np.float32))
+                self._action_step()
+                for k, src in (("qpos", self.d.qpos), ("qvel", self.d.qvel), ("qacc", self.d.qacc_warmstart)):
+                    hist[k][t] = src.numpy()
+        out = np.full((N, H, self.scene.state_dim), np.nan)
+        for i in range(N):
+            for t in range(t0[i], H):
+                out[i, t] = self._observe(hist["qpos"][t, i], hist["qvel"][t, i])
+        if not snapshots:
+            return out
+        snaps = [starts[0] if t == t0[0] else self._snapshot(starts[0], hist, grip_cur, t - 1) for t in range(t0[0], H)]
+        return out, [None] * int(t0[0]) + snaps
+
+    def _snapshot(self, like: SimStart, hist, grip_cur, t: int) -> SimStart:
+        """World 0's state after step t as a SimStart (a copy of ``like`` with its physics state)."""
+        d = copy_data(self.m, like.data)
+        d.qpos[:] = hist["qpos"][t, 0]
+        d.qvel[:] = hist["qvel"][t, 0]
+        d.qacc_warmstart[:] = hist["qacc"][t, 0]
+        return SimStart(d, grip_cur[0, t].copy())
+
+    def _observe(self, qpos, qvel) -> np.ndarray:
+        import mujoco
+
+        if self.scratch is None:
+            self.scratch = mujoco.MjData(self.m)
+        s = self.scratch
+        s.qpos[:], s.qvel[:] = qpos, qvel
+        mujoco.mj_kinematics(self.m, s)
+        mujoco.mj_comPos(self.m, s)
+        return self.scene.observe(self.m, s)
