@@ -5,6 +5,10 @@
 # Here:  diffsim-guide check-sim --states 100 --save-cases gpu_out/cases100.pkl.xz
 #        ../shared/gpu/pack.sh, then re-split so that each part fits one call with the tree:
 #        cat .gpu/part-* | split -b 50M - .gpu/p2-
+# A call carries at most 64 MiB with the working tree (about 25 MB, of which data/can_arrays.npz
+# is 12 MB and checkpoints/*.pt 6 MB: move those out while uploading, they are not needed there).
+# Call 1 carries .gpu/p2-aa (mkdir -p /tmp/gpu && cp .gpu/p2-* /tmp/gpu/); call 2, at once,
+# carries .gpu/p2-ab and gpu_out/cases100.pkl.xz and runs this script after the same cp.
 # There, once the parts lie in /tmp/gpu:
 #        bash scripts/warp_gpu.sh gpu_out/cases100.pkl.xz $OUT check|bench|all
 set -eu
