@@ -48,18 +48,11 @@ def main():
     p.add_argument("--json")
     args = p.parse_args()
     cases = load_cases(args.cases)[: args.states]
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        compiled = False
-    else:
-        compiled = True
-    out = {"device": args.device, "c_controller": "compiled" if compiled else "numpy"}
-
     c = cases[0]
     scene, start, actions = c["scene"], c["start"], c["actions"]
     warp = WarpEngine(scene, device=args.device)
-    cpu = MujocoEngine(scene, threads=1, compiled=compiled)
+    cpu = MujocoEngine(scene, threads=1)  # the compiled controller where numba is installed
+    out = {"device": args.device, "c_controller": "numpy" if cpu.compiled is None else "compiled"}
     t_w1 = _timed(lambda: warp.rollout(start, actions[None]))
     t_c1 = _timed(lambda: cpu.rollout(start, actions[None]))
     out["one_world_s"] = {"warp": t_w1, "mujoco": t_c1}
@@ -100,7 +93,7 @@ def main():
     t = time.perf_counter()
     warp_rep = compare_cases(cases, "warp", engine_options={"device": args.device} if args.device else {})
     out["fidelity_wall_s"] = time.perf_counter() - t
-    c_rep = compare_cases(cases, "mujoco", engine_options={"compiled": compiled})
+    c_rep = compare_cases(cases, "mujoco")
     for name, rep in (("warp", warp_rep), ("mujoco", c_rep)):
         out[f"fidelity_{name}"] = {k: rep[k] for k in ("states", "median", "p90", "max", "fraction_within_1e-4",
                                                         "fraction_within_1e-3")}

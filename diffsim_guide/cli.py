@@ -184,9 +184,8 @@ def cmd_rollouts(args) -> int:
     summary = collect(setup, args.methods, args.episodes, args.out, workers=args.workers, resume=args.resume,
                       successful_only=args.successful_only, first=args.first_seed)
     print(json.dumps(summary, indent=2))
-    name = "rollouts_successful.npz" if args.successful_only else "rollouts.npz"
-    print(f"wrote {args.out}/{name}: train a world model on it with "
-          f"'diffsim-guide train-wm --data data/can_arrays.npz {args.out}/{name}'")
+    print(f"wrote {summary['path']}: train a world model on it with "
+          f"'diffsim-guide train-wm --data data/can_arrays.npz {summary['path']}'")
     return 0
 
 

@@ -25,6 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from diffsim_guide.sim.backend import make_engine
+from diffsim_guide.sim.mujoco_engine import fresh_state
 from eval.signals import SLICES
 
 KEYS = ("can_pos_m", "can_rot_rad", "eef_pos_m", "eef_rot_rad")
@@ -71,7 +72,7 @@ def record_cases(starts, horizon: int = 16, seed: int = 0, env=None) -> list[dic
         scene = export_scene(env)
         start, saved = sim_start(env), env.get_state()
         actions = rng.uniform(-1, 1, (horizon, 7))
-        m, scratch = scene.model, mujoco.MjData(scene.model)
+        scratch = mujoco.MjData(scene.model)
 
         def robosuite_chunk(nudge: float):
             env.set_state(saved)
@@ -80,9 +81,7 @@ def record_cases(starts, horizon: int = 16, seed: int = 0, env=None) -> list[dic
             for a in actions:
                 env.step(a)
                 d = env.env.sim.data._data
-                scratch.qpos[:], scratch.qvel[:] = d.qpos, d.qvel
-                mujoco.mj_kinematics(m, scratch)
-                out.append(scene.observe(m, scratch))
+                out.append(fresh_state(scene, scratch, d.qpos, d.qvel))
             return np.array(out)
 
         t = time.perf_counter()

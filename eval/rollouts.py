@@ -36,16 +36,16 @@ def collect(setup: EvalSetup, methods: list[str], episodes: int, out_dir, worker
     rng = np.random.default_rng(split_seed)
     valid_seeds = set(rng.permutation(seeds)[: int(round(valid_fraction * len(seeds)))].tolist())
     split = {"train": [e for e in eps if e["seed"] not in valid_seeds], "valid": [e for e in eps if e["seed"] in valid_seeds]}
-    write_arrays(split, out_dir / ("rollouts_successful.npz" if successful_only else "rollouts.npz"))
-    summary = {
+    path = out_dir / ("rollouts_successful.npz" if successful_only else "rollouts.npz")
+    write_arrays(split, path)
+    summary = {"path": str(path),
         "episodes": len(eps), "methods": methods, "action_noise": setup.action_noise, "successful_only": successful_only,
         "train_episodes": len(split["train"]), "valid_episodes": len(split["valid"]),
         "steps": int(sum(len(e["actions"]) for e in eps)),
         "success": float(np.mean([e["success"] for e in eps])) if eps else None,
         "lifted": float(np.mean([e["window"][1] > 0 for e in eps])) if eps else None,
     }
-    (out_dir / ("rollouts_successful" if successful_only else "rollouts")).with_suffix(".summary.json").write_text(
-        json.dumps(summary, indent=1))
+    path.with_suffix(".summary.json").write_text(json.dumps(summary, indent=1))
     return summary
 
 

@@ -48,6 +48,16 @@ class SimStart:
     gripper_action: np.ndarray
 
 
+def fresh_state(scene: Scene, scratch: mujoco.MjData, qpos, qvel) -> np.ndarray:
+    """The scene's state vector of a physics state (qpos, qvel), from fresh kinematics computed
+    on ``scratch`` (so that a world's own, stale kinematics stay as its controller expects)."""
+    scratch.qpos[:] = qpos
+    scratch.qvel[:] = qvel
+    mujoco.mj_kinematics(scene.model, scratch)
+    mujoco.mj_comPos(scene.model, scratch)
+    return scene.observe(scene.model, scratch)
+
+
 def copy_data(m: mujoco.MjModel, d: mujoco.MjData) -> mujoco.MjData:
     out = mujoco.MjData(m)
     mujoco.mj_copyData(out, m, d)
@@ -200,12 +210,4 @@ class MujocoEngine:
         list(self.pool.map(run, [items[i:i + size] for i in range(0, len(items), size)]))
 
     def _observe(self, d: mujoco.MjData) -> np.ndarray:
-        """The state vector from fresh kinematics of ``d``'s physics state (on a scratch copy,
-        so the world's stale kinematics stay as the controller expects them)."""
-        s = self.scratch
-        s.qpos[:] = d.qpos
-        s.qvel[:] = d.qvel
-        s.time = d.time
-        mujoco.mj_kinematics(self.m, s)
-        mujoco.mj_comPos(self.m, s)
-        return self.scene.observe(self.m, s)
+        return fresh_state(self.scene, self.scratch, d.qpos, d.qvel)

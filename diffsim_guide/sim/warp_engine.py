@@ -21,10 +21,11 @@ measures it. Its first use compiles MuJoCo Warp's kernels (minutes; cached after
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
 from diffsim_guide.sim.controller import axisangle_to_mat, gripper_step, scale_action
-from diffsim_guide.sim.mujoco_engine import Scene, SimStart, copy_data
+from diffsim_guide.sim.mujoco_engine import Scene, SimStart, copy_data, fresh_state
 
 try:  # optional: the engine is built only when asked for
     import mujoco_warp as mjw
@@ -235,7 +236,7 @@ class WarpEngine:
             self.c = self._controller_arrays(p)
         self.n = 0
         self._graph = None
-        self.scratch = None
+        self.scratch = mujoco.MjData(self.m)
 
     def _controller_arrays(self, p) -> dict:
         i32 = lambda a: wp.array(np.asarray(a, np.int32), dtype=int)  # noqa: E731
@@ -353,7 +354,7 @@ class WarpEngine:
         out = np.full((N, H, self.scene.state_dim), np.nan)
         for i in range(N):
             for t in range(t0[i], H):
-                out[i, t] = self._observe(hist["qpos"][t, i], hist["qvel"][t, i])
+                out[i, t] = fresh_state(self.scene, self.scratch, hist["qpos"][t, i], hist["qvel"][t, i])
         if not snapshots:
             return out
         snaps = [starts[0] if t == t0[0] else self._snapshot(starts[0], hist, grip_cur, t - 1) for t in range(t0[0], H)]
@@ -367,13 +368,3 @@ class WarpEngine:
         d.qacc_warmstart[:] = hist["qacc"][t, 0]
         return SimStart(d, grip_cur[0, t].copy())
 
-    def _observe(self, qpos, qvel) -> np.ndarray:
-        import mujoco
-
-        if self.scratch is None:
-            self.scratch = mujoco.MjData(self.m)
-        s = self.scratch
-        s.qpos[:], s.qvel[:] = qpos, qvel
-        mujoco.mj_kinematics(self.m, s)
-        mujoco.mj_comPos(self.m, s)
-        return self.scene.observe(self.m, s)
