@@ -42,9 +42,10 @@ def _parse_mixture(text: str) -> dict:
 
 
 def cmd_demos(args) -> int:
-    from eval.demos import generate
+    from eval.demos import DemoNoise, generate
 
-    summary = generate(args.num, args.out, seed=args.seed, mixture=args.mixture, workers=args.workers)
+    noise = DemoNoise(pos=args.noise_pos, rot=args.noise_rot, hold=args.noise_hold)
+    summary = generate(args.num, args.out, seed=args.seed, mixture=args.mixture, workers=args.workers, noise=noise)
     print(json.dumps(summary, indent=2))
     print(f"wrote {args.out}, its .summary.json and .tilt_hist.png")
     return 0
@@ -59,14 +60,15 @@ def cmd_arrays(args) -> int:
     return 0
 
 
-def _training_arrays(path, obs_keys, split):
-    """(obs, actions, states) per episode from a robomimic HDF5 or an exported .npz."""
+def _training_arrays(path, obs_keys, split, actions="executed"):
+    """(obs, actions, states) per episode from a robomimic HDF5 or an exported .npz;
+    ``actions``: the executed ones (world models) or the expert's labels (policies)."""
     from eval.dataset import episode_arrays, load_arrays, read_dataset
 
     if str(path).endswith(".npz"):
-        return load_arrays(path, split)
+        return load_arrays(path, split, actions)
     eps, _ = read_dataset(path, split=split)
-    return episode_arrays(eps, obs_keys)
+    return episode_arrays(eps, obs_keys, actions)
 
 
 def cmd_train_policy(args) -> int:
@@ -75,8 +77,8 @@ def cmd_train_policy(args) -> int:
 
     cfg = PolicyConfig(denoiser=args.denoiser, down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden,
                        mlp_layers=args.mlp_layers, sampler=args.sampler, num_inference_steps=args.inference_steps)
-    o, a, _ = _training_arrays(args.data, cfg.obs_keys, "train")
-    ov, av, _ = _training_arrays(args.data, cfg.obs_keys, "valid")
+    o, a, _ = _training_arrays(args.data, cfg.obs_keys, "train", actions="expert")
+    ov, av, _ = _training_arrays(args.data, cfg.obs_keys, "valid", actions="expert")
     tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
                      time_limit_s=args.time_limit)
     report = train_policy(o, a, ov, av, args.out, cfg, tc, resume=args.resume)
@@ -273,6 +275,12 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--seed", type=int, default=0, help="seed of the attempt sequence (default 0)")
     d.add_argument("--mixture", type=_parse_mixture, default=None, help="mode weights, e.g. 'upright=0.25,tilt=0.75' (the default)")
     d.add_argument("--workers", type=int, default=1, help="parallel processes (the result does not depend on it)")
+    d.add_argument("--noise-pos", type=float, default=0.0,
+                   help="DART: std of Gaussian offsets on the executed translation actions (action units; 0.1 = 5 mm); "
+                   "the expert's clean action is stored as expert_actions, which train-policy learns (default 0)")
+    d.add_argument("--noise-rot", type=float, default=0.0,
+                   help="the same on the rotation actions (0.02 = 0.6 deg; default 0)")
+    d.add_argument("--noise-hold", type=int, default=8, help="steps each noise draw is held (default 8, one executed chunk)")
     d.set_defaults(func=cmd_demos)
 
     x = sub.add_parser("arrays", help="export a dataset's training arrays as .npz (trains without h5py or robosuite)")

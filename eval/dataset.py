@@ -2,7 +2,9 @@
 
     data                      attrs: total (int), env_args (JSON)
     data/demo_N               attrs: num_samples, model_file (MJCF XML); ours add mode, seed, params
-        actions   [T, 7]
+        actions   [T, 7]      the executed actions (replaying them reproduces the states)
+        expert_actions [T, 7] ours, only where the executed actions were perturbed (DART): the
+                              expert's own action at each state, which the policy learns
         states    [T, S]      robosuite's flattened MjSim state before each action
         rewards   [T]
         dones     [T]
@@ -34,10 +36,16 @@ class Episode:
     dones: np.ndarray
     model_file: str = ""
     attrs: dict = field(default_factory=dict)
+    expert_actions: np.ndarray | None = None  # the expert's labels where ``actions`` were perturbed
 
     @property
     def num_samples(self) -> int:
         return len(self.actions)
+
+    @property
+    def labels(self) -> np.ndarray:
+        """The actions a policy should learn: the expert's where they differ from the executed."""
+        return self.actions if self.expert_actions is None else self.expert_actions
 
     def state_vectors(self) -> np.ndarray:
         """``[T, STATE_DIM]`` in the layout every dynamics backend uses."""
@@ -62,6 +70,8 @@ def write_dataset(path, episodes: list[Episode], env_args: dict, valid_fraction:
                 g.attrs[k] = json.dumps(v) if isinstance(v, (dict, list)) else v
             for name in ("actions", "states", "rewards", "dones"):
                 g.create_dataset(name, data=getattr(ep, name), compression="gzip", compression_opts=4, shuffle=True)
+            if ep.expert_actions is not None:
+                g.create_dataset("expert_actions", data=ep.expert_actions, compression="gzip", compression_opts=4, shuffle=True)
             o = g.create_group("obs")
             for k, v in ep.obs.items():  # float32, as robomimic's loaders read them
                 o.create_dataset(k, data=np.asarray(v, np.float32), compression="gzip", compression_opts=4, shuffle=True)
@@ -134,37 +144,50 @@ def read_dataset(path, split: str | None = None, keys=None) -> tuple[list[Episod
                     dones=g["dones"][()] if "dones" in g else np.zeros(T),
                     model_file=str(g.attrs.get("model_file", "")),
                     attrs=attrs,
+                    expert_actions=g["expert_actions"][()] if "expert_actions" in g else None,
                 )
             )
     return out, env_args
 
 
-def episode_arrays(episodes: list[Episode], obs_keys) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+ACTION_KINDS = ("executed", "expert")  # what a world model learns from, what a policy learns
+
+
+def episode_arrays(episodes: list[Episode], obs_keys, actions: str = "executed"):
     """Per episode: policy observations [T, Do] (``obs_keys`` concatenated), actions [T, A]
-    and state vectors [T, STATE_DIM]."""
+    (``executed`` or the ``expert``'s labels) and state vectors [T, STATE_DIM]."""
+    if actions not in ACTION_KINDS:
+        raise ValueError(f"actions must be one of {ACTION_KINDS}, got {actions!r}")
     obs = [np.concatenate([np.asarray(e.obs[k], np.float64) for k in obs_keys] or [np.zeros((e.num_samples, 0))], -1)
            for e in episodes]
-    return obs, [np.asarray(e.actions, np.float64) for e in episodes], [e.state_vectors() for e in episodes]
+    act = [np.asarray(e.actions if actions == "executed" else e.labels, np.float64) for e in episodes]
+    return obs, act, [e.state_vectors() for e in episodes]
 
 
 def export_arrays(path, out, obs_keys) -> None:
     """The training arrays of a dataset as one .npz (no h5py or robosuite needed to read it):
-    ``{split}_{obs|actions|states}`` concatenated over episodes, with ``{split}_lengths``."""
+    ``{split}_{obs|actions|expert_actions|states}`` concatenated over episodes, with
+    ``{split}_lengths``."""
     arrays = {}
     for split in ("train", "valid"):
         eps, _ = read_dataset(path, split=split)
         obs, act, states = episode_arrays(eps, obs_keys)
+        labels = episode_arrays(eps, (), actions="expert")[1]
         arrays[f"{split}_lengths"] = np.array([len(a) for a in act], dtype=np.int64)
-        for name, parts in (("obs", obs), ("actions", act), ("states", states)):
+        for name, parts in (("obs", obs), ("actions", act), ("expert_actions", labels), ("states", states)):
             arrays[f"{split}_{name}"] = np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, 1), np.float32)
     np.savez_compressed(out, **arrays)
 
 
-def load_arrays(path, split: str) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
-    """Inverse of ``export_arrays``: per-episode lists (obs, actions, states)."""
+def load_arrays(path, split: str, actions: str = "executed") -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """Inverse of ``export_arrays``: per-episode lists (obs, actions, states); ``actions`` picks
+    the executed actions or the expert's labels (the same where a file has no labels)."""
+    if actions not in ACTION_KINDS:
+        raise ValueError(f"actions must be one of {ACTION_KINDS}, got {actions!r}")
     z = np.load(path)
     lengths = z[f"{split}_lengths"]
     if len(lengths) == 0:
         return [], [], []
     cuts = np.cumsum(lengths)[:-1]
-    return tuple(np.split(z[f"{split}_{k}"], cuts) for k in ("obs", "actions", "states"))
+    act_key = "expert_actions" if actions == "expert" and f"{split}_expert_actions" in z else "actions"
+    return tuple(np.split(z[f"{split}_{k}"], cuts) for k in ("obs", act_key, "states"))

@@ -6,6 +6,7 @@ import json
 import logging
 import multiprocessing as mp
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -23,14 +24,60 @@ EVAL_SEED_BASE = 10_000_000_000  # evaluation seeds start here: disjoint from ev
 STEPS_AFTER_SUCCESS = 10
 
 
-def record_demo(env: CanEnv, seed: int, mixture: dict | None = None) -> tuple[Episode | None, dict]:
+@dataclass(frozen=True)
+class DemoNoise:
+    """DART-style perturbation: Gaussian offsets added to the executed translation and rotation
+    actions (action units, the gripper untouched), each held for ``hold`` steps, while the
+    expert's own action at each state is recorded as the label. A held offset b moves the
+    arm's steady state by b * 5 cm (OSC_POSE's delta goal) until the next draw, like a
+    policy's chunk that is a little off; the expert, a feedback controller, then corrects,
+    so the policy sees states off the expert's path together with the way back. Only the
+    expert's ``phases`` are perturbed: the reach to the grasp."""
+
+    pos: float = 0.0
+    rot: float = 0.0
+    hold: int = 8
+    # where the policy misses its grasps, with a scale on each; noise in the carry or the lowering swings the
+    # grasped can (tilting upright carries), and vertical or full-size noise in the descent knocks it over
+    phases: tuple = (("approach", 1.0), ("descend", 0.25))
+
+    def __post_init__(self):
+        if self.pos < 0 or self.rot < 0:
+            raise ValueError(f"noise standard deviations must be non-negative, got pos={self.pos}, rot={self.rot}")
+        if self.hold < 1:
+            raise ValueError(f"noise hold must be at least 1 step, got {self.hold}")
+
+    @property
+    def active(self) -> bool:
+        return self.pos > 0 or self.rot > 0
+
+    def apply(self, action: np.ndarray, offset: np.ndarray, phase: str) -> np.ndarray:
+        """The executed action: ``action`` plus ``offset`` scaled for ``phase`` (horizontal only
+        in the descent), the gripper as the expert set it."""
+        scale = dict(self.phases).get(phase, 0.0)
+        if scale == 0.0:
+            return action
+        offset = offset * scale
+        if phase == "descend":
+            offset = offset * np.array([1.0, 1.0, 0.0, 1.0, 1.0, 1.0])
+        return np.r_[np.clip(action[:6] + offset, -1.0, 1.0), action[6:]]
+
+    def offsets(self, rng: np.random.Generator, steps: int) -> np.ndarray:
+        """[steps, 6] arm-action offsets, piecewise constant over ``hold`` steps."""
+        draws = rng.normal(0.0, 1.0, (-(-steps // self.hold), 6)) * np.r_[np.full(3, self.pos), np.full(3, self.rot)]
+        return np.repeat(draws, self.hold, axis=0)[:steps]
+
+
+def record_demo(env: CanEnv, seed: int, mixture: dict | None = None,
+                noise: DemoNoise = DemoNoise()) -> tuple[Episode | None, dict]:
     """Run the expert once. Returns (episode or None if it failed, info)."""
     params = sample_params(np.random.default_rng(seed), mixture)
+    offsets = noise.offsets(np.random.default_rng([seed, 1]), HORIZON)  # its own stream: params do not depend on it
     expert = ScriptedExpert(params)
     env.reset(seed)
     obs_keys = [k for k, _ in STATE_LAYOUT]
     obs = {k: [] for k in obs_keys}
-    actions, sim_states, rewards, states, in_bin = [], [], [], [env.state()], [env.in_target_bin(env.obs()["Can_pos"])]
+    actions, labels, sim_states, rewards, states, in_bin = [], [], [], [], [env.state()], [env.in_target_bin(env.obs()["Can_pos"])]
     success_at = None
     for t in range(HORIZON):
         o = env.obs()
@@ -38,8 +85,10 @@ def record_demo(env: CanEnv, seed: int, mixture: dict | None = None) -> tuple[Ep
             obs[k].append(np.array(o[k]))
         sim_states.append(env.flat_sim_state())
         a = expert.act(o)
-        state, ok = env.step(a)
-        actions.append(a)
+        executed = noise.apply(a, offsets[t], expert.phase) if noise.active else a
+        state, ok = env.step(executed)
+        actions.append(executed)
+        labels.append(a)
         rewards.append(float(ok))
         states.append(state)
         in_bin.append(env.in_target_bin(env.obs()["Can_pos"]))
@@ -62,7 +111,8 @@ def record_demo(env: CanEnv, seed: int, mixture: dict | None = None) -> tuple[Ep
         dones=dones,
         model_file=env.model_xml(),
         attrs={"seed": seed, "mode": params.mode, "params": params_dict(params), "max_tilt_deg": stats["max_tilt_deg"],
-               "window": stats["window"]},
+               "window": stats["window"], "noise": asdict(noise)},
+        expert_actions=np.stack(labels) if noise.active else None,
     )
     return ep, info
 
@@ -72,13 +122,14 @@ _worker_env: CanEnv | None = None
 
 def _work(args):
     global _worker_env
-    seed, mixture = args
+    seed, mixture, noise = args
     if _worker_env is None:
         _worker_env = CanEnv()
-    return record_demo(_worker_env, seed, mixture)
+    return record_demo(_worker_env, seed, mixture, noise)
 
 
-def generate(num: int, out, seed: int = 0, mixture: dict | None = None, workers: int = 1, max_attempts: int | None = None) -> dict:
+def generate(num: int, out, seed: int = 0, mixture: dict | None = None, workers: int = 1, max_attempts: int | None = None,
+             noise: DemoNoise = DemoNoise()) -> dict:
     """Record ``num`` successful demonstrations into ``out``; failed attempts are counted and dropped.
 
     Writes ``out`` (HDF5), ``<out>.summary.json`` and ``<out>.tilt_hist.png``. Returns the summary.
@@ -101,7 +152,7 @@ def generate(num: int, out, seed: int = 0, mixture: dict | None = None, workers:
             batch = [s for s in batch if s is not None]
             if not batch:
                 raise RuntimeError(f"only {len(episodes)} of {num} demonstrations succeeded in {max_attempts} attempts")
-            results = pool.map(_work, [(s, mixture) for s in batch]) if pool else [_work((s, mixture)) for s in batch]
+            results = pool.map(_work, [(s, mixture, noise) for s in batch]) if pool else [_work((s, mixture, noise)) for s in batch]
             for ep, info in results:  # in seed order: the dataset does not depend on --workers
                 infos.append(info)
                 if ep is not None and len(episodes) < num:
@@ -122,6 +173,7 @@ def generate(num: int, out, seed: int = 0, mixture: dict | None = None, workers:
         "failed": sum(not i["success"] for i in infos),
         "success_rate": float(np.mean([i["success"] for i in infos])),
         "mixture": mixture,
+        "noise": asdict(noise),
         "per_mode": {m: sum(k["mode"] == m for k in kept) for m in sorted({k["mode"] for k in kept})},
         "violating_fraction": float(np.mean(tilts > 5.0)),
         "max_tilt_deg": {"min": float(tilts.min()), "median": float(np.median(tilts)), "max": float(tilts.max())},

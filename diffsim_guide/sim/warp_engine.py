@@ -339,18 +339,25 @@ class WarpEngine:
             grip_cur[:, t] = cur
         grip_ctrl = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
         nq, nv = self.m.nq, self.m.nv
-        hist = {k: np.empty((H, N, n), np.float32) for k, n in (("qpos", nq), ("qvel", nv), ("qacc", nv))}
+        T0 = int(t0.min())
         with wp.ScopedDevice(self.device):
-            for t in range(int(t0.min()), H):
+            # every step's inputs go up once, and every step's state stays on the device until the
+            # end: the loop only queues copies and graph launches, and the host waits once
+            inputs = [(self.dpos, wp.array(dpos.transpose(1, 0, 2).astype(np.float32), dtype=wp.vec3)),
+                      (self.drot, wp.array(drot.transpose(1, 0, 2, 3).astype(np.float32), dtype=wp.mat33)),
+                      (self.grip, wp.array(grip_ctrl.transpose(1, 0, 2).astype(np.float32), dtype=float))]
+            sources = {"qpos": self.d.qpos, "qvel": self.d.qvel, "qacc": self.d.qacc_warmstart}
+            dev_hist = {k: wp.empty((H, N, n), dtype=float) for k, n in (("qpos", nq), ("qvel", nv), ("qacc", nv))}
+            for t in range(T0, H):
                 fresh = np.nonzero(t0 == t)[0]
                 if len(fresh):
                     self._load(fresh, [starts[i] for i in fresh])
-                self.dpos.assign(dpos[:, t].astype(np.float32))
-                self.drot.assign(drot[:, t].astype(np.float32))
-                self.grip.assign(grip_ctrl[:, t].astype(np.float32))
+                for dst, all_steps in inputs:
+                    wp.copy(dst, all_steps[t])
                 self._action_step()
-                for k, src in (("qpos", self.d.qpos), ("qvel", self.d.qvel), ("qacc", self.d.qacc_warmstart)):
-                    hist[k][t] = src.numpy()
+                for k, src in sources.items():
+                    wp.copy(dev_hist[k][t], src)
+            hist = {k: v.numpy() for k, v in dev_hist.items()}  # the one wait for the device
         out = np.full((N, H, self.scene.state_dim), np.nan)
         for i in range(N):
             for t in range(t0[i], H):

@@ -151,3 +151,21 @@ def test_warp_engine_matches_robosuite_within_float32(env):
     rep = check_fidelity([(3, rng.uniform(-1, 1, (20, 7)))], env=env, engine="warp", engine_options={"device": "cpu"})
     assert rep["max"]["eef_pos_m"] < 1e-4 and rep["max"]["eef_rot_rad"] < 1e-3
     assert rep["max"]["can_pos_m"] < 1e-3 and rep["max"]["can_rot_rad"] < 1e-2
+
+
+@pytest.mark.slow
+def test_warp_staggered_restarts_continue_the_nominal_rollout(env):
+    """The Warp engine keeps every step's state on the device and loads late-starting worlds
+    mid-rollout: a world restarted at step 3 from world 0's own snapshot continues it."""
+    pytest.importorskip("mujoco_warp")
+    from diffsim_guide.sim.backend import make_engine
+
+    env.reset(12)
+    scene, start = export_scene(env), sim_start(env)
+    eng = make_engine("warp", scene, device="cpu")
+    a = np.random.default_rng(8).uniform(-0.5, 0.5, (1, 6, 7))
+    nominal, snaps = eng.rollout(start, a, snapshots=True)
+    both = eng.rollout([start, snaps[3]], np.concatenate([a, a]), t0=np.array([0, 3]))
+    np.testing.assert_allclose(both[0], nominal[0], atol=1e-6)  # one world or two: float32 sums
+    assert np.isnan(both[1, :3]).all()
+    np.testing.assert_allclose(both[1, 3:], nominal[0, 3:], atol=1e-5)

@@ -8,7 +8,7 @@ import pytest
 
 from eval.can_env import CanEnv
 from eval.dataset import export_arrays, load_arrays, read_dataset, write_dataset
-from eval.demos import record_demo
+from eval.demos import DemoNoise, record_demo
 from eval.signals import STATE_LAYOUT
 
 
@@ -102,3 +102,46 @@ def test_replaying_actions_reproduces_the_recorded_states(env, demos):
         worst = max(worst, float(np.abs(s - recorded[t + 1]).max()))
         np.testing.assert_allclose(env.flat_sim_state(), ep.states[t + 1], atol=1e-12)
     assert worst < 1e-5, worst
+
+
+def test_noise_offsets_are_held_and_scaled_per_phase():
+    noise = DemoNoise(pos=0.2, hold=8)
+    off = noise.offsets(np.random.default_rng(0), 20)
+    assert off.shape == (20, 6)
+    np.testing.assert_array_equal(off[:8], np.repeat(off[:1], 8, 0))  # held for one chunk
+    assert not np.array_equal(off[7], off[8])
+    assert np.all(off[:, 3:] == 0)  # rot=0: no rotation noise
+    a = np.array([0.1, -0.2, 0.3, 0.0, 0.0, 0.0, 1.0])
+    np.testing.assert_allclose(noise.apply(a, off[0], "approach")[:3], np.clip(a[:3] + off[0, :3], -1, 1))
+    d = noise.apply(a, off[0], "descend")
+    assert d[2] == a[2] and np.allclose(d[:2], a[:2] + 0.25 * off[0, :2])  # horizontal only, quarter size
+    np.testing.assert_array_equal(noise.apply(a, off[0], "carry"), a)  # the grasped can is not swung
+    assert noise.apply(a, np.full(6, 5.0), "approach")[6] == 1.0  # gripper untouched, arm clipped
+    with pytest.raises(ValueError, match="non-negative"):
+        DemoNoise(pos=-0.1)
+
+
+def test_noisy_demo_keeps_the_expert_labels(tmp_path, env):
+    """DART: the executed (perturbed) actions reproduce the states, the expert's labels are
+    stored beside them, and the arrays give each kind to whom asks for it."""
+    ep, info = record_demo(env, 3, noise=DemoNoise(pos=0.2))
+    assert ep is not None, info
+    assert ep.expert_actions is not None and ep.expert_actions.shape == ep.actions.shape
+    assert np.abs(ep.actions[:, :3] - ep.expert_actions[:, :3]).max() > 0.05
+    np.testing.assert_array_equal(ep.actions[:, 6], ep.expert_actions[:, 6])
+    path = tmp_path / "dart.hdf5"
+    write_dataset(path, [ep, ep], env.env_args(), valid_fraction=0.5)
+    back = read_dataset(path)[0][0]
+    np.testing.assert_array_equal(back.expert_actions, ep.expert_actions)
+    npz = tmp_path / "dart.npz"
+    export_arrays(path, npz, ("object",))
+    _, executed, _ = load_arrays(npz, "train")
+    _, labels, _ = load_arrays(npz, "train", actions="expert")
+    np.testing.assert_allclose(executed[0], ep.actions, atol=1e-6)
+    np.testing.assert_allclose(labels[0], ep.expert_actions, atol=1e-6)
+    env.reset(ep.attrs["seed"])
+    for a in ep.actions[:40]:
+        env.step(a)
+    np.testing.assert_allclose(env.flat_sim_state(), ep.states[40], atol=1e-12)
+    with pytest.raises(ValueError, match="actions must be one of"):
+        load_arrays(npz, "train", actions="clean")
