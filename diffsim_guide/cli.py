@@ -44,7 +44,7 @@ def _parse_mixture(text: str) -> dict:
 def cmd_demos(args) -> int:
     from eval.demos import DemoNoise, generate
 
-    noise = DemoNoise(pos=args.noise_pos, rot=args.noise_rot, hold=args.noise_hold)
+    noise = DemoNoise(pos=args.noise_pos, rot=args.noise_rot, hold=args.noise_hold, gap=args.noise_gap)
     summary = generate(args.num, args.out, seed=args.seed, mixture=args.mixture, workers=args.workers, noise=noise)
     print(json.dumps(summary, indent=2))
     print(f"wrote {args.out}, its .summary.json and .tilt_hist.png")
@@ -71,17 +71,31 @@ def _training_arrays(path, obs_keys, split, actions="executed"):
     return episode_arrays(eps, obs_keys, actions)
 
 
+def _policy_arrays(paths, obs_keys, split):
+    """(obs, expert labels, clean-step masks) per episode, the episodes of every path in turn.
+    A step is clean where the executed action was the label (every step of a noise-free demo)."""
+    import numpy as np
+
+    o, a, clean = [], [], []
+    for path in paths:
+        oi, li, _ = _training_arrays(path, obs_keys, split, actions="expert")
+        _, ei, _ = _training_arrays(path, (), split, actions="executed")
+        o, a = o + list(oi), a + list(li)
+        clean += [np.all(x == y, axis=1) for x, y in zip(ei, li)]
+    return o, a, clean
+
+
 def cmd_train_policy(args) -> int:
     from diffsim_guide.policy import PolicyConfig
     from diffsim_guide.policy.train import TrainConfig, train_policy
 
     cfg = PolicyConfig(denoiser=args.denoiser, down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden,
                        mlp_layers=args.mlp_layers, sampler=args.sampler, num_inference_steps=args.inference_steps)
-    o, a, _ = _training_arrays(args.data, cfg.obs_keys, "train", actions="expert")
-    ov, av, _ = _training_arrays(args.data, cfg.obs_keys, "valid", actions="expert")
+    o, a, clean = _policy_arrays(args.data, cfg.obs_keys, "train")
+    ov, av, clean_v = _policy_arrays(args.data, cfg.obs_keys, "valid")
     tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
                      time_limit_s=args.time_limit)
-    report = train_policy(o, a, ov, av, args.out, cfg, tc, resume=args.resume)
+    report = train_policy(o, a, ov, av, args.out, cfg, tc, resume=args.resume, train_clean=clean, valid_clean=clean_v)
     print(json.dumps(report, indent=2))
     return 0
 
@@ -276,11 +290,15 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--mixture", type=_parse_mixture, default=None, help="mode weights, e.g. 'upright=0.25,tilt=0.75' (the default)")
     d.add_argument("--workers", type=int, default=1, help="parallel processes (the result does not depend on it)")
     d.add_argument("--noise-pos", type=float, default=0.0,
-                   help="DART: std of Gaussian offsets on the executed translation actions (action units; 0.1 = 5 mm); "
-                   "the expert's clean action is stored as expert_actions, which train-policy learns (default 0)")
+                   help="DART: std of Gaussian offsets on the executed translation actions (action units; 0.1 = 5 mm) "
+                   "while the expert reaches for the can (a quarter of it, horizontal only, in the final descent); "
+                   "the expert's own action is stored as expert_actions, which train-policy learns (default 0)")
     d.add_argument("--noise-rot", type=float, default=0.0,
                    help="the same on the rotation actions (0.02 = 0.6 deg; default 0)")
     d.add_argument("--noise-hold", type=int, default=8, help="steps each noise draw is held (default 8, one executed chunk)")
+    d.add_argument("--noise-gap", type=int, default=24,
+                   help="clean steps after each held draw, the expert's recovery (default 24; train-policy learns "
+                   "from the windows whose 16 steps are all clean)")
     d.set_defaults(func=cmd_demos)
 
     x = sub.add_parser("arrays", help="export a dataset's training arrays as .npz (trains without h5py or robosuite)")
@@ -292,7 +310,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Train the diffusion policy (obs horizon 2, prediction horizon 16, DDPM-100, EMA, AdamW, "
                        "cosine schedule). Writes OUT (EMA weights with config and normalizer), OUT.last.pt (resume), "
                        "OUT.loss.png and OUT.train.json.")
-    t.add_argument("--data", default=DEFAULT_DATA, help="robomimic HDF5 or exported .npz")
+    t.add_argument("--data", nargs="+", default=[DEFAULT_DATA],
+                   help="robomimic HDF5 or exported .npz, one or more (joined); windows whose executed steps "
+                   "were perturbed (demos --noise-pos) are left out")
     t.add_argument("--out", default=DEFAULT_POLICY)
     t.add_argument("--steps", type=int, default=20000)
     t.add_argument("--batch-size", type=int, default=256)

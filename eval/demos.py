@@ -30,13 +30,17 @@ class DemoNoise:
     actions (action units, the gripper untouched), each held for ``hold`` steps, while the
     expert's own action at each state is recorded as the label. A held offset b moves the
     arm's steady state by b * 5 cm (OSC_POSE's delta goal) until the next draw, like a
-    policy's chunk that is a little off; the expert, a feedback controller, then corrects,
-    so the policy sees states off the expert's path together with the way back. Only the
+    policy's chunk that is a little off; then ``gap`` steps run clean, in which the expert, a
+    feedback controller, comes back. A policy that predicts 16-step chunks learns from the
+    windows whose 16 executed steps are all clean (``train-policy`` keeps only those): their
+    start is off the expert's path, their labels are the expert's way back, and no label in
+    them answers noise that the policy could not foresee. Only the
     expert's ``phases`` are perturbed: the reach to the grasp."""
 
     pos: float = 0.0
     rot: float = 0.0
     hold: int = 8
+    gap: int = 24  # clean steps after each held offset: the expert's recovery, unperturbed
     # where the policy misses its grasps, with a scale on each; noise in the carry or the lowering swings the
     # grasped can (tilting upright carries), and vertical or full-size noise in the descent knocks it over
     phases: tuple = (("approach", 1.0), ("descend", 0.25))
@@ -44,8 +48,8 @@ class DemoNoise:
     def __post_init__(self):
         if self.pos < 0 or self.rot < 0:
             raise ValueError(f"noise standard deviations must be non-negative, got pos={self.pos}, rot={self.rot}")
-        if self.hold < 1:
-            raise ValueError(f"noise hold must be at least 1 step, got {self.hold}")
+        if self.hold < 1 or self.gap < 0:
+            raise ValueError(f"noise hold must be at least 1 step and gap non-negative, got {self.hold}, {self.gap}")
 
     @property
     def active(self) -> bool:
@@ -63,9 +67,15 @@ class DemoNoise:
         return np.r_[np.clip(action[:6] + offset, -1.0, 1.0), action[6:]]
 
     def offsets(self, rng: np.random.Generator, steps: int) -> np.ndarray:
-        """[steps, 6] arm-action offsets, piecewise constant over ``hold`` steps."""
-        draws = rng.normal(0.0, 1.0, (-(-steps // self.hold), 6)) * np.r_[np.full(3, self.pos), np.full(3, self.rot)]
-        return np.repeat(draws, self.hold, axis=0)[:steps]
+        """[steps, 6] arm-action offsets: ``hold`` steps of one draw, ``gap`` steps of zeros,
+        repeated, from a random phase of the cycle."""
+        cycle = self.hold + self.gap
+        n = -(-steps // cycle) + 1
+        draws = rng.normal(0.0, 1.0, (n, 6)) * np.r_[np.full(3, self.pos), np.full(3, self.rot)]
+        on = (np.arange(cycle) < self.hold)[None, :, None]
+        pattern = (draws[:, None, :] * on).reshape(n * cycle, 6)
+        start = int(rng.integers(cycle))
+        return pattern[start:start + steps]
 
 
 def record_demo(env: CanEnv, seed: int, mixture: dict | None = None,

@@ -39,17 +39,23 @@ class TrainConfig:
     time_limit_s: float | None = None  # stop (and save) after this much wall time
 
 
-def chunk_windows(obs_list: list[np.ndarray], act_list: list[np.ndarray], obs_horizon: int, horizon: int):
+def chunk_windows(obs_list: list[np.ndarray], act_list: list[np.ndarray], obs_horizon: int, horizon: int,
+                  clean_list: list[np.ndarray] | None = None):
     """All training windows: obs [N, To, Do] and action chunks [N, H, A].
 
     Window t of an episode takes observations t-To+1..t (the first repeated before the start)
-    and actions t..t+H-1 (the last repeated after the end), as Diffusion Policy pads.
+    and actions t..t+H-1 (the last repeated after the end), as Diffusion Policy pads. With
+    ``clean_list`` (per episode, per step: the executed action was the label), only windows
+    whose H steps were all executed clean are kept (see ``eval.demos.DemoNoise``).
     """
     O, A = [], []
-    for obs, act in zip(obs_list, act_list):
+    for e, (obs, act) in enumerate(zip(obs_list, act_list)):
         T = len(act)
         oi = np.clip(np.arange(T)[:, None] + np.arange(-obs_horizon + 1, 1)[None], 0, T - 1)
         ai = np.clip(np.arange(T)[:, None] + np.arange(horizon)[None], 0, T - 1)
+        if clean_list is not None:
+            keep = np.asarray(clean_list[e], bool)[ai].all(1)
+            oi, ai = oi[keep], ai[keep]
         O.append(obs[oi])
         A.append(act[ai])
     return torch.as_tensor(np.concatenate(O), dtype=torch.float32), torch.as_tensor(np.concatenate(A), dtype=torch.float32)
@@ -73,16 +79,18 @@ class EMA:
             e.copy_(b)
 
 
-def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: PolicyConfig, tc: TrainConfig, resume: bool = False) -> dict:
+def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: PolicyConfig, tc: TrainConfig, resume: bool = False,
+                 train_clean=None, valid_clean=None) -> dict:
     """Train on per-episode arrays (obs [T, Do], actions [T, A]); write ``out`` (EMA policy),
-    ``<out>.last.pt`` (resume state), ``<out>.loss.png`` and ``<out>.train.json``."""
+    ``<out>.last.pt`` (resume state), ``<out>.loss.png`` and ``<out>.train.json``.
+    ``*_clean``: per-episode step masks for ``chunk_windows`` (None: every window)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     last = out.with_suffix(".last.pt")
     dev = pick_device(tc.device)
     torch.manual_seed(tc.seed)
-    O, A = chunk_windows(train_obs, train_act, config.obs_horizon, config.horizon)
-    Ov, Av = chunk_windows(valid_obs, valid_act, config.obs_horizon, config.horizon) if valid_obs else (None, None)
+    O, A = chunk_windows(train_obs, train_act, config.obs_horizon, config.horizon, train_clean)
+    Ov, Av = chunk_windows(valid_obs, valid_act, config.obs_horizon, config.horizon, valid_clean) if valid_obs else (None, None)
     policy = DiffusionPolicy(config)
     policy.obs_normalizer.fit(O[:, -1])
     policy.action_normalizer.fit(A.flatten(0, 1))

@@ -105,17 +105,22 @@ def test_replaying_actions_reproduces_the_recorded_states(env, demos):
 
 
 def test_noise_offsets_are_held_and_scaled_per_phase():
-    noise = DemoNoise(pos=0.2, hold=8)
-    off = noise.offsets(np.random.default_rng(0), 20)
-    assert off.shape == (20, 6)
-    np.testing.assert_array_equal(off[:8], np.repeat(off[:1], 8, 0))  # held for one chunk
-    assert not np.array_equal(off[7], off[8])
+    noise = DemoNoise(pos=0.2, hold=8, gap=24)
+    off = noise.offsets(np.random.default_rng(0), 200)
+    assert off.shape == (200, 6)
+    on = np.abs(off).sum(1) > 0
+    starts = np.flatnonzero(np.diff(on.astype(int)) == 1) + 1
+    assert len(starts) >= 5 and np.all(np.diff(starts) == 32)  # one draw every hold + gap steps
+    for s in starts[:-1]:
+        np.testing.assert_array_equal(off[s:s + 8], np.repeat(off[s:s + 1], 8, 0))  # held for one chunk
+        assert not on[s + 8:s + 32].any()  # then the clean recovery
     assert np.all(off[:, 3:] == 0)  # rot=0: no rotation noise
     a = np.array([0.1, -0.2, 0.3, 0.0, 0.0, 0.0, 1.0])
-    np.testing.assert_allclose(noise.apply(a, off[0], "approach")[:3], np.clip(a[:3] + off[0, :3], -1, 1))
-    d = noise.apply(a, off[0], "descend")
-    assert d[2] == a[2] and np.allclose(d[:2], a[:2] + 0.25 * off[0, :2])  # horizontal only, quarter size
-    np.testing.assert_array_equal(noise.apply(a, off[0], "carry"), a)  # the grasped can is not swung
+    o = off[starts[0]]
+    np.testing.assert_allclose(noise.apply(a, o, "approach")[:3], np.clip(a[:3] + o[:3], -1, 1))
+    d = noise.apply(a, o, "descend")
+    assert d[2] == a[2] and np.allclose(d[:2], a[:2] + 0.25 * o[:2])  # horizontal only, quarter size
+    np.testing.assert_array_equal(noise.apply(a, o, "carry"), a)  # the grasped can is not swung
     assert noise.apply(a, np.full(6, 5.0), "approach")[6] == 1.0  # gripper untouched, arm clipped
     with pytest.raises(ValueError, match="non-negative"):
         DemoNoise(pos=-0.1)
@@ -145,3 +150,17 @@ def test_noisy_demo_keeps_the_expert_labels(tmp_path, env):
     np.testing.assert_allclose(env.flat_sim_state(), ep.states[40], atol=1e-12)
     with pytest.raises(ValueError, match="actions must be one of"):
         load_arrays(npz, "train", actions="clean")
+
+
+def test_policy_windows_skip_perturbed_futures():
+    """A window is kept only if its 16 executed steps were all clean (the label chunk then is
+    the expert's own recovery, not a reaction to noise the policy cannot foresee)."""
+    from diffsim_guide.policy.train import chunk_windows
+
+    T = 40
+    act = np.arange(T, dtype=float)[:, None].repeat(7, 1)
+    clean = np.ones(T, bool)
+    clean[10:14] = False
+    O, A = chunk_windows([np.zeros((T, 3))], [act], 2, 16, [clean])
+    starts = A[:, 0, 0].numpy().astype(int)
+    assert sorted(starts) == list(range(14, T))  # every window from 0 to 13 reaches into steps 10-13
