@@ -61,6 +61,30 @@ def test_compiled_controller_equals_numpy_reference(env):
     assert np.isnan(got[4, :7]).all() and not np.isnan(got[4, 7]).any()
 
 
+def test_native_substep_loop_equals_the_python_loop(env):
+    """MuJoCo called from compiled code (the default where libmujoco is found) gives the very
+    same states as the Python loop around the same compiled controller."""
+    import mujoco
+
+    from diffsim_guide.sim import compiled
+
+    if compiled._LIB is None:
+        pytest.skip("libmujoco not found beside the mujoco package")
+    env.reset(13)
+    scene, start = export_scene(env), sim_start(env)
+    acts = np.random.default_rng(9).uniform(-1, 1, (6, 6))
+    out = []
+    for native in (True, False):
+        cc = compiled.CompiledController(scene.model, scene.controller, native=native)
+        d = mujoco.MjData(scene.model)
+        mujoco.mj_copyData(d, scene.model, start.data)
+        buf = cc.scratch()
+        for a in acts:
+            cc.action_step(d, a, np.array([0.3, -0.3]), scene.substeps, buf)
+        out.append(np.r_[d.qpos, d.qvel, d.ctrl])
+    np.testing.assert_array_equal(out[0], out[1])
+
+
 def test_partial_rollout_from_snapshot_equals_full(env):
     env.reset(5)
     scene = export_scene(env)
