@@ -60,39 +60,31 @@ def cmd_arrays(args) -> int:
     return 0
 
 
-def _training_arrays(path, obs_keys, split, actions="executed"):
-    """(obs, actions, states) per episode from a robomimic HDF5 or an exported .npz;
-    ``actions``: the executed ones (world models) or the expert's labels (policies)."""
+def _training_arrays(path, obs_keys, split):
+    """(obs, executed actions, states) per episode from a robomimic HDF5 or an exported .npz."""
     from eval.dataset import episode_arrays, load_arrays, read_dataset
 
     if str(path).endswith(".npz"):
-        return load_arrays(path, split, actions)
+        return load_arrays(path, split)
     eps, _ = read_dataset(path, split=split)
-    return episode_arrays(eps, obs_keys, actions)
+    return episode_arrays(eps, obs_keys)
 
 
-def _policy_arrays(paths, obs_keys, split):
-    """(obs, expert labels, clean-step masks) per episode, the episodes of every path in turn.
-    A step is clean where the executed action was the label (every step of a noise-free demo)."""
-    import numpy as np
-
-    o, a, clean = [], [], []
-    for path in paths:
-        oi, li, _ = _training_arrays(path, obs_keys, split, actions="expert")
-        _, ei, _ = _training_arrays(path, (), split, actions="executed")
-        o, a = o + list(oi), a + list(li)
-        clean += [np.all(x == y, axis=1) for x, y in zip(ei, li)]
-    return o, a, clean
+def _joined(paths, load) -> tuple[list, ...]:
+    """``load(path)`` gives a tuple of per-episode lists; the same tuple over every path in turn."""
+    parts = [load(path) for path in paths]
+    return tuple([x for part in parts for x in part[i]] for i in range(len(parts[0])))
 
 
 def cmd_train_policy(args) -> int:
     from diffsim_guide.policy import PolicyConfig
     from diffsim_guide.policy.train import TrainConfig, train_policy
+    from eval.dataset import policy_arrays
 
     cfg = PolicyConfig(denoiser=args.denoiser, down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden,
                        mlp_layers=args.mlp_layers, sampler=args.sampler, num_inference_steps=args.inference_steps)
-    o, a, clean = _policy_arrays(args.data, cfg.obs_keys, "train")
-    ov, av, clean_v = _policy_arrays(args.data, cfg.obs_keys, "valid")
+    o, a, clean = _joined(args.data, lambda path: policy_arrays(path, cfg.obs_keys, "train"))
+    ov, av, clean_v = _joined(args.data, lambda path: policy_arrays(path, cfg.obs_keys, "valid"))
     tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
                      time_limit_s=args.time_limit)
     report = train_policy(o, a, ov, av, args.out, cfg, tc, resume=args.resume, train_clean=clean, valid_clean=clean_v)
@@ -109,12 +101,8 @@ def _wm_config(horizon=16, hidden=512, layers=4):
 
 
 def _joined_arrays(paths, split):
-    """(actions, states) per episode, the episodes of every path in turn."""
-    a, s = [], []
-    for path in paths:
-        _, ai, si = _training_arrays(path, (), split)
-        a, s = a + list(ai), s + list(si)
-    return a, s
+    """(executed actions, states) per episode, the episodes of every path in turn."""
+    return _joined(paths, lambda path: _training_arrays(path, (), split)[1:])
 
 
 def cmd_train_wm(args) -> int:

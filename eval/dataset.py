@@ -153,15 +153,16 @@ def read_dataset(path, split: str | None = None, keys=None) -> tuple[list[Episod
 ACTION_KINDS = ("executed", "expert")  # what a world model learns from, what a policy learns
 
 
-def episode_arrays(episodes: list[Episode], obs_keys, actions: str = "executed"):
-    """Per episode: policy observations [T, Do] (``obs_keys`` concatenated), actions [T, A]
-    (``executed`` or the ``expert``'s labels) and state vectors [T, STATE_DIM]."""
-    if actions not in ACTION_KINDS:
-        raise ValueError(f"actions must be one of {ACTION_KINDS}, got {actions!r}")
-    obs = [np.concatenate([np.asarray(e.obs[k], np.float64) for k in obs_keys] or [np.zeros((e.num_samples, 0))], -1)
-           for e in episodes]
-    act = [np.asarray(e.actions if actions == "executed" else e.labels, np.float64) for e in episodes]
-    return obs, act, [e.state_vectors() for e in episodes]
+def _obs_arrays(episodes: list[Episode], obs_keys) -> list[np.ndarray]:
+    return [np.concatenate([np.asarray(e.obs[k], np.float64) for k in obs_keys] or [np.zeros((e.num_samples, 0))], -1)
+            for e in episodes]
+
+
+def episode_arrays(episodes: list[Episode], obs_keys) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """Per episode: policy observations [T, Do] (``obs_keys`` concatenated), executed actions
+    [T, A] and state vectors [T, STATE_DIM]."""
+    return (_obs_arrays(episodes, obs_keys), [np.asarray(e.actions, np.float64) for e in episodes],
+            [e.state_vectors() for e in episodes])
 
 
 def export_arrays(path, out, obs_keys) -> None:
@@ -172,11 +173,23 @@ def export_arrays(path, out, obs_keys) -> None:
     for split in ("train", "valid"):
         eps, _ = read_dataset(path, split=split)
         obs, act, states = episode_arrays(eps, obs_keys)
-        labels = episode_arrays(eps, (), actions="expert")[1]
+        labels = [e.labels for e in eps]
         arrays[f"{split}_lengths"] = np.array([len(a) for a in act], dtype=np.int64)
         for name, parts in (("obs", obs), ("actions", act), ("expert_actions", labels), ("states", states)):
             arrays[f"{split}_{name}"] = np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, 1), np.float32)
     np.savez_compressed(out, **arrays)
+
+
+def _split_arrays(path, split: str, names) -> list[list[np.ndarray]]:
+    """Per-episode lists of the .npz arrays ``{split}_{name}``, decompressing only those;
+    ``expert_actions`` falls back to ``actions`` in a file without labels."""
+    z = np.load(path)
+    lengths = z[f"{split}_lengths"]
+    if len(lengths) == 0:
+        return [[] for _ in names]
+    cuts = np.cumsum(lengths)[:-1]
+    keys = ["actions" if n == "expert_actions" and f"{split}_expert_actions" not in z else n for n in names]
+    return [np.split(z[f"{split}_{k}"], cuts) for k in keys]
 
 
 def load_arrays(path, split: str, actions: str = "executed") -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
@@ -184,10 +197,16 @@ def load_arrays(path, split: str, actions: str = "executed") -> tuple[list[np.nd
     the executed actions or the expert's labels (the same where a file has no labels)."""
     if actions not in ACTION_KINDS:
         raise ValueError(f"actions must be one of {ACTION_KINDS}, got {actions!r}")
-    z = np.load(path)
-    lengths = z[f"{split}_lengths"]
-    if len(lengths) == 0:
-        return [], [], []
-    cuts = np.cumsum(lengths)[:-1]
-    act_key = "expert_actions" if actions == "expert" and f"{split}_expert_actions" in z else "actions"
-    return tuple(np.split(z[f"{split}_{k}"], cuts) for k in ("obs", act_key, "states"))
+    return tuple(_split_arrays(path, split, ("obs", "actions" if actions == "executed" else "expert_actions", "states")))
+
+
+def policy_arrays(path, obs_keys, split: str) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """What a policy trains on, per episode of one dataset (HDF5 or .npz, read once):
+    observations, the expert's labels, and each step's clean flag (the executed action was the
+    label: every step of a noise-free demonstration)."""
+    if str(path).endswith(".npz"):
+        obs, executed, labels = _split_arrays(path, split, ("obs", "actions", "expert_actions"))
+    else:
+        eps, _ = read_dataset(path, split=split)
+        obs, executed, labels = _obs_arrays(eps, obs_keys), [e.actions for e in eps], [e.labels for e in eps]
+    return obs, labels, [np.all(x == y, axis=1) for x, y in zip(executed, labels)]

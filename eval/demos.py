@@ -41,9 +41,10 @@ class DemoNoise:
     rot: float = 0.0
     hold: int = 8
     gap: int = 24  # clean steps after each held offset: the expert's recovery, unperturbed
-    # where the policy misses its grasps, with a scale on each; noise in the carry or the lowering swings the
-    # grasped can (tilting upright carries), and vertical or full-size noise in the descent knocks it over
-    phases: tuple = (("approach", 1.0), ("descend", 0.25))
+    # where the policy misses its grasps, with a scale per arm-action dimension (x y z, rotation):
+    # noise in the carry or the lowering swings the grasped can (tilting upright carries), and
+    # vertical or full-size noise in the descent knocks it over
+    phases: tuple = (("approach", (1.0,) * 6), ("descend", (0.25, 0.25, 0.0, 0.25, 0.25, 0.25)))
 
     def __post_init__(self):
         if self.pos < 0 or self.rot < 0:
@@ -56,15 +57,12 @@ class DemoNoise:
         return self.pos > 0 or self.rot > 0
 
     def apply(self, action: np.ndarray, offset: np.ndarray, phase: str) -> np.ndarray:
-        """The executed action: ``action`` plus ``offset`` scaled for ``phase`` (horizontal only
-        in the descent), the gripper as the expert set it."""
-        scale = dict(self.phases).get(phase, 0.0)
-        if scale == 0.0:
+        """The executed action: ``action`` plus ``offset`` scaled for ``phase``, the gripper as
+        the expert set it (unperturbed outside ``phases``)."""
+        scale = dict(self.phases).get(phase)
+        if scale is None:
             return action
-        offset = offset * scale
-        if phase == "descend":
-            offset = offset * np.array([1.0, 1.0, 0.0, 1.0, 1.0, 1.0])
-        return np.r_[np.clip(action[:6] + offset, -1.0, 1.0), action[6:]]
+        return np.r_[np.clip(action[:6] + offset * np.asarray(scale), -1.0, 1.0), action[6:]]
 
     def offsets(self, rng: np.random.Generator, steps: int) -> np.ndarray:
         """[steps, 6] arm-action offsets: ``hold`` steps of one draw, ``gap`` steps of zeros,
