@@ -38,6 +38,11 @@ class TrainConfig:
     device: str = "auto"
     time_limit_s: float | None = None  # stop (and save) after this much wall time
 
+    def __post_init__(self):
+        if self.steps < 1 or self.batch_size < 1 or self.lr <= 0:
+            raise ValueError(f"steps and batch size must be at least 1 and lr positive, got steps={self.steps}, "
+                             f"batch_size={self.batch_size}, lr={self.lr}")
+
 
 def chunk_windows(obs_list: list[np.ndarray], act_list: list[np.ndarray], obs_horizon: int, horizon: int,
                   clean_list: list[np.ndarray] | None = None):
@@ -95,7 +100,8 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
     policy.obs_normalizer.fit(O[:, -1])
     policy.action_normalizer.fit(A.flatten(0, 1))
     policy.to(dev)
-    opt = torch.optim.AdamW(policy.model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay)
+    # fused: one kernel for the whole update on a GPU, where the small models are launch-bound
+    opt = torch.optim.AdamW(policy.model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay, fused=dev.type == "cuda")
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / tc.warmup_steps) * 0.5 * (1 + math.cos(math.pi * min(s, tc.steps) / tc.steps)))
     ema = EMA(policy, tc.ema_power, tc.ema_max_decay)
     history = {"step": [], "loss": [], "valid_step": [], "valid_loss": []}
@@ -129,11 +135,12 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
         sched.step()
         ema.update(policy)
         step += 1
-        running = loss.item() if running is None else 0.98 * running + 0.02 * loss.item()
+        # kept on the device and read every 50 steps: a read per step would wait for the GPU
+        running = loss.detach() if running is None else 0.98 * running + 0.02 * loss.detach()
         if step % 50 == 0:
             history["step"].append(step)
-            history["loss"].append(running)
-            bar.set_postfix(loss=f"{running:.4f}")
+            history["loss"].append(float(running))
+            bar.set_postfix(loss=f"{history['loss'][-1]:.4f}")
         if Ov is not None and (step % tc.eval_every == 0 or step == tc.steps):
             history["valid_step"].append(step)
             history["valid_loss"].append(_valid_loss(ema.model, Ov.to(dev), Av.to(dev), tc.seed))
