@@ -174,7 +174,8 @@ def cmd_eval(args) -> int:
     setup = _eval_setup(args)
     seeds = [EVAL_SEED_BASE + i for i in range(args.episodes)]
     t0 = time.time()
-    episodes = run_evaluation(setup, methods, seeds, args.out, workers=args.workers, resume=args.resume)
+    episodes = run_evaluation(setup, methods, seeds, args.out, workers=args.workers, resume=args.resume,
+                              ray_address=args.ray)
     summary = write_report([e for e in episodes if e["method"] in methods and e["seed"] in seeds], args.out)
     print(markdown_table(summary))
     print(f"\nwall time {time.time() - t0:.0f} s; results in {args.out}/ (summary.json, table.md, episodes.jsonl, plots)")
@@ -386,7 +387,11 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--methods", nargs="+", help="base, rank-<dynamics>, guided-<dynamics> (default: base rank-learned guided-learned)")
     v.add_argument("--dynamics", nargs="+", help="add a guided row per simulator backend (mujoco, warp)")
     _add_run_options(v)
-    v.add_argument("--workers", type=int, default=1)
+    v.add_argument("--workers", type=int, default=1,
+                   help="parallel processes on this machine (with --ray: Ray actors; the result does not depend on it)")
+    v.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                   help="run the episodes as Ray actors (pip install -e '.[ray]'): no ADDRESS starts Ray here, 'auto' "
+                   "joins the running cluster, or ray://host:port; every node needs this checkout and its checkpoints")
     v.add_argument("--out", default="runs/eval")
     v.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")
     v.set_defaults(func=cmd_eval)

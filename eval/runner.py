@@ -207,8 +207,14 @@ def read_episodes(path: Path) -> list[dict]:
     return out
 
 
-def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_dir, workers: int = 1, resume: bool = False) -> list[dict]:
-    """Run every (method, seed) not yet in ``out_dir/episodes.jsonl``; returns all episodes."""
+def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_dir, workers: int = 1, resume: bool = False,
+                   ray_address: str | None = None) -> list[dict]:
+    """Run every (method, seed) not yet in ``out_dir/episodes.jsonl``; returns all episodes.
+
+    ``workers > 1``: that many local processes. ``ray_address``: Ray actors instead ('local'
+    starts Ray on this machine, 'auto' joins the running cluster, or ``ray://host:port``),
+    ``workers`` of them, or one per CPU of the cluster when ``workers`` is 1. The episodes do
+    not depend on where they ran: each is seeded by its own seed."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "episodes.jsonl"
@@ -222,7 +228,10 @@ def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_d
     (out_dir / "setup.json").write_text(json.dumps({**asdict(setup), "methods": methods, "seeds": seeds}, indent=1))
     bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - len(jobs), desc="eval", unit="ep")
     with open(path, "a") as f:
-        if workers > 1:
+        if ray_address is not None:
+            for r in _ray_results(setup, jobs, ray_address, workers):
+                _write(f, r, bar)
+        elif workers > 1:
             ctx = mp.get_context("spawn")
             with ctx.Pool(workers, initializer=_init, initargs=(setup,)) as pool:
                 for r in pool.imap_unordered(_run, jobs):
@@ -233,6 +242,38 @@ def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_d
                 _write(f, _run(job), bar)
     bar.close()
     return read_episodes(path)
+
+
+def _ray_results(setup: EvalSetup, jobs: list, address: str, workers: int):
+    """Yield each job's episode as a Ray actor finishes it (each actor holds one Runner).
+
+    On a cluster every node needs this package and its checkpoints at the same paths (an
+    installed checkout, or Ray's ``runtime_env``)."""
+    try:
+        import ray
+        from ray.util import ActorPool
+    except ImportError as e:
+        raise RuntimeError("the Ray backend needs ray: pip install -e '.[ray]'") from e
+    if not jobs:
+        return
+    ray.init(address=None if address == "local" else address, ignore_reinit_error=True, log_to_driver=False)
+    try:
+        actor = ray.remote(num_cpus=1)(_RayWorker)
+        n = workers if workers > 1 else max(1, int(ray.cluster_resources().get("CPU", 1)))
+        pool = ActorPool([actor.remote(setup) for _ in range(min(n, len(jobs)))])
+        yield from pool.map_unordered(lambda a, job: a.run.remote(job), jobs)
+    finally:
+        ray.shutdown()
+
+
+class _RayWorker:
+    """A Ray actor: one process with its own environment, policy and dynamics."""
+
+    def __init__(self, setup: EvalSetup):
+        _init(setup)
+
+    def run(self, job):
+        return _run(job)
 
 
 def _plain(o):

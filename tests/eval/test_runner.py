@@ -62,3 +62,26 @@ def test_summary_and_report(tmp_path):
 def test_unknown_method_is_refused(tmp_path):
     with pytest.raises(ValueError, match="unknown method 'guided'"):
         runner.run_evaluation(runner.EvalSetup("p", "w", "G(x>0)"), ["guided"], [1], tmp_path)
+
+
+def test_the_ray_backend_without_ray_says_how_to_install_it(tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    with pytest.raises(RuntimeError, match=r"pip install -e '\.\[ray\]'"):
+        runner.run_evaluation(runner.EvalSetup("p", "w", "G(can_tilt_deg < 5)"), ["base"], [1], tmp_path, ray_address="local")
+
+
+@pytest.mark.slow  # Ray's start and two actors importing robosuite: minutes on 2 cores
+def test_ray_actors_give_the_same_episodes_as_one_process(tmp_path):
+    pytest.importorskip("ray")
+    from pathlib import Path
+
+    policy = Path(__file__).resolve().parents[2] / "checkpoints" / "policy.pt"
+    setup = runner.EvalSetup(policy_path=str(policy), wm_path=None, spec="G(can_tilt_deg < 5)", horizon_steps=24)
+    seeds = [10_000_000_000, 10_000_000_001]
+    local = runner.run_evaluation(setup, ["base"], seeds, tmp_path / "local")
+    ray_eps = runner.run_evaluation(setup, ["base"], seeds, tmp_path / "ray", workers=2, ray_address="local")
+    key = lambda e: e["seed"]  # noqa: E731
+    for a, b in zip(sorted(local, key=key), sorted(ray_eps, key=key)):
+        assert a["tilt_deg"] == b["tilt_deg"] and a["steps"] == b["steps"] == 24
