@@ -29,3 +29,20 @@ def test_unknown_signal_lists_the_known_ones(capsys, tmp_path):
 def test_missing_dataset_is_a_clear_error(capsys, tmp_path):
     assert main(["train-wm", "--data", str(tmp_path / "nope.hdf5"), "--out", str(tmp_path / "w.pt")]) == 2
     assert "no dataset at" in capsys.readouterr().err
+
+
+def test_eval_with_ray_missing_says_how_to_install_it(capsys, tmp_path, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    rc = main(["eval", "--ray", "--methods", "base", "--episodes", "1", "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "pip install -e '.[ray]'" in err and "Traceback" not in err
+
+
+def test_train_policy_refuses_zero_steps(capsys, tmp_path):
+    from pathlib import Path
+
+    data = Path(__file__).resolve().parents[1] / "data" / "can_arrays.npz"
+    rc = main(["train-policy", "--data", str(data), "--out", str(tmp_path / "p.pt"), "--steps", "0"])
+    assert rc == 2 and "steps and batch size must be at least 1" in capsys.readouterr().err
