@@ -33,7 +33,8 @@ def main():
     obs, _, states = load_arrays(args.data, "valid")
     rng = np.random.default_rng(0)
     picks = [(e, int(rng.integers(1, len(obs[e])))) for e in rng.integers(0, len(obs), args.chunks)]
-    configs = {"base": None, "guided (all steps)": GuidanceConfig(), "guided (last 4 steps, 2 final)": GuidanceConfig(last_k=4, final_steps=2),
+    configs = {"base": None, "guided (all steps)": GuidanceConfig(),
+               "guided (last 10, 5 final; default)": GuidanceConfig(last_k=10), "guided (last 4 steps, 2 final)": GuidanceConfig(last_k=4, final_steps=2),
                "guided (last 1 step, 1 final)": GuidanceConfig(last_k=1, final_steps=1), "rank (N=16)": GuidanceConfig()}
     times = {}
     for name, cfg in configs.items():
@@ -52,7 +53,7 @@ def main():
     print(f"policy {args.policy} ({policy.config.denoiser}, {policy.config.sampler}-{steps}), "
           f"world model {args.wm}, {args.chunks} chunks, one thread")
     for name, (ms, share) in times.items():
-        print(f"{name:32s} {ms:8.1f} ms per chunk  x{ms / base:5.2f} of base  (guidance share {100 * share:4.1f}%)")
+        print(f"{name:36s} {ms:8.1f} ms per chunk  x{ms / base:5.2f} of base  (guidance share {100 * share:4.1f}%)")
 
 
 if __name__ == "__main__":
