@@ -28,8 +28,8 @@ for j in "${JOBS[@]}"; do IFS='|' read -r name max opts <<< "$j"; train "$name" 
 wait
 for j in "${JOBS[@]}"; do
   IFS='|' read -r name max opts <<< "$j"
-  steps=$(python3 -c "import json; d=json.load(open('ck/probe/$name.train.json')); print(min($max, max(1000, int(d['steps'] / $PROBE * $TL * 0.9) // 1000 * 1000)))")
-  echo "$name: probe $(python3 -c "import json; print(json.load(open('ck/probe/$name.train.json'))['steps'])") steps in ${PROBE} s -> --steps $steps"
+  read -r probed steps < <(python3 -c "import json; n=json.load(open('ck/probe/$name.train.json'))['steps']; print(n, min($max, max(1000, int(n / $PROBE * $TL * 0.9) // 1000 * 1000)))")
+  echo "$name: probe $probed steps in ${PROBE} s -> --steps $steps"
   # each job's files are copied out as soon as it ends, in case the call itself is cut short
   (train "$name" "$steps" $((TL + 30)) ck $opts; cp ck/$name.pt ck/$name.train.json ck/$name.loss.png ck/$name.log "$OUT/") &
 done
