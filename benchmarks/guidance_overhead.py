@@ -36,25 +36,30 @@ def main():
     configs = {"base": None, "guided (all steps)": GuidanceConfig(),
                "guided (last 10, 5 final; default)": GuidanceConfig(last_k=10), "guided (last 4 steps, 2 final)": GuidanceConfig(last_k=4, final_steps=2),
                "guided (last 1 step, 1 final)": GuidanceConfig(last_k=1, final_steps=1), "rank (N=16)": GuidanceConfig()}
-    times = {}
+    samplers = {}
     for name, cfg in configs.items():
         kind = name.split(" ")[0]
-        s = Sampler(policy, kind, Objective(policy, dyn, phi, cfg) if cfg else None, cfg)
-        ms, share = [], []
-        for e, t in picks:
-            o = torch.as_tensor(obs[e][t - 1:t + 1], dtype=torch.float32)
-            start = torch.as_tensor(states[e][t], dtype=torch.float32)
+        samplers[name] = Sampler(policy, kind, Objective(policy, dyn, phi, cfg) if cfg else None, cfg)
+    ms = {name: [] for name in configs}
+    spent = {name: [] for name in configs}
+    # Interleaved: every start state runs through every method before the next one, so that a
+    # slow spell of this shared machine costs all methods alike; the first state warms up.
+    for i, (e, t) in enumerate([picks[0]] + picks):
+        o = torch.as_tensor(obs[e][t - 1:t + 1], dtype=torch.float32)
+        start = torch.as_tensor(states[e][t], dtype=torch.float32)
+        for name, s in samplers.items():
             _, rec = s.sample(o, start, torch.Generator().manual_seed(t))
-            ms.append(rec.chunk_ms)
-            share.append(rec.guidance_ms)
-        times[name] = (np.mean(ms), np.sum(share) / np.sum(ms))
-    base = times["base"][0]
+            if i > 0:
+                ms[name].append(rec.chunk_ms)
+                spent[name].append(rec.guidance_ms)
+    times = {name: (np.mean(ms[name]), np.median(ms[name]), np.sum(spent[name]) / np.sum(ms[name])) for name in configs}
+    base, base_median = times["base"][:2]
     steps = policy.config.num_train_timesteps if policy.config.sampler == "ddpm" else policy.config.num_inference_steps
     print(f"policy {args.policy} ({policy.config.denoiser}, {policy.config.sampler}-{steps}), "
-          f"world model {args.wm}, {args.chunks} chunks, one thread")
-    for name, (ms, share) in times.items():
-        print(f"{name:36s} {ms:8.1f} ms per chunk  x{ms / base:5.2f} of base  (guidance share {100 * share:4.1f}%)")
-
+          f"world model {args.wm}, {args.chunks} chunks, one thread, methods interleaved")
+    for name, (mean, median, share) in times.items():
+        print(f"{name:36s} {mean:8.1f} ms per chunk  x{mean / base:5.2f} of base  (median {median:6.1f} ms, "
+              f"x{median / base_median:5.2f}; guidance share {100 * share:4.1f}%)")
 
 if __name__ == "__main__":
     main()

@@ -30,6 +30,16 @@ DEFAULT_SPEC = "G(can_tilt_deg < 5)"
 GRIPPER_DIM = 6
 
 
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+    return value
+
+
 def _parse_mixture(text: str) -> dict:
     out = {}
     for part in text.split(","):
@@ -177,7 +187,7 @@ def cmd_eval(args) -> int:
     seeds = [EVAL_SEED_BASE + i for i in range(args.episodes)]
     t0 = time.time()
     episodes = run_evaluation(setup, methods, seeds, args.out, workers=args.workers, resume=args.resume,
-                              ray_address=args.ray)
+                              ray_address=args.ray, time_limit=args.time_limit)
     summary = write_report([e for e in episodes if e["method"] in methods and e["seed"] in seeds], args.out)
     print(markdown_table(summary))
     print(f"\nwall time {time.time() - t0:.0f} s; results in {args.out}/ (summary.json, table.md, episodes.jsonl, plots)")
@@ -398,6 +408,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "joins the running cluster, or ray://host:port; every node needs this checkout and its checkpoints")
     v.add_argument("--out", default="runs/eval")
     v.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")
+    v.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
+                   help="start no episode after SECONDS (those running finish); the table covers the finished "
+                   "episodes, and --resume continues. Episodes start in seed order, method by method")
     v.set_defaults(func=cmd_eval)
 
     r = sub.add_parser("rollouts", help="record the policy's own episodes as world-model training data",

@@ -11,6 +11,9 @@ actions (torch autograd), so the STL module and the guided sampler treat them al
 ``start`` is whatever the backend needs to begin: the learned model takes the current
 low-dim state vector; the simulator takes the full MuJoCo state of the live episode.
 The returned signals cover the predicted future s_{t+1} .. s_{t+H}, not the current state.
+A backend whose gradient costs extra work in the forward pass itself (the simulators estimate
+their Jacobian there) sets ``gradient_in_forward = True``; the sampler then checks with a plain
+rollout whether a chunk needs a gradient at all.
 A new backend is one file that calls ``register``.
 """
 

@@ -23,6 +23,7 @@ import logging
 import math
 import time
 from dataclasses import asdict, dataclass
+from typing import NamedTuple
 
 import torch
 
@@ -93,35 +94,61 @@ class Objective:
         self.horizon = min(cfg.horizon or dynamics.horizon, policy.config.horizon)
         check_formula(formula, dynamics, self.horizon, cfg.truncate)
 
-    def __call__(self, start, a_norm: torch.Tensor, semantics: str | None = None) -> torch.Tensor:
-        """a_norm: [B, H, A] normalized actions -> J [B]."""
+    def signals(self, start, a_norm: torch.Tensor) -> dict:
+        """a_norm: [B, H, A] normalized actions -> the formula's signals over the prediction."""
         actions = self.policy.action_normalizer.unnormalize(a_norm)[:, : self.horizon]
         sig = self.dynamics.rollout(start, actions)
-        return self.formula.robustness({k: sig[k] for k in self.formula.signals}, semantics=semantics or self.cfg.semantics,
+        return {k: sig[k] for k in self.formula.signals}
+
+    def robustness(self, signals: dict, semantics: str | None = None) -> torch.Tensor:
+        return self.formula.robustness(signals, semantics=semantics or self.cfg.semantics,
                                        temperature=self.cfg.temperature, bounds="weak")
 
-    def grad(self, start, a_norm: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor]:
-        """(dJ/da clipped, or None if non-finite; J). With a margin, chunks already above it get a
-        zero gradient without differentiating (one plain rollout: cheap for a simulator)."""
-        if self.cfg.margin is not None:
+    def __call__(self, start, a_norm: torch.Tensor, semantics: str | None = None) -> torch.Tensor:
+        """a_norm: [B, H, A] normalized actions -> J [B]."""
+        return self.robustness(self.signals(start, a_norm), semantics)
+
+    def grad(self, start, a_norm: torch.Tensor) -> "Gradient":
+        """dJ/da (clipped, or None if non-finite), J, and the exact robustness of the same
+        prediction. With a margin, chunks already above it get a zero gradient and no backward
+        pass. A backend that estimates its Jacobian in the forward pass (``gradient_in_forward``:
+        the simulators) first checks the margin with one plain rollout; the others check it on
+        the differentiable forward pass itself."""
+        margin = self.cfg.margin
+        if margin is not None and getattr(self.dynamics, "gradient_in_forward", False):
             with torch.no_grad():
-                J = self(start, a_norm)
-            if bool(torch.all(J >= self.cfg.margin)):
-                return torch.zeros_like(a_norm), J
+                sig = self.signals(start, a_norm)
+                J = self.robustness(sig)
+            if bool(torch.all(J >= margin)):
+                return Gradient(torch.zeros_like(a_norm), J, self.robustness(sig, "exact"))
         a = a_norm.detach().clone().requires_grad_(True)
         with torch.enable_grad():
-            J = self(start, a)
+            sig = self.signals(start, a)
+            J = self.robustness(sig)
+            with torch.no_grad():
+                J_exact = self.robustness(sig, "exact")
+            if margin is not None and bool(torch.all(J >= margin)):
+                return Gradient(torch.zeros_like(a_norm), J.detach(), J_exact)
             (g,) = torch.autograd.grad(J.sum(), a)
+        J = J.detach()
         if not torch.isfinite(g).all():
-            return None, J.detach()
+            return Gradient(None, J, J_exact)
         if self.cfg.frozen_dims:
             g[..., list(self.cfg.frozen_dims)] = 0.0
-        if self.cfg.margin is not None:
-            g = g * (J.detach() < self.cfg.margin)[:, None, None]
+        if margin is not None:
+            g = g * (J < margin)[:, None, None]
         if self.cfg.clip is not None:
             norm = g.flatten(1).norm(dim=1).clamp(min=1e-12)[:, None, None]
             g = g * torch.clamp(self.cfg.clip / norm, max=1.0)
-        return g, J.detach()
+        return Gradient(g, J, J_exact)
+
+
+class Gradient(NamedTuple):
+    """What ``Objective.grad`` returns: unpack as ``g, J, J_exact = objective.grad(start, a)``."""
+
+    g: torch.Tensor | None  # [B, H, A] ascent direction (None: non-finite, skipped)
+    J: torch.Tensor  # [B] robustness in the guiding semantics
+    J_exact: torch.Tensor  # [B] exact robustness of the same prediction (for the records)
 
 
 class Sampler:
@@ -164,9 +191,10 @@ class Sampler:
                 return None
             t = time.perf_counter()
             x = info.sample if cfg.target == "sample" else info.pred_x0
-            g, J = obj.grad(start, x)
+            g, _, J_exact = obj.grad(start, x)
             if rec.guided_steps == 0:
-                rec.rho_first = float(obj(start, info.pred_x0, semantics="exact")[0])
+                rho = J_exact if cfg.target == "pred_x0" else obj(start, info.pred_x0, semantics="exact")
+                rec.rho_first = float(rho[0])
             rec.guided_steps += 1
             spent += time.perf_counter() - t
             if g is None:
@@ -177,14 +205,23 @@ class Sampler:
         a = self.policy.sample(obs, generator=generator, guide=guide)
         t = time.perf_counter()
         a_norm = self.policy.action_normalizer.normalize(a)
-        rec.rho_denoised = float(obj(start, a_norm, semantics="exact")[0])
-        for _ in range(cfg.final_steps):
-            g, _ = obj.grad(start, a_norm)
+        rho = None  # exact robustness of the current a_norm, once known
+        for i in range(cfg.final_steps):
+            g, _, rho = obj.grad(start, a_norm)
+            if i == 0:
+                rec.rho_denoised = float(rho[0])
             if g is None:
                 rec.skipped_nonfinite += 1
-                continue
+                break  # the same chunk would give the same gradient again
+            if not torch.any(g):
+                break  # above the margin (or a flat objective): further steps change nothing
             a_norm = (a_norm + cfg.final_lr * g).clamp(-1.0, 1.0)
-        rec.rho_final = float(obj(start, a_norm, semantics="exact")[0])
+            rho = None
+        if rho is None:
+            rho = obj(start, a_norm, semantics="exact")
+        if cfg.final_steps == 0:
+            rec.rho_denoised = float(rho[0])
+        rec.rho_final = float(rho[0])
         spent += time.perf_counter() - t
         rec.guidance_ms = 1000 * spent
         return self.policy.action_normalizer.unnormalize(a_norm)[0]

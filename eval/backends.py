@@ -18,6 +18,7 @@ class CanBackend:
         self.start_from = start_fn
         self.horizon = dynamics.horizon
         self.signals = dynamics.signals
+        self.gradient_in_forward = getattr(dynamics, "gradient_in_forward", False)
 
     def rollout(self, start, actions):
         return self.dynamics.rollout(start, actions)

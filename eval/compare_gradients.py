@@ -79,7 +79,7 @@ def compare(policy, wm_path: str, episodes, spec: str, n_states: int, full: int,
         obs = torch.as_tensor(np.stack([np.concatenate([ep.obs[k][j] for k in keys]) for j in (t - 1, t)]), dtype=torch.float32)
         chunk = policy.sample(obs, generator=torch.Generator().manual_seed(seed + i))
         a_norm = policy.action_normalizer.normalize(chunk)
-        g_l, J_l = obj_l.grad(l_start, a_norm)
+        g_l, J_l, _ = obj_l.grad(l_start, a_norm)
         g_l = g_l[0].numpy()
         raw = chunk[0].double().numpy()[: obj_l.horizon]
         scale = policy.action_normalizer.half_range.double().numpy()  # d raw / d normalized

@@ -12,6 +12,7 @@ import json
 import logging
 import multiprocessing as mp
 import os
+import queue
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -208,13 +209,16 @@ def read_episodes(path: Path) -> list[dict]:
 
 
 def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_dir, workers: int = 1, resume: bool = False,
-                   ray_address: str | None = None) -> list[dict]:
+                   ray_address: str | None = None, time_limit: float | None = None) -> list[dict]:
     """Run every (method, seed) not yet in ``out_dir/episodes.jsonl``; returns all episodes.
 
     ``workers > 1``: that many local processes. ``ray_address``: Ray actors instead ('local'
     starts Ray on this machine, 'auto' joins the running cluster, or ``ray://host:port``),
     ``workers`` of them, or one per CPU of the cluster when ``workers`` is 1. The episodes do
-    not depend on where they ran: each is seeded by its own seed."""
+    not depend on where they ran: each is seeded by its own seed. ``time_limit`` (seconds):
+    no episode starts after it; those running finish, and ``resume`` continues later. Jobs
+    start in order (every seed of the first method, then the next method's), so that a cut run
+    holds a prefix of the seeds."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "episodes.jsonl"
@@ -226,25 +230,68 @@ def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_d
     done = done_jobs(path)
     jobs = [(m, s) for m in methods for s in seeds if (m, s) not in done]
     (out_dir / "setup.json").write_text(json.dumps({**asdict(setup), "methods": methods, "seeds": seeds}, indent=1))
+    deadline = None if time_limit is None else _clock() + time_limit
     bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - len(jobs), desc="eval", unit="ep")
     with open(path, "a") as f:
         if ray_address is not None:
-            for r in _ray_results(setup, jobs, ray_address, workers):
-                _write(f, r, bar)
+            results = _ray_results(setup, jobs, ray_address, workers, deadline)
         elif workers > 1:
-            ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_init, initargs=(setup,)) as pool:
-                for r in pool.imap_unordered(_run, jobs):
-                    _write(f, r, bar)
+            results = _pool_results(setup, jobs, workers, deadline)
         else:
-            _init(setup)
-            for job in jobs:
-                _write(f, _run(job), bar)
+            results = _local_results(setup, jobs, deadline)
+        started = 0
+        for r in results:
+            started = r.pop("_started", started)
+            _write(f, r, bar)
     bar.close()
+    if started < len(jobs):
+        tqdm.write(f"time limit of {time_limit:.0f} s reached: {len(jobs) - started} episodes not started "
+                   "(run again with --resume to continue)")
     return read_episodes(path)
 
 
-def _ray_results(setup: EvalSetup, jobs: list, address: str, workers: int):
+_clock = time.monotonic  # the time limit's clock (tests replace it)
+
+
+def _before(deadline) -> bool:
+    return deadline is None or _clock() < deadline
+
+
+def _local_results(setup: EvalSetup, jobs: list, deadline):
+    _init(setup)
+    for n, job in enumerate(jobs):
+        if not _before(deadline):
+            return
+        yield {**_run(job), "_started": n + 1}
+
+
+def _pool_results(setup: EvalSetup, jobs: list, workers: int, deadline):
+    """Yield each job's episode as a worker process finishes it, keeping ``workers`` jobs in
+    flight and starting none after the deadline."""
+    finished = queue.Queue()
+    todo = iter(jobs)
+    started = 0
+    with mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(setup,)) as pool:
+
+        def start():
+            nonlocal started
+            job = next(todo, None) if _before(deadline) else None
+            if job is not None:
+                pool.apply_async(_run, (job,), callback=finished.put, error_callback=finished.put)
+                started += 1
+            return job is not None
+
+        running = sum(start() for _ in range(workers))
+        while running:
+            r = finished.get()
+            running -= 1
+            if isinstance(r, BaseException):
+                raise r
+            running += start()
+            yield {**r, "_started": started}
+
+
+def _ray_results(setup: EvalSetup, jobs: list, address: str, workers: int, deadline=None):
     """Yield each job's episode as a Ray actor finishes it (each actor holds one Runner).
 
     On a cluster every node needs this package and its checkpoints at the same paths (an
@@ -259,9 +306,22 @@ def _ray_results(setup: EvalSetup, jobs: list, address: str, workers: int):
     ray.init(address=None if address == "local" else address, ignore_reinit_error=True, log_to_driver=False)
     try:
         actor = ray.remote(num_cpus=1)(_RayWorker)
-        n = workers if workers > 1 else max(1, int(ray.cluster_resources().get("CPU", 1)))
-        pool = ActorPool([actor.remote(setup) for _ in range(min(n, len(jobs)))])
-        yield from pool.map_unordered(lambda a, job: a.run.remote(job), jobs)
+        n = min(workers if workers > 1 else max(1, int(ray.cluster_resources().get("CPU", 1))), len(jobs))
+        pool = ActorPool([actor.remote(setup) for _ in range(n)])
+        todo = iter(jobs)
+        started = 0
+        for job in todo:
+            pool.submit(lambda a, j: a.run.remote(j), job)
+            started += 1
+            if started == n:
+                break
+        while pool.has_next():
+            r = pool.get_next_unordered()
+            job = next(todo, None) if _before(deadline) else None
+            if job is not None:
+                pool.submit(lambda a, j: a.run.remote(j), job)
+                started += 1
+            yield {**r, "_started": started}
     finally:
         ray.shutdown()
 

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import torch
 from torch import nn
+from torch.nn import functional as F
 
 
 @dataclass
@@ -33,6 +34,66 @@ class WorldModelConfig:
 
 class IncompatibleWorldModel(ValueError):
     """A checkpoint whose configuration differs from the one asked for."""
+
+
+@dataclass
+class _Folded:
+    """The MLP's weights as the rollout uses them: the first layer's state half with the state
+    normalization folded in (transposed), the hidden layers, the last layer times the change scale."""
+
+    w_state_t: torch.Tensor
+    hidden: list
+    w_out: torch.Tensor
+    b_out: torch.Tensor
+
+
+def _steps(w: _Folded, u: torch.Tensor, act_term: torch.Tensor, keep: bool = False):
+    """H residual steps over the centred modeled entries u [B, m]; act_term [B, H, hidden] is the
+    first layer's action half with its bias. -> (u_1..u_H [B, H, m], per step the pre-activations
+    of every Mish layer if ``keep``)."""
+    out, pre = [], []
+    for a_t in act_term.unbind(1):
+        zs = [torch.addmm(a_t, u, w.w_state_t)]
+        h = F.mish(zs[0])
+        for weight, bias in w.hidden:
+            zs.append(F.linear(h, weight, bias))
+            h = F.mish(zs[-1])
+        u = u + F.linear(h, w.w_out, w.b_out)
+        out.append(u)
+        if keep:
+            pre.append(zs)
+    return torch.stack(out, 1), pre
+
+
+class _FrozenSteps(torch.autograd.Function):
+    """``_steps`` with a hand-written backward for frozen weights: gradients flow to the start
+    and the action terms only. At the batch of 1 that guidance uses, each step's cost is its
+    count of tensor operations, and this backward needs 8 per step against autograd's ~16
+    nodes; tests check it against autograd (learned_wm tests)."""
+
+    @staticmethod
+    def forward(ctx, u0, act_term, w: _Folded):
+        with torch.no_grad():
+            u, pre = _steps(w, u0, act_term, keep=True)
+        ctx.w, ctx.pre = w, pre
+        return u
+
+    @staticmethod
+    def backward(ctx, grad_u):  # [B, H, m]: dL/du_t for every output step
+        w, pre = ctx.w, ctx.pre
+        weights = [weight for weight, _ in w.hidden]
+        g_act = []
+        du = torch.zeros_like(grad_u[:, 0])
+        for t in range(grad_u.shape[1] - 1, -1, -1):
+            du = du + grad_u[:, t]  # u_{t+1} = u_t + last(h): du flows on unchanged and into the MLP
+            gh = du @ w.w_out
+            zs = pre[t]
+            for i in range(len(zs) - 1, 0, -1):
+                gh = torch.ops.aten.mish_backward(gh, zs[i]) @ weights[i - 1]
+            gz = torch.ops.aten.mish_backward(gh, zs[0])
+            g_act.append(gz)
+            du = torch.addmm(du, gz, w.w_state_t.t())
+        return du, torch.stack(g_act[::-1], 1), None
 
 
 class WorldModel(nn.Module):
@@ -72,17 +133,30 @@ class WorldModel(nn.Module):
     def rollout(self, start: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """start [B, D], actions [B, H, A] -> predicted states s_1..s_H [B, H, D].
 
-        Differentiable w.r.t. the actions (and the start)."""
+        Differentiable w.r.t. the actions (and the start). The same function as ``step``
+        applied H times, arranged for speed at small batches, where each step costs its
+        number of tensor operations: the first layer's action half is applied to all H
+        actions at once, the state normalization and the change scale are folded into the
+        first and last layers, and the modeled entries are written back once at the end."""
         if actions.ndim != 3 or actions.shape[-1] != self.config.action_dim:
             raise ValueError(f"actions must be [B, H, {self.config.action_dim}], got {list(actions.shape)}")
         if start.ndim != 2 or start.shape[-1] != self.config.state_dim:
             raise ValueError(f"start must be [B, {self.config.state_dim}], got {list(start.shape)}")
-        start = start.expand(actions.shape[0], -1) if start.shape[0] == 1 else start
-        out, s = [], start
-        for t in range(actions.shape[1]):
-            s = self.step(s, actions[:, t])
-            out.append(s)
-        return torch.stack(out, 1)
+        B, H = actions.shape[:2]
+        start = start.expand(B, -1) if start.shape[0] == 1 else start
+        layers = [m for m in self.net if isinstance(m, nn.Linear)]
+        first, last = layers[0], layers[-1]
+        m = len(self.config.modeled)
+        folded = _Folded(w_state_t=(first.weight[:, :m] / self.s_std).t(),
+                         hidden=[(layer.weight, layer.bias) for layer in layers[1:-1]],
+                         w_out=last.weight * self.d_std[:, None], b_out=last.bias * self.d_std)
+        act_term = F.linear(actions, first.weight[:, m:], first.bias)  # [B, H, hidden], all steps at once
+        u0 = start[:, self.idx] - self.s_mean  # modeled entries, centred
+        if any(p.requires_grad for p in self.parameters()):  # training: autograd through every operation
+            u = _steps(folded, u0, act_term)[0]
+        else:  # frozen weights (guidance): one node with a hand-written backward
+            u = _FrozenSteps.apply(u0, act_term, folded)
+        return start[:, None].expand(B, H, -1).index_copy(2, self.idx, u + self.s_mean)
 
     def normalized_error(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """Per-entry squared error of modeled entries in units of the state's std: [..., m]."""

@@ -29,6 +29,8 @@ class SimDynamics:
     """``start``: a SimStart of the live episode; ``rollout`` is differentiable through the
     chosen estimator when the actions require grad, a plain batched rollout otherwise."""
 
+    gradient_in_forward = True  # the Jacobian is estimated in the forward pass: check margins without grad
+
     def __init__(self, scene: Scene, signal_fn, signal_names, estimator: str = "fd", step: float = 1e-2,
                  samples: int = 32, horizon: int = 16, frozen_dims=(6,), threads: int | None = None,
                  engine: str = "mujoco"):

@@ -211,7 +211,8 @@ class WarpEngine:
 
     ``device``: a Warp device name ("cuda:0", "cpu"; default Warp's). ``nconmax``/``njmax``:
     contacts and constraint rows per world. ``graph``: capture an action step as a CUDA graph
-    (CUDA devices only). ``one_batch = True`` tells the gradient estimators to roll the nominal
+    (CUDA devices only). ``iterations``: cap the constraint solver's iterations (default: the
+    model's; ``benchmarks/warp_profile.py`` measures what a cap buys and costs in fidelity). ``one_batch = True`` tells the gradient estimators to roll the nominal
     chunk and every perturbation together from the first step: on a GPU, one batch of 2*96+1
     worlds costs about as much as one world.
     """
@@ -219,7 +220,7 @@ class WarpEngine:
     one_batch = True
 
     def __init__(self, scene: Scene, device: str | None = None, nconmax: int = 64, njmax: int = 256, graph: bool = True,
-                 threads: int | None = None):
+                 threads: int | None = None, iterations: int | None = None):
         if wp is None:
             raise RuntimeError(f"the warp engine needs warp-lang and mujoco-warp ({_IMPORT_ERROR}); "
                                "pip install 'diffsim-guide[warp]'")
@@ -233,6 +234,8 @@ class WarpEngine:
         self.p = p
         with wp.ScopedDevice(self.device):
             self.mw = mjw.put_model(self.m)
+            if iterations is not None:  # a cap on the constraint solver's iterations (the model's: 100)
+                self.mw.opt.iterations = int(iterations)
             self.c = self._controller_arrays(p)
         self.n = 0
         self._graph = None

@@ -82,10 +82,24 @@ def test_nonfinite_gradients_are_counted_and_skipped(policy):
     cfg = GuidanceConfig(final_steps=2)
     s = Sampler(policy, "guided", Objective(policy, Integrator(poison=True), phi, cfg), cfg)
     chunk, rec = s.sample(OBS, 0.0, torch.Generator().manual_seed(0))
-    assert rec.skipped_nonfinite == 8 + 2
+    assert rec.skipped_nonfinite == 8 + 1  # every guided step; the final ascent stops at its first (it would repeat)
     assert torch.isfinite(chunk).all()
     base, _ = Sampler(policy, "base").sample(OBS, 0.0, torch.Generator().manual_seed(0))
     torch.testing.assert_close(chunk, base)  # nothing reached the actions
+
+
+def test_records_match_the_returned_chunk(policy):
+    # The records reuse each gradient's forward pass; they must equal a fresh evaluation.
+    phi = stl.parse("F[0,15](x > 0.8) & G(y < 0.0)")
+    for margin in (None, 1.0, -100.0):  # -100: every chunk is above it, so the final ascent stops at once
+        cfg = GuidanceConfig(final_steps=3, margin=margin)
+        obj = Objective(policy, Integrator(), phi, cfg)
+        chunk, rec = Sampler(policy, "guided", obj, cfg).sample(OBS, 0.0, torch.Generator().manual_seed(1))
+        a_norm = policy.action_normalizer.normalize(chunk[None])
+        assert rec.rho_final == pytest.approx(float(obj(0.0, a_norm, semantics="exact")[0]), abs=1e-5)
+        assert rec.guided_steps == policy.config.num_inference_steps
+        if margin == -100.0:
+            assert rec.rho_denoised == rec.rho_final
 
 
 def test_formula_checks(policy):
@@ -123,9 +137,9 @@ def test_frozen_dims_and_margin(policy):
     cfg = GuidanceConfig(frozen_dims=(1,))
     obj = Objective(policy, Integrator(), phi, cfg)
     a = torch.randn(3, 16, 2)
-    g, _ = obj.grad(0.0, a)
+    g, _, _ = obj.grad(0.0, a)
     assert torch.all(g[..., 1] == 0) and torch.any(g[..., 0] != 0)
     easy = stl.parse("G(x > -100)")
     cfg = GuidanceConfig(margin=1.0)
-    g, J = Objective(policy, Integrator(), easy, cfg).grad(0.0, a)
+    g, J, _ = Objective(policy, Integrator(), easy, cfg).grad(0.0, a)
     assert torch.all(J > 1.0) and torch.all(g == 0)  # satisfied by more than the margin: left alone

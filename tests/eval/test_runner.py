@@ -44,6 +44,29 @@ def test_resume_after_a_killed_run_loses_at_most_the_episode_in_progress(tmp_pat
     assert len(eps) == 10 and len({(e["method"], e["seed"]) for e in eps}) == 10
 
 
+def test_time_limit_starts_no_episode_after_it_and_resume_continues(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(runner, "Runner", FakeRunner)
+    clock = [0.0]
+    monkeypatch.setattr(runner, "_clock", lambda: clock[0])
+    FakeRunner.crash = False
+    FakeRunner.calls = []
+    real_run = FakeRunner.run
+
+    def run(self, method, seed):  # every episode takes 10 s of the clock
+        clock[0] += 10.0
+        return real_run(self, method, seed)
+
+    monkeypatch.setattr(FakeRunner, "run", run)
+    setup = runner.EvalSetup(policy_path="p", wm_path="w", spec="G(can_tilt_deg < 5)")
+    seeds = [10, 11, 12, 13, 14]
+    eps = runner.run_evaluation(setup, ["base", "guided-learned"], seeds, tmp_path, time_limit=25.0)
+    # episodes start at 0, 10 and 20 s; the one that would start at 30 s does not
+    assert [(e["method"], e["seed"]) for e in eps] == [("base", 10), ("base", 11), ("base", 12)]
+    assert "7 episodes not started" in capsys.readouterr().out
+    eps = runner.run_evaluation(setup, ["base", "guided-learned"], seeds, tmp_path, resume=True)
+    assert len(eps) == 10 and FakeRunner.calls[3:] == [("base", 13), ("base", 14)] + [("guided-learned", s) for s in seeds]
+
+
 def test_summary_and_report(tmp_path):
     eps = [FakeRunner(None).run(m, s) for m in ("base", "guided-learned") for s in range(4)]
     eps[0]["success"] = False

@@ -86,6 +86,39 @@ def test_gradient_matches_finite_differences_of_the_model():
     torch.testing.assert_close(g, fd, rtol=1e-5, atol=1e-7)
 
 
+def _step_by_step(wm, start, actions):
+    """The rollout as H calls of ``step``: the definition the fast rollout must reproduce."""
+    out, s = [], start
+    for t in range(actions.shape[1]):
+        s = wm.step(s, actions[:, t])
+        out.append(s)
+    return torch.stack(out, 1)
+
+
+@pytest.mark.parametrize("layers", [1, 3])
+def test_rollout_and_both_backwards_match_step_by_step(layers):
+    # Training differentiates through every operation, a frozen model (guidance) through the
+    # hand-written backward; both must agree with autograd over ``step`` applied H times.
+    torch.manual_seed(0)
+    wm = WorldModel(WorldModelConfig(state_dim=5, action_dim=2, modeled=(0, 2, 3), hidden=32, layers=layers, horizon=8)).double()
+    for p in wm.net.parameters():
+        torch.nn.init.normal_(p, std=0.3)
+    wm.s_std.uniform_(0.5, 2.0)
+    wm.d_std.uniform_(0.1, 1.0)
+    wm.s_mean.normal_()
+    start = torch.randn(3, 5, dtype=torch.float64, requires_grad=True)
+    a = torch.randn(3, 8, 2, dtype=torch.float64, requires_grad=True)
+    w = torch.randn(3, 8, 5, dtype=torch.float64)
+    ref = _step_by_step(wm, start, a)
+    g_ref = torch.autograd.grad((w * ref).sum(), (start, a))
+    for frozen in (False, True):
+        wm.requires_grad_(not frozen)
+        out = wm.rollout(start, a)
+        torch.testing.assert_close(out, ref)
+        torch.testing.assert_close(torch.autograd.grad((w * out).sum(), (start, a)), g_ref)
+    assert torch.autograd.gradcheck(lambda s, x: wm.rollout(s, x), (start[:1], a[:1, :4]))
+
+
 def test_checkpoint_refuses_another_configuration(tmp_path):
     WorldModel(cfg()).save(tmp_path / "w.pt")
     with pytest.raises(IncompatibleWorldModel, match="horizon: expected 16, checkpoint has 8"):
