@@ -7,11 +7,13 @@ recorded cases (so it runs where robosuite is not installed, such as the lent GP
   substep, GPU time per kernel (the largest), and their sum against the step's wall time with
   and without the CUDA graph: how much of a step is launch latency and how much is work.
 - The constraint solver's iterations per substep over the chunk (mean, max over worlds).
+- The latency floor: 16 action steps as CUDA graphs for batches of 1 to 386 worlds
+  (``--worlds``). A rollout cannot take less than its one-world time, whatever the batch.
 - For each cap on the solver's iterations (``--iterations``): one gradient's time and the
   engine's deviation from robosuite on the same cases. Every variant runs in this one process,
   side by side.
 
-    python benchmarks/warp_profile.py --cases FILE [--device cuda:0] [--states 20] [--iterations 0 10 4 2] [--json OUT]
+    python benchmarks/warp_profile.py --cases FILE [--device cuda:0] [--states 20] [--iterations 0 2 1] [--json OUT]
 
 ``--iterations 0`` stands for the model's own setting.
 """
@@ -81,12 +83,33 @@ def profile_step(eng, start, actions, n=193):
             "top_kernels": [{"name": k, "launches": c, "ms": ms} for k, (c, ms) in top]}
 
 
+def latency(eng, start, H=16, worlds=(1, 16, 97, 193, 386)):
+    """Seconds for H action steps (each a CUDA graph of all substeps) per batch size."""
+    out = {}
+    for n in worlds:
+        eng._ensure(n, start)
+        eng._load(np.arange(n), [start] * n)
+        for _ in range(3):
+            eng._action_step()
+        _sync(eng)
+        best = np.inf
+        for _ in range(5):
+            t = time.perf_counter()
+            for _ in range(H):
+                eng._action_step()
+            _sync(eng)
+            best = min(best, time.perf_counter() - t)
+        out[n] = best
+    return out
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--cases", required=True)
     p.add_argument("--device", default=None)
     p.add_argument("--states", type=int, default=20, help="cases for each variant's fidelity check")
-    p.add_argument("--iterations", type=int, nargs="+", default=[0, 10, 4, 2])
+    p.add_argument("--iterations", type=int, nargs="+", default=[0, 2, 1])
+    p.add_argument("--worlds", type=int, nargs="+", default=[1, 16, 97, 193, 386])
     p.add_argument("--json")
     args = p.parse_args()
     cases = load_cases(args.cases)[: args.states]
@@ -112,6 +135,10 @@ def main():
           f"p90 {prof['solver_iterations']['p90']:.0f}, max {prof['solver_iterations']['max']}")
     for k in prof["top_kernels"]:
         print(f"  {k['ms']:8.3f} ms  {k['launches']:5d} x  {k['name']}")
+
+    out["latency_s"] = latency(eng, start, len(actions), args.worlds)
+    for n, t in out["latency_s"].items():
+        print(f"{n:4d} worlds: {len(actions)} action steps as CUDA graphs: {t:.3f} s, {1e3 * t / len(actions):.1f} ms per action step")
 
     out["variants"] = {}
     for it in args.iterations:

@@ -10,7 +10,7 @@
 # Call 1 carries .gpu/p2-aa (mkdir -p /tmp/gpu && cp .gpu/p2-* /tmp/gpu/); call 2, at once,
 # carries .gpu/p2-ab and gpu_out/cases100.pkl.xz and runs this script after the same cp.
 # There, once the parts lie in /tmp/gpu:
-#        bash scripts/warp_gpu.sh gpu_out/cases100.pkl.xz $OUT check|bench|all
+#        bash scripts/warp_gpu.sh gpu_out/cases100.pkl.xz $OUT check|bench|profile|all
 set -eu
 cases=$1
 out=$2
@@ -22,6 +22,10 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader | tee "$out/gpu.t
 if [ "$what" = check ] || [ "$what" = all ]; then
   python3 -m diffsim_guide.cli check-sim --engine warp --device cuda:0 --cases "$cases" \
     --json "$out/check_sim_warp.json" 2>&1 | grep -v "^Module" | tee "$out/check_sim_warp.log"
+fi
+if [ "$what" = profile ]; then  # where a step's time goes, the latency floor, solver caps
+  python3 benchmarks/warp_profile.py --cases "$cases" --device cuda:0 --states 20 --json "$out/warp_profile.json" 2>&1 \
+    | grep -v "^Module" | tee "$out/warp_profile.log"
 fi
 if [ "$what" = bench ] || [ "$what" = all ]; then
   python3 benchmarks/warp_rollout.py --cases "$cases" --device cuda:0 --states 10 --json "$out/bench_warp.json" 2>&1 \
