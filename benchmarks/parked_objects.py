@@ -5,10 +5,17 @@ table. This prints how many of the contacts are theirs over the first physics st
 times 400 physics steps (one 16-action chunk) from the reset state with the scene as it is and
 with the parked objects' collisions switched off, alternating, median of 6 each.
 
-    python benchmarks/parked_objects.py
+With ``--cases FILE`` (``diffsim-guide check-sim --states 100 --save-cases FILE``) it also
+checks whether pruning leaves the rollouts unchanged: the C engine's deviation from
+robosuite's recorded states over the first ``--states`` cases, as it is and pruned (the
+parked objects' geoms colliding with nothing, their gravity compensated so that they hover).
+
+    python benchmarks/parked_objects.py [--cases FILE --states 30]
 """
 
+import argparse
 import copy
+import dataclasses
 import time
 
 import mujoco
@@ -19,7 +26,40 @@ from eval.can_env import CanEnv
 PARKED = ("Milk", "Bread", "Cereal")
 
 
+def pruned_scene(scene):
+    m = copy.copy(scene.model)
+    ids = [m.body(f"{name}_main").id for name in PARKED]
+    off = np.isin(m.geom_bodyid, ids)
+    m.geom_contype[off] = 0
+    m.geom_conaffinity[off] = 0
+    m.body_gravcomp[ids] = 1.0
+    return dataclasses.replace(scene, model=m)
+
+
+def fidelity(path, states):
+    from eval.fidelity import compare_cases, load_cases
+
+    cases = load_cases(path)[:states]
+    scenes = {}
+    pruned = []
+    for c in cases:
+        key = id(c["scene"].model)
+        if key not in scenes:
+            scenes[key] = pruned_scene(c["scene"])
+        pruned.append(dict(c, scene=scenes[key]))
+    for name, cs in (("as it is", cases), ("parked objects pruned", pruned)):
+        r = compare_cases(cs, "mujoco")
+        print(f"C engine against robosuite, {r['states']} cases, {name}: within 1e-4 in {100 * r['fraction_within_1e-4']:.0f}%, "
+              f"largest can deviation {r['max']['can_pos_m']:.1e} m / {r['max']['can_rot_rad']:.1e} rad")
+
+
 def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--cases")
+    p.add_argument("--states", type=int, default=30)
+    args = p.parse_args()
+    if args.cases:
+        fidelity(args.cases, args.states)
     env = CanEnv()
     env.reset(3)
     e = env.env
