@@ -6,7 +6,7 @@
 - world-steps per second of the engine for batches of worlds;
 - one central-difference gradient of a 16x7 chunk (96 perturbed entries, gripper skipped).
 
-    python benchmarks/sim_rollout.py [--threads 2]
+    python benchmarks/sim_rollout.py [--threads 2] [--repeats 9]
 """
 
 import argparse
@@ -24,6 +24,7 @@ from eval.scene import export_scene, sim_start
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=9, help="interleaved repeats of the one-world timings")
     args = p.parse_args()
     env = CanEnv()
     env.reset(0)
@@ -32,30 +33,37 @@ def main():
         env.step(rng.uniform(-1, 1, 7))
     scene, start, saved = export_scene(env), sim_start(env), env.get_state()
     actions = rng.uniform(-1, 1, (16, 7))
-    t = time.perf_counter()
-    for a in actions:
-        env.step(a)
-    t_rs = time.perf_counter() - t
-    env.set_state(saved)
-    d = mujoco.MjData(scene.model)
-    mujoco.mj_copyData(d, scene.model, start.data)
-    t = time.perf_counter()
-    for _ in range(16 * scene.substeps):
-        mujoco.mj_step1(scene.model, d)
-        mujoco.mj_step2(scene.model, d)
-    t_phys = time.perf_counter() - t
-    times = {}
-    for compiled in (False, True):
-        eng1 = MujocoEngine(scene, threads=1, compiled=compiled)
+    engines = {compiled: MujocoEngine(scene, threads=1, compiled=compiled) for compiled in (True, False)}
+    for eng1 in engines.values():
         eng1.rollout(start, actions[None])  # warm-up (and the compile, if not cached)
-        t = time.perf_counter()
-        eng1.rollout(start, actions[None])
-        times[compiled] = time.perf_counter() - t
-    t_one = times[True]
-    print(f"16-step chunk, one world: robosuite env.step {1e3 * t_rs:.0f} ms; engine, compiled controller "
-          f"{1e3 * t_one:.0f} ms -> {t_rs / t_one:.1f}x faster (target: at least 5x); numpy controller "
-          f"{1e3 * times[False]:.0f} ms -> {t_rs / times[False]:.1f}x")
-    print(f"physics alone ({16 * scene.substeps} x mj_step1 + mj_step2): {1e3 * t_phys:.0f} ms, so no engine of this "
+    d = mujoco.MjData(scene.model)
+
+    def robosuite():
+        for a in actions:
+            env.step(a)
+
+    def physics():
+        mujoco.mj_copyData(d, scene.model, start.data)
+        for _ in range(16 * scene.substeps):
+            mujoco.mj_step1(scene.model, d)
+            mujoco.mj_step2(scene.model, d)
+
+    # interleaved repeats, medians: single timings on this shared machine vary by 15% or more
+    runs = {"robosuite": robosuite, "physics": physics, "compiled": lambda: engines[True].rollout(start, actions[None]),
+            "numpy": lambda: engines[False].rollout(start, actions[None])}
+    times = {k: [] for k in runs}
+    for _ in range(args.repeats):
+        env.set_state(saved)  # robosuite's chunk starts where the engines' does (not timed)
+        for k, fn in runs.items():
+            t = time.perf_counter()
+            fn()
+            times[k].append(time.perf_counter() - t)
+    t_rs, t_phys, t_one, t_np = (float(np.median(times[k])) for k in ("robosuite", "physics", "compiled", "numpy"))
+    env.set_state(saved)
+    print(f"16-step chunk, one world, median of {args.repeats} interleaved runs: robosuite env.step {1e3 * t_rs:.0f} ms; "
+          f"engine, compiled controller {1e3 * t_one:.1f} ms -> {t_rs / t_one:.1f}x faster (target: at least 5x); "
+          f"numpy controller {1e3 * t_np:.0f} ms -> {t_rs / t_np:.1f}x")
+    print(f"physics alone ({16 * scene.substeps} x mj_step1 + mj_step2): {1e3 * t_phys:.1f} ms, so no engine of this "
           f"scene can be more than {t_rs / t_phys:.1f}x faster than env.step on this machine")
     eng = MujocoEngine(scene, threads=args.threads)
     for n in (1, 16, 64, 193):

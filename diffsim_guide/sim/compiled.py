@@ -75,12 +75,56 @@ def _cross(a, b):
 
 
 @_jit
+def _spd_inverse(A):
+    """Inverse of a symmetric positive definite matrix through its Cholesky factor.
+
+    robosuite inverts the arm's mass matrix with ``inv`` and the operational-space matrices
+    with ``pinv`` (an SVD). For these full-rank matrices all three agree to rounding, and this
+    costs a fifth of one SVD. A matrix that is not positive definite (a singular Jacobian) goes
+    to ``pinv``, as in robosuite."""
+    n = A.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        d = A[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 1e-12 * abs(A[j, j]):
+            return np.linalg.pinv(A)
+        L[j, j] = np.sqrt(d)
+        for i in range(j + 1, n):
+            v = A[i, j]
+            for k in range(j):
+                v -= L[i, k] * L[j, k]
+            L[i, j] = v / L[j, j]
+    Li = np.zeros((n, n))  # L^-1, lower triangular
+    for i in range(n):
+        Li[i, i] = 1.0 / L[i, i]
+        for j in range(i):
+            v = 0.0
+            for k in range(j, i):
+                v -= L[i, k] * Li[k, j]
+            Li[i, j] = v / L[i, i]
+    out = np.empty((n, n))  # A^-1 = L^-T L^-1
+    for i in range(n):
+        for j in range(i, n):
+            v = 0.0
+            for k in range(j, n):
+                v += Li[k, i] * Li[k, j]
+            out[i, j] = v
+            out[j, i] = v
+    return out
+
+
+@_jit
 def osc_torque_one(goal_pos, goal_ori, ref_pos, ref_ori, jacp, jacr, qvel, M_full, qfrc_bias, qpos,
                    qpos_idx, qvel_idx, kp, kd, initial_joint, nullspace_kp, uncoupling):
     """Arm torques [7] (before clipping), as ``controller.osc_torques`` for one world.
 
-    jacp, jacr [3, nv]: the site Jacobian; M_full [nv, nv]; the rest are MjData's arrays."""
+    jacp, jacr [3, nv]: the site Jacobian; M_full [nv, nv]; the rest are MjData's arrays. The
+    products are written out as loops over these small matrices (a BLAS call costs more than
+    its arithmetic here) and the inverses go through ``_spd_inverse``."""
     n = len(qvel_idx)
+    nv = len(qvel)
     J = np.empty((6, n))
     M = np.empty((n, n))
     for j in range(n):
@@ -89,37 +133,81 @@ def osc_torque_one(goal_pos, goal_ori, ref_pos, ref_ori, jacp, jacr, qvel, M_ful
             J[3 + i, j] = jacr[i, qvel_idx[j]]
         for i in range(n):
             M[i, j] = M_full[qvel_idx[i], qvel_idx[j]]
-    q = np.empty(n)
-    qd = np.empty(n)
-    bias = np.empty(n)
-    for j in range(n):
-        q[j] = qpos[qpos_idx[j]]
-        qd[j] = qvel[qvel_idx[j]]
-        bias[j] = qfrc_bias[qvel_idx[j]]
-    vel = jacp @ qvel
-    wvel = jacr @ qvel
-    force = (goal_pos - ref_pos) * kp[:3] - vel * kd[:3]
+    force = np.empty(3)
+    torque = np.empty(3)
+    for i in range(3):
+        vel = 0.0
+        wvel = 0.0
+        for k in range(nv):  # the end effector's velocity: the full Jacobian times the full qvel
+            vel += jacp[i, k] * qvel[k]
+            wvel += jacr[i, k] * qvel[k]
+        force[i] = (goal_pos[i] - ref_pos[i]) * kp[i] - vel * kd[i]
+        torque[i] = -wvel * kd[3 + i]
     err = 0.5 * (_cross(ref_ori[:, 0], goal_ori[:, 0]) + _cross(ref_ori[:, 1], goal_ori[:, 1])
                  + _cross(ref_ori[:, 2], goal_ori[:, 2]))
-    torque = err * kp[3:] - wvel * kd[3:]
-    Minv = np.linalg.inv(M)
-    lam_full = np.linalg.pinv(J @ Minv @ J.T)
+    for i in range(3):
+        torque[i] += err[i] * kp[3 + i]
+    Minv = _spd_inverse(M)
+    JMinv = np.zeros((6, n))
+    for i in range(6):
+        for j in range(n):
+            v = 0.0
+            for k in range(n):
+                v += J[i, k] * Minv[k, j]
+            JMinv[i, j] = v
+    lam_inv = np.empty((6, 6))
+    for i in range(6):
+        for j in range(6):
+            v = 0.0
+            for k in range(n):
+                v += JMinv[i, k] * J[j, k]
+            lam_inv[i, j] = v
+    lam_full = _spd_inverse(lam_inv)
     wrench = np.empty(6)
-    if uncoupling:
-        Jp = J[:3].copy()
-        Jr = J[3:].copy()
-        wrench[:3] = np.linalg.pinv(Jp @ Minv @ Jp.T) @ force
-        wrench[3:] = np.linalg.pinv(Jr @ Minv @ Jr.T) @ torque
+    if uncoupling:  # the position and orientation blocks of lam_inv are Jp Minv Jp^T and Jr Minv Jr^T
+        lam_pos = _spd_inverse(lam_inv[:3, :3].copy())
+        lam_ori = _spd_inverse(lam_inv[3:, 3:].copy())
+        for i in range(3):
+            wrench[i] = lam_pos[i, 0] * force[0] + lam_pos[i, 1] * force[1] + lam_pos[i, 2] * force[2]
+            wrench[3 + i] = lam_ori[i, 0] * torque[0] + lam_ori[i, 1] * torque[1] + lam_ori[i, 2] * torque[2]
     else:
-        wrench[:3] = force
-        wrench[3:] = torque
-        wrench = lam_full @ wrench
-    tau = J.T @ wrench + bias
-    Jbar = Minv @ J.T @ lam_full
-    null = np.eye(n) - Jbar @ J
+        ft = np.empty(6)
+        ft[:3] = force
+        ft[3:] = torque
+        for i in range(6):
+            v = 0.0
+            for k in range(6):
+                v += lam_full[i, k] * ft[k]
+            wrench[i] = v
     kv = np.sqrt(nullspace_kp) * 2.0
-    pose = M @ (nullspace_kp * (initial_joint - q) - kv * qd)
-    return tau + null.T @ pose
+    pose_err = np.empty(n)
+    for j in range(n):
+        pose_err[j] = nullspace_kp * (initial_joint[j] - qpos[qpos_idx[j]]) - kv * qvel[qvel_idx[j]]
+    pose = np.zeros(n)
+    for i in range(n):
+        for k in range(n):
+            pose[i] += M[i, k] * pose_err[k]
+    # Jbar = Minv J^T lam_full = (J Minv)^T lam_full; tau = J^T wrench + bias + (I - Jbar J)^T pose
+    Jbar = np.zeros((n, 6))
+    for i in range(n):
+        for j in range(6):
+            v = 0.0
+            for k in range(6):
+                v += JMinv[k, i] * lam_full[k, j]
+            Jbar[i, j] = v
+    tau = np.empty(n)
+    for i in range(n):
+        v = qfrc_bias[qvel_idx[i]] + pose[i]
+        for k in range(6):
+            v += J[k, i] * wrench[k]
+        # (null^T pose)_i = pose_i - sum_r (Jbar J)[r, i] pose_r, (Jbar J)[r, i] = sum_k Jbar[r, k] J[k, i]
+        for r in range(n):
+            JbJ = 0.0
+            for k in range(6):
+                JbJ += Jbar[r, k] * J[k, i]
+            v -= JbJ * pose[r]
+        tau[i] = v
+    return tau
 
 
 @_jit
