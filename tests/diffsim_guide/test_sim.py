@@ -61,6 +61,21 @@ def test_compiled_controller_equals_numpy_reference(env):
     assert np.isnan(got[4, :7]).all() and not np.isnan(got[4, 7]).any()
 
 
+def test_spd_inverse_equals_inv_and_falls_back_to_pinv():
+    """The compiled controller's inverse: robosuite's inv/pinv to rounding on positive definite
+    matrices, and pinv itself on a singular one (a Jacobian that has lost rank)."""
+    from diffsim_guide.sim.compiled import _spd_inverse
+
+    rng = np.random.default_rng(0)
+    for n in (3, 6, 7):
+        B = rng.normal(size=(n, n))
+        A = B @ B.T + 0.1 * np.eye(n)
+        np.testing.assert_allclose(_spd_inverse(A), np.linalg.inv(A), rtol=1e-9, atol=1e-12)
+    J = rng.normal(size=(6, 5))  # rank 5
+    S = J @ J.T
+    np.testing.assert_allclose(_spd_inverse(S), np.linalg.pinv(S), atol=1e-9)
+
+
 def test_native_substep_loop_equals_the_python_loop(env):
     """MuJoCo called from compiled code (the default where libmujoco is found) gives the very
     same states as the Python loop around the same compiled controller."""
