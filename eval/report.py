@@ -123,7 +123,10 @@ def plot_all(episodes, summary, out_dir):
         ax.hist(np.clip(final, -30, 10), bins=bins, histtype="step", lw=2, label=f"{m}: executed")
     ax.set_xlabel("predicted robustness of a chunk (deg), clipped to [-30, 10]")
     ax.set_ylabel("chunks")
-    ax.legend(fontsize=7)
+    if any(m != "base" for m in methods):
+        ax.legend(fontsize=7)
+    else:
+        ax.text(0.5, 0.5, "no guided or ranked method in this run", ha="center", va="center", transform=ax.transAxes)
     fig.tight_layout()
     fig.savefig(out_dir / "robustness_per_chunk.png", dpi=120)
     plt.close(fig)
