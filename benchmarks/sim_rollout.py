@@ -63,8 +63,8 @@ def main():
     print(f"16-step chunk, one world, median of {args.repeats} interleaved runs: robosuite env.step {1e3 * t_rs:.0f} ms; "
           f"engine, compiled controller {1e3 * t_one:.1f} ms -> {t_rs / t_one:.1f}x faster (target: at least 5x); "
           f"numpy controller {1e3 * t_np:.0f} ms -> {t_rs / t_np:.1f}x")
-    print(f"physics alone ({16 * scene.substeps} x mj_step1 + mj_step2): {1e3 * t_phys:.1f} ms, so no engine of this "
-          f"scene can be more than {t_rs / t_phys:.1f}x faster than env.step on this machine")
+    print(f"physics alone, called from Python ({16 * scene.substeps} x mj_step1 + mj_step2, no controller): "
+          f"{1e3 * t_phys:.1f} ms ({t_rs / t_phys:.1f}x faster than env.step; the engine calls MuJoCo from compiled code)")
     eng = MujocoEngine(scene, threads=args.threads)
     for n in (1, 16, 64, 193):
         t = time.perf_counter()

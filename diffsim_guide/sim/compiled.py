@@ -267,6 +267,21 @@ if _LIB is not None:
             _clip_into(ctrl, grip_idx, grip_ctrl, grip_rng)
             _mj_step2(m_ptr, d_ptr)
 
+    @numba.njit(nogil=True)
+    def _native_chunk(m_ptr, d_ptr, t_first, substeps, site, site_xpos, site_xmat, qpos, qvel, qM, qfrc_bias, ctrl,
+                      jacp, jacr, M, arm_actions, grip_ctrls, qpos_out, qvel_out, origin_pos, origin_ori, in_min, in_max,
+                      out_min, out_max, qpos_idx, qvel_idx, kp, kd, initial_joint, nullspace_kp, uncoupling, arm_idx,
+                      arm_rng, grip_idx, grip_rng):
+        """Actions t_first..H-1 of one world, one ``_native_action_step`` each, recording qpos and
+        qvel after each: a whole chunk per call, so no Python runs between its actions."""
+        for t in range(t_first, arm_actions.shape[0]):
+            _native_action_step(m_ptr, d_ptr, substeps, site, site_xpos, site_xmat, qpos, qvel, qM, qfrc_bias, ctrl,
+                                jacp, jacr, M, arm_actions[t], grip_ctrls[t], origin_pos, origin_ori, in_min, in_max,
+                                out_min, out_max, qpos_idx, qvel_idx, kp, kd, initial_joint, nullspace_kp, uncoupling,
+                                arm_idx, arm_rng, grip_idx, grip_rng)
+            qpos_out[t] = qpos
+            qvel_out[t] = qvel
+
 
 class CompiledController:
     """One world's action step: ``substeps`` x (``mj_step1``, OSC torques, ``mj_step2``)."""
@@ -292,6 +307,24 @@ class CompiledController:
         """Per-thread buffers for the Jacobian and the mass matrix."""
         nv = self.m.nv
         return np.zeros((3, nv)), np.zeros((3, nv)), np.zeros((nv, nv))
+
+    def chunk(self, d: mujoco.MjData, arm_actions: np.ndarray, grip_ctrls: np.ndarray, t_first: int, substeps: int, buf):
+        """Advance world ``d`` through actions ``t_first``..H-1 (arm_actions [H, 6], grip_ctrls
+        [H, 2]) in one native call -> (qpos [H, nq], qvel [H, nv]) after each action (rows
+        before ``t_first`` are left NaN). Only with the native loop; the same states as
+        ``action_step`` called for each action."""
+        if not self.native:
+            raise RuntimeError("chunk needs the native substep loop")
+        m, site = self.m, self.p.eef_site
+        jacp, jacr, M = buf
+        H = len(arm_actions)
+        qpos_out = np.full((H, m.nq), np.nan)
+        qvel_out = np.full((H, m.nv), np.nan)
+        _native_chunk(m._address, d._address, t_first, substeps, site, d.site_xpos, d.site_xmat, d.qpos, d.qvel, d.qM,
+                      d.qfrc_bias, d.ctrl, jacp, jacr, M, np.ascontiguousarray(arm_actions, np.float64),
+                      np.ascontiguousarray(grip_ctrls, np.float64), qpos_out, qvel_out, *self.goal_args,
+                      *self.torque_args, *self.arm, *self.grip)
+        return qpos_out, qvel_out
 
     def action_step(self, d: mujoco.MjData, arm_action: np.ndarray, grip_ctrl: np.ndarray, substeps: int, buf):
         """Advance world ``d`` by one action: arm_action [6] in [-1, 1], grip_ctrl [2] (the

@@ -7,6 +7,10 @@ default) runs each world's whole action step in compiled code (``sim/compiled.py
 spread over a thread pool (MuJoCo's calls and the compiled controller release the GIL, the
 Python between them does not: on 2 cores the second thread has not been seen to help);
 ``compiled=False`` runs the numpy reference of ``sim/controller.py`` batched over worlds.
+Where the compiled loop calls libmujoco itself (``native``), a rollout without snapshots runs
+each world's whole chunk in one compiled call; with snapshots (world 0's state before every
+step, for the finite differences) it steps all worlds action by action. Both give the same
+states to the bit.
 """
 
 from __future__ import annotations
@@ -119,6 +123,8 @@ class MujocoEngine:
         starts = [starts] * N if isinstance(starts, SimStart) else list(starts)
         t0 = np.zeros(N, int) if t0 is None else np.asarray(t0, int)
         self._ensure(N)
+        if not snapshots and self.compiled is not None and self.compiled.native:
+            return self._rollout_chunks(starts, actions, t0)
         p = self.scene.controller
         grip = np.zeros((N, 2))
         out = np.full((N, H, self.scene.state_dim), np.nan)
@@ -137,6 +143,37 @@ class MujocoEngine:
             for k, i in enumerate(act):
                 out[i, t] = self._observe(worlds[k])
         return (out, snaps) if snapshots else out
+
+    def _rollout_chunks(self, starts, actions, t0):
+        """``rollout`` without snapshots, each world's whole chunk in one native call (worlds
+        spread over the threads). The gripper controller does not depend on the physics, so its
+        commands for every step are computed first."""
+        N, H, _ = actions.shape
+        p, cc, n_sub = self.scene.controller, self.compiled, self.scene.substeps
+        grip_ctrl = np.zeros((N, H, 2))
+        cur = np.array([s.gripper_action for s in starts], float)
+        for t in range(H):
+            cur, grip_ctrl[:, t] = gripper_step(p, cur, actions[:, t, 6])
+            for i in np.nonzero(t0 > t)[0]:  # a world that starts later begins from its start's gripper state
+                cur[i] = starts[i].gripper_action
+        hist = [None] * N
+
+        def run(part):
+            buf = cc.scratch()
+            for i in part:
+                d = self.worlds[i]
+                mujoco.mj_copyData(d, self.m, starts[i].data)
+                hist[i] = cc.chunk(d, actions[i, :, :6], grip_ctrl[i], int(t0[i]), n_sub, buf)
+
+        # the threads' parts get worlds of every start step alike (a perturbation at step k
+        # re-simulates H - k steps): dealt round-robin from the order of their start steps
+        order = np.argsort(t0, kind="stable")
+        self._in_chunks([int(i) for j in range(self.threads) for i in order[j::self.threads]], run, min_parallel=2)
+        out = np.full((N, H, self.scene.state_dim), np.nan)
+        for i, (qpos, qvel) in enumerate(hist):  # observations on this thread: one scratch MjData
+            for t in range(t0[i], H):
+                out[i, t] = fresh_state(self.scene, self.scratch, qpos[t], qvel[t])
+        return out
 
     def _read(self, worlds):
         p, m = self.scene.controller, self.m

@@ -100,6 +100,25 @@ def test_native_substep_loop_equals_the_python_loop(env):
     np.testing.assert_array_equal(out[0], out[1])
 
 
+def test_whole_chunk_native_path_equals_the_step_by_step_one(env):
+    """A rollout without snapshots runs each world's chunk in one native call; with snapshots it
+    goes step by step over all worlds. Both give the very same states, starting steps too."""
+    from diffsim_guide.sim import compiled
+
+    if compiled._LIB is None:
+        pytest.skip("libmujoco not found beside the mujoco package")
+    env.reset(21)
+    for a in np.random.default_rng(2).uniform(-1, 1, (30, 7)):
+        env.step(a)
+    scene, start = export_scene(env), sim_start(env)
+    acts = np.random.default_rng(3).uniform(-1, 1, (5, 6, 7))
+    t0 = np.array([0, 2, 5, 0, 1])
+    eng = MujocoEngine(scene, threads=2)
+    whole = eng.rollout(start, acts, t0=t0)
+    stepwise, _ = eng.rollout(start, acts, t0=t0, snapshots=True)
+    np.testing.assert_array_equal(whole, stepwise)
+
+
 def test_partial_rollout_from_snapshot_equals_full(env):
     env.reset(5)
     scene = export_scene(env)
