@@ -29,16 +29,7 @@ from diffsim_guide.sim.gradients import jacobian_fd
 from diffsim_guide.sim.mujoco_engine import fresh_state
 from diffsim_guide.sim.warp_engine import WarpEngine, wp
 from eval.fidelity import compare_cases, load_cases
-
-
-def _best(fn, repeat=3):
-    fn()
-    out = np.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        out = min(out, time.perf_counter() - t)
-    return out
+from warp_rollout import _timed as _best  # this folder's: best of repeats after a warm-up
 
 
 def _sync(eng):
