@@ -239,13 +239,13 @@ def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_d
             results = _pool_results(setup, jobs, workers, deadline)
         else:
             results = _local_results(setup, jobs, deadline)
-        started = 0
-        for r in results:
-            started = r.pop("_started", started)
+        written = 0
+        for r in results:  # every job started yields its episode (or its error) once
             _write(f, r, bar)
+            written += 1
     bar.close()
-    if started < len(jobs):
-        tqdm.write(f"time limit of {time_limit:.0f} s reached: {len(jobs) - started} episodes not started "
+    if written < len(jobs):
+        tqdm.write(f"time limit of {time_limit:.0f} s reached: {len(jobs) - written} episodes not started "
                    "(run again with --resume to continue)")
     return read_episodes(path)
 
@@ -253,16 +253,16 @@ def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_d
 _clock = time.monotonic  # the time limit's clock (tests replace it)
 
 
-def _before(deadline) -> bool:
-    return deadline is None or _clock() < deadline
+def _next_job(todo, deadline):
+    """The next job of the iterator ``todo``, or None when none is left or the deadline passed."""
+    return next(todo, None) if deadline is None or _clock() < deadline else None
 
 
 def _local_results(setup: EvalSetup, jobs: list, deadline):
     _init(setup)
-    for n, job in enumerate(jobs):
-        if not _before(deadline):
-            return
-        yield {**_run(job), "_started": n + 1}
+    todo = iter(jobs)
+    while (job := _next_job(todo, deadline)) is not None:
+        yield _run(job)
 
 
 def _pool_results(setup: EvalSetup, jobs: list, workers: int, deadline):
@@ -270,15 +270,12 @@ def _pool_results(setup: EvalSetup, jobs: list, workers: int, deadline):
     flight and starting none after the deadline."""
     finished = queue.Queue()
     todo = iter(jobs)
-    started = 0
     with mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(setup,)) as pool:
 
-        def start():
-            nonlocal started
-            job = next(todo, None) if _before(deadline) else None
+        def start() -> bool:
+            job = _next_job(todo, deadline)
             if job is not None:
                 pool.apply_async(_run, (job,), callback=finished.put, error_callback=finished.put)
-                started += 1
             return job is not None
 
         running = sum(start() for _ in range(workers))
@@ -288,7 +285,7 @@ def _pool_results(setup: EvalSetup, jobs: list, workers: int, deadline):
             if isinstance(r, BaseException):
                 raise r
             running += start()
-            yield {**r, "_started": started}
+            yield r
 
 
 def _ray_results(setup: EvalSetup, jobs: list, address: str, workers: int, deadline=None):
@@ -309,19 +306,18 @@ def _ray_results(setup: EvalSetup, jobs: list, address: str, workers: int, deadl
         n = min(workers if workers > 1 else max(1, int(ray.cluster_resources().get("CPU", 1))), len(jobs))
         pool = ActorPool([actor.remote(setup) for _ in range(n)])
         todo = iter(jobs)
-        started = 0
-        for job in todo:
-            pool.submit(lambda a, j: a.run.remote(j), job)
-            started += 1
-            if started == n:
-                break
-        while pool.has_next():
-            r = pool.get_next_unordered()
-            job = next(todo, None) if _before(deadline) else None
+
+        def start():
+            job = _next_job(todo, deadline)
             if job is not None:
                 pool.submit(lambda a, j: a.run.remote(j), job)
-                started += 1
-            yield {**r, "_started": started}
+
+        for _ in range(n):
+            start()
+        while pool.has_next():
+            r = pool.get_next_unordered()
+            start()
+            yield r
     finally:
         ray.shutdown()
 
