@@ -132,3 +132,22 @@ def gripper_step(p: ControllerParams, current_action, grip_action):
     lo, hi = p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1]
     # scale_action with input = output = [-1, 1] is the identity; then bias + weight * action
     return cur, 0.5 * (hi + lo) + 0.5 * (hi - lo) * cur
+
+
+
+def gripper_commands(p: ControllerParams, start_actions, grip_actions, t0):
+    """``gripper_step`` over whole chunks, which it can be since the gripper controller does not
+    depend on the physics. start_actions: N of them, each world's accumulated action at its
+    first step t0[i] (as a SimStart holds it: 2 entries, or 1 for both fingers); grip_actions
+    [N, H] -> (ctrl [N, H, 2], accumulated action after each step [N, H, 2]); rows before
+    t0[i] are meaningless."""
+    N, H = grip_actions.shape
+    ctrl = np.empty((N, H, 2))
+    after = np.empty((N, H, 2))
+    cur = np.zeros((N, 2))
+    for t in range(H):
+        for i in np.nonzero(t0 == t)[0]:
+            cur[i] = start_actions[i]
+        cur, ctrl[:, t] = gripper_step(p, cur, grip_actions[:, t])
+        after[:, t] = cur
+    return ctrl, after

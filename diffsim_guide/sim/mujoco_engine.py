@@ -25,6 +25,7 @@ import numpy as np
 
 from diffsim_guide.sim.controller import (
     ControllerParams,
+    gripper_commands,
     gripper_step,
     osc_goal,
     osc_torques,
@@ -149,13 +150,9 @@ class MujocoEngine:
         spread over the threads). The gripper controller does not depend on the physics, so its
         commands for every step are computed first."""
         N, H, _ = actions.shape
-        p, cc, n_sub = self.scene.controller, self.compiled, self.scene.substeps
-        grip_ctrl = np.zeros((N, H, 2))
-        cur = np.array([s.gripper_action for s in starts], float)
-        for t in range(H):
-            cur, grip_ctrl[:, t] = gripper_step(p, cur, actions[:, t, 6])
-            for i in np.nonzero(t0 > t)[0]:  # a world that starts later begins from its start's gripper state
-                cur[i] = starts[i].gripper_action
+        cc, n_sub = self.compiled, self.scene.substeps
+        grip_ctrl, _ = gripper_commands(self.scene.controller, [s.gripper_action for s in starts],
+                                        actions[..., 6], t0)
         hist = [None] * N
 
         def run(part):

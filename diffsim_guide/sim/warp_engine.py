@@ -24,7 +24,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from diffsim_guide.sim.controller import axisangle_to_mat, gripper_step, scale_action
+from diffsim_guide.sim.controller import axisangle_to_mat, gripper_commands, scale_action
 from diffsim_guide.sim.mujoco_engine import Scene, SimStart, copy_data, fresh_state
 
 try:  # optional: the engine is built only when asked for
@@ -332,14 +332,8 @@ class WarpEngine:
         delta = scale_action(p, actions[..., :6].reshape(-1, 6))
         dpos = (delta[:, :3] @ Ro.T).reshape(N, H, 3)
         drot = (Ro @ axisangle_to_mat(delta[:, 3:6]) @ Ro.T).reshape(N, H, 3, 3)
-        grip_ctrl = np.empty((N, H, 2))
-        grip_cur = np.empty((N, H, 2))  # the gripper controller's accumulated action after each step
-        cur = np.zeros((N, 2))
-        for t in range(H):
-            for i in np.nonzero(t0 == t)[0]:
-                cur[i] = starts[i].gripper_action
-            cur, grip_ctrl[:, t] = gripper_step(p, cur, actions[:, t, 6])
-            grip_cur[:, t] = cur
+        # the gripper controller's output and its accumulated action after each step
+        grip_ctrl, grip_cur = gripper_commands(p, [s.gripper_action for s in starts], actions[..., 6], t0)
         grip_ctrl = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
         nq, nv = self.m.nq, self.m.nv
         T0 = int(t0.min())
