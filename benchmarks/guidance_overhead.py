@@ -61,5 +61,6 @@ def main():
         print(f"{name:36s} {mean:8.1f} ms per chunk  x{mean / base:5.2f} of base  (median {median:6.1f} ms, "
               f"x{median / base_median:5.2f}; guidance share {100 * share:4.1f}%)")
 
+
 if __name__ == "__main__":
     main()

@@ -212,9 +212,10 @@ class WarpEngine:
     ``device``: a Warp device name ("cuda:0", "cpu"; default Warp's). ``nconmax``/``njmax``:
     contacts and constraint rows per world. ``graph``: capture an action step as a CUDA graph
     (CUDA devices only). ``iterations``: cap the constraint solver's iterations (default: the
-    model's; ``benchmarks/warp_profile.py`` measures what a cap buys and costs in fidelity). ``one_batch = True`` tells the gradient estimators to roll the nominal
-    chunk and every perturbation together from the first step: on a GPU, one batch of 2*96+1
-    worlds costs about as much as one world.
+    model's; ``benchmarks/warp_profile.py`` measures what a cap buys and costs in fidelity).
+    ``one_batch = True`` tells the gradient estimators to roll the nominal chunk and every
+    perturbation together from the first step: on a GPU, one batch of 2*96+1 worlds costs
+    about as much as one world.
     """
 
     one_batch = True
