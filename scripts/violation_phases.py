@@ -4,7 +4,9 @@
 
 A violation is placed at the first step over 5 deg in the transport window: "at lift" (its
 first 10 steps), "lowering/drop" (its last 15 steps) or "carry" (between). A failure is
-"never lifted", "tipped over" (final tilt above 45 deg) or "not in bin, upright".
+"never lifted", "tipped over" (final tilt above 45 deg) or "not in bin, upright". For guided
+methods it also counts the chunks that took gradients (predicted robustness below the 1-deg
+margin at a guided step or at the end) and their time.
 """
 
 import collections
@@ -30,6 +32,12 @@ def main(paths):
                 where["at lift" if i < 10 else ("lowering/drop" if i >= len(win) - 15 else "carry")] += 1
         print(f"{m}: {len(R)} episodes, {sum(r['success'] for r in R)} successes; "
               f"failures {dict(fails)}; violations {dict(where)}")
+        # chunks that took gradients: below the guidance margin (1 deg) at a guided step or at the end
+        chunks = [c for r in R for c in r.get("chunks", [])]
+        needy = [c["chunk_ms"] for c in chunks if m.startswith("guided") and min(c["rho_first"], c["rho_denoised"]) < 1.0]
+        if needy:
+            print(f"  {len(needy)} of {len(chunks)} chunks below the margin: {np.mean(needy):.0f} ms each on average "
+                  f"(median {np.median(needy):.0f})")
 
 
 if __name__ == "__main__":
