@@ -26,46 +26,12 @@ _jit = numba.njit(cache=True, nogil=True, fastmath=False)
 
 
 @_jit
-def _quat_to_mat(x, y, z, w):
-    """robosuite's quat2mat for one (x, y, z, w) quaternion."""
-    n = w * w + x * x + y * y + z * z
-    R = np.eye(3)
-    if n < 1e-12:
-        return R
-    s = np.sqrt(2.0 / n)
-    w, x, y, z = w * s, x * s, y * s, z * s
-    R[0, 0] = 1.0 - y * y - z * z
-    R[0, 1] = x * y - z * w
-    R[0, 2] = x * z + y * w
-    R[1, 0] = x * y + z * w
-    R[1, 1] = 1.0 - x * x - z * z
-    R[1, 2] = y * z - x * w
-    R[2, 0] = x * z - y * w
-    R[2, 1] = y * z + x * w
-    R[2, 2] = 1.0 - x * x - y * y
-    return R
-
-
-@_jit
-def _axisangle_to_mat(v):
-    angle = np.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
-    if abs(angle) <= 1e-8:  # np.isclose(angle, 0.0) of the numpy version
-        return np.eye(3)
-    s = np.sin(angle / 2.0) / angle
-    return _quat_to_mat(v[0] * s, v[1] * s, v[2] * s, np.cos(angle / 2.0))
-
-
-@_jit
-def osc_goal_one(ref_pos, ref_ori, arm_action, origin_pos, origin_ori, in_min, in_max, out_min, out_max):
-    """Goal position [3] and orientation [3, 3] in the world frame, as ``controller.osc_goal``."""
-    d = np.empty(6)
-    for i in range(6):
-        scale = abs(out_max[i] - out_min[i]) / abs(in_max[i] - in_min[i])
-        a = min(max(arm_action[i], in_min[i]), in_max[i])
-        d[i] = (a - (in_max[i] + in_min[i]) / 2.0) * scale + (out_max[i] + out_min[i]) / 2.0
-    goal_pos_base = (ref_pos - origin_pos) @ origin_ori + d[:3]
+def osc_goal_one(ref_pos, ref_ori, d_pos, rot, origin_pos, origin_ori):
+    """Goal position [3] and orientation [3, 3] in the world frame, as ``controller.goal_from_deltas``,
+    from the action's ``controller.goal_deltas`` (computed for the whole chunk beforehand)."""
+    goal_pos_base = (ref_pos - origin_pos) @ origin_ori + d_pos
     cur_base = origin_ori.T @ ref_ori
-    goal_ori_base = _axisangle_to_mat(d[3:6]) @ cur_base
+    goal_ori_base = rot @ cur_base
     return origin_pos + goal_pos_base @ origin_ori.T, origin_ori @ goal_ori_base
 
 
@@ -245,7 +211,7 @@ if _LIB is not None:
     # the compile takes about 10 s at the first action step of each process
     @numba.njit(nogil=True)
     def _native_action_step(m_ptr, d_ptr, substeps, site, site_xpos, site_xmat, qpos, qvel, qM, qfrc_bias, ctrl,
-                            jacp, jacr, M, arm_action, grip_ctrl, origin_pos, origin_ori, in_min, in_max, out_min, out_max,
+                            jacp, jacr, M, d_pos, rot, grip_ctrl, origin_pos, origin_ori,
                             qpos_idx, qvel_idx, kp, kd, initial_joint, nullspace_kp, uncoupling, arm_idx, arm_rng,
                             grip_idx, grip_rng):
         """``CompiledController.action_step``'s loop with MuJoCo called from compiled code: no
@@ -257,8 +223,7 @@ if _LIB is not None:
             ref_pos = site_xpos[site].copy()
             ref_ori = site_xmat[site].copy().reshape((3, 3))
             if s == 0:
-                goal_pos, goal_ori = osc_goal_one(ref_pos, ref_ori, arm_action, origin_pos, origin_ori, in_min, in_max,
-                                                  out_min, out_max)
+                goal_pos, goal_ori = osc_goal_one(ref_pos, ref_ori, d_pos, rot, origin_pos, origin_ori)
             _mj_jacSite(m_ptr, d_ptr, jacp.ctypes.data, jacr.ctypes.data, site)
             _mj_fullM(m_ptr, M.ctypes.data, qM.ctypes.data)
             tau = osc_torque_one(goal_pos, goal_ori, ref_pos, ref_ori, jacp, jacr, qvel, M, qfrc_bias, qpos,
@@ -269,16 +234,15 @@ if _LIB is not None:
 
     @numba.njit(nogil=True)
     def _native_chunk(m_ptr, d_ptr, t_first, substeps, site, site_xpos, site_xmat, qpos, qvel, qM, qfrc_bias, ctrl,
-                      jacp, jacr, M, arm_actions, grip_ctrls, qpos_out, qvel_out, origin_pos, origin_ori, in_min, in_max,
-                      out_min, out_max, qpos_idx, qvel_idx, kp, kd, initial_joint, nullspace_kp, uncoupling, arm_idx,
-                      arm_rng, grip_idx, grip_rng):
+                      jacp, jacr, M, d_pos, rot, grip_ctrls, qpos_out, qvel_out, origin_pos, origin_ori, qpos_idx,
+                      qvel_idx, kp, kd, initial_joint, nullspace_kp, uncoupling, arm_idx, arm_rng, grip_idx, grip_rng):
         """Actions t_first..H-1 of one world, one ``_native_action_step`` each, recording qpos and
         qvel after each: a whole chunk per call, so no Python runs between its actions."""
-        for t in range(t_first, arm_actions.shape[0]):
+        for t in range(t_first, d_pos.shape[0]):
             _native_action_step(m_ptr, d_ptr, substeps, site, site_xpos, site_xmat, qpos, qvel, qM, qfrc_bias, ctrl,
-                                jacp, jacr, M, arm_actions[t], grip_ctrls[t], origin_pos, origin_ori, in_min, in_max,
-                                out_min, out_max, qpos_idx, qvel_idx, kp, kd, initial_joint, nullspace_kp, uncoupling,
-                                arm_idx, arm_rng, grip_idx, grip_rng)
+                                jacp, jacr, M, d_pos[t], rot[t], grip_ctrls[t], origin_pos, origin_ori, qpos_idx,
+                                qvel_idx, kp, kd, initial_joint, nullspace_kp, uncoupling, arm_idx, arm_rng, grip_idx,
+                                grip_rng)
             qpos_out[t] = qpos
             qvel_out[t] = qvel
 
@@ -297,7 +261,7 @@ class CompiledController:
         self.m, self.p = m, p
         f = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
         i = lambda a: np.ascontiguousarray(a, np.int64)  # noqa: E731
-        self.goal_args = (f(p.origin_pos), f(p.origin_ori), f(p.input_min), f(p.input_max), f(p.output_min), f(p.output_max))
+        self.goal_args = (f(p.origin_pos), f(p.origin_ori))
         self.torque_args = (i(p.qpos_idx), i(p.qvel_idx), f(p.kp), f(p.kd), f(p.initial_joint), float(p.nullspace_kp),
                             bool(p.uncoupling))
         self.arm = (i(p.arm_actuators), f(p.arm_ctrl_range))
@@ -308,34 +272,37 @@ class CompiledController:
         nv = self.m.nv
         return np.zeros((3, nv)), np.zeros((3, nv)), np.zeros((nv, nv))
 
-    def chunk(self, d: mujoco.MjData, arm_actions: np.ndarray, grip_ctrls: np.ndarray, t_first: int, substeps: int, buf):
-        """Advance world ``d`` through actions ``t_first``..H-1 (arm_actions [H, 6], grip_ctrls
-        [H, 2]) in one native call -> (qpos [H, nq], qvel [H, nv]) after each action (rows
-        before ``t_first`` are left NaN). Only with the native loop; the same states as
-        ``action_step`` called for each action."""
+    def chunk(self, d: mujoco.MjData, d_pos: np.ndarray, rot: np.ndarray, grip_ctrls: np.ndarray, t_first: int,
+              substeps: int, buf):
+        """Advance world ``d`` through actions ``t_first``..H-1 in one native call -> (qpos [H, nq],
+        qvel [H, nv]) after each action (rows before ``t_first`` are left NaN). d_pos [H, 3] and
+        rot [H, 3, 3]: the arm actions' ``controller.goal_deltas``; grip_ctrls [H, 2]. Only with
+        the native loop; the same states as ``action_step`` called for each action."""
         if not self.native:
             raise RuntimeError("chunk needs the native substep loop")
         m, site = self.m, self.p.eef_site
         jacp, jacr, M = buf
-        H = len(arm_actions)
+        H = len(d_pos)
         qpos_out = np.full((H, m.nq), np.nan)
         qvel_out = np.full((H, m.nv), np.nan)
+        f = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
         _native_chunk(m._address, d._address, t_first, substeps, site, d.site_xpos, d.site_xmat, d.qpos, d.qvel, d.qM,
-                      d.qfrc_bias, d.ctrl, jacp, jacr, M, np.ascontiguousarray(arm_actions, np.float64),
-                      np.ascontiguousarray(grip_ctrls, np.float64), qpos_out, qvel_out, *self.goal_args,
-                      *self.torque_args, *self.arm, *self.grip)
+                      d.qfrc_bias, d.ctrl, jacp, jacr, M, f(d_pos), f(rot), f(grip_ctrls), qpos_out, qvel_out,
+                      *self.goal_args, *self.torque_args, *self.arm, *self.grip)
         return qpos_out, qvel_out
 
-    def action_step(self, d: mujoco.MjData, arm_action: np.ndarray, grip_ctrl: np.ndarray, substeps: int, buf):
-        """Advance world ``d`` by one action: arm_action [6] in [-1, 1], grip_ctrl [2] (the
-        gripper controller's output, clipped here to the actuators' range as robosuite does)."""
+    def action_step(self, d: mujoco.MjData, d_pos: np.ndarray, rot: np.ndarray, grip_ctrl: np.ndarray, substeps: int,
+                    buf):
+        """Advance world ``d`` by one action: d_pos [3] and rot [3, 3], the arm action's
+        ``controller.goal_deltas``; grip_ctrl [2] (the gripper controller's output, clipped here
+        to the actuators' range as robosuite does)."""
         m, site = self.m, self.p.eef_site
         jacp, jacr, M = buf
-        arm_action = np.ascontiguousarray(arm_action, np.float64)
-        grip_ctrl = np.ascontiguousarray(grip_ctrl, np.float64)
+        f = lambda a: np.ascontiguousarray(a, np.float64)  # noqa: E731
+        d_pos, rot, grip_ctrl = f(d_pos), f(rot), f(grip_ctrl)
         if self.native:
             _native_action_step(m._address, d._address, substeps, site, d.site_xpos, d.site_xmat, d.qpos, d.qvel, d.qM,
-                                d.qfrc_bias, d.ctrl, jacp, jacr, M, arm_action, grip_ctrl, *self.goal_args,
+                                d.qfrc_bias, d.ctrl, jacp, jacr, M, d_pos, rot, grip_ctrl, *self.goal_args,
                                 *self.torque_args, *self.arm, *self.grip)
             return
         goal_pos = goal_ori = None
@@ -344,7 +311,7 @@ class CompiledController:
             ref_pos = d.site_xpos[site]
             ref_ori = d.site_xmat[site].reshape(3, 3)
             if s == 0:
-                goal_pos, goal_ori = osc_goal_one(ref_pos, ref_ori, arm_action, *self.goal_args)
+                goal_pos, goal_ori = osc_goal_one(ref_pos, ref_ori, d_pos, rot, *self.goal_args)
             mujoco.mj_jacSite(m, d, jacp, jacr, site)
             mujoco.mj_fullM(m, M, d.qM)
             tau = osc_torque_one(goal_pos, goal_ori, ref_pos, ref_ori, jacp, jacr, d.qvel, M, d.qfrc_bias, d.qpos,

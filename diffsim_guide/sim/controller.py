@@ -47,48 +47,70 @@ def scale_action(p: ControllerParams, a: np.ndarray) -> np.ndarray:
     return (np.clip(a, p.input_min, p.input_max) - in_t) * scale + out_t
 
 
+def _dot_rows(a: np.ndarray) -> np.ndarray:
+    """Row-wise a . a as ``np.dot`` of each row computes it (a batched matmul rounds the same way;
+    ``einsum`` and sums do not, in the last bit)."""
+    return (a[:, None, :] @ a[:, :, None])[:, 0, 0]
+
+
 def axisangle_to_mat(v: np.ndarray) -> np.ndarray:
-    """[N, 3] axis-angle -> [N, 3, 3], through the quaternion as robosuite does."""
-    angle = np.linalg.norm(v, axis=-1)
-    safe = np.where(angle > 0, angle, 1.0)
-    axis = v / safe[:, None]
+    """[N, 3] axis-angle -> [N, 3, 3], as robosuite's ``quat2mat(axisangle2quat(v))`` computes it."""
+    angle = np.sqrt(_dot_rows(v))  # np.linalg.norm of each row
+    zero = angle == 0.0  # math.isclose(angle, 0.0): only an exact zero
+    axis = v / np.where(zero, 1.0, angle)[:, None]
     q = np.zeros(v.shape[:-1] + (4,))  # x, y, z, w
     q[:, 3] = np.cos(angle / 2.0)
     q[:, :3] = axis * np.sin(angle / 2.0)[:, None]
-    q[np.isclose(angle, 0.0)] = (0.0, 0.0, 0.0, 1.0)
+    q[zero] = (0.0, 0.0, 0.0, 1.0)
     return quat_to_mat(q)
 
 
+_EPS = np.finfo(float).eps * 4.0  # robosuite's transform_utils.EPS
+
+
 def quat_to_mat(q: np.ndarray) -> np.ndarray:
-    """[N, 4] (x, y, z, w) -> [N, 3, 3] (robosuite's quat2mat, batched)."""
-    q = q[:, [3, 0, 1, 2]]
-    n = np.einsum("ni,ni->n", q, q)
-    q = q * np.sqrt(2.0 / np.where(n < 1e-12, 1.0, n))[:, None]
-    qq = np.einsum("ni,nj->nij", q, q)
+    """[N, 4] (x, y, z, w) -> [N, 3, 3], robosuite's ``quat2mat`` to the bit, batched.
+
+    robosuite's (numba-compiled) ``quat2mat`` rounds the quaternion to float32, computes its
+    squared norm and the products in float32, scales it in float64 and rounds it back; the
+    diagonal's ``1.0 - a - b`` then runs in float64 and the off-diagonal sums in float32. The rounding is not noise here: the goal orientation is off by
+    up to 1e-8 without it, which the contact solver can grow to a visible deviation in 16 steps.
+    """
+    q = np.ascontiguousarray(np.asarray(q).astype(np.float32)[:, [3, 0, 1, 2]])  # w, x, y, z
+    n = _dot_rows(q)  # float32
+    small = n < _EPS
+    s = np.sqrt(2.0 / np.where(small, 1.0, n).astype(np.float64))  # q *= math.sqrt(2.0 / n): in float64,
+    w, x, y, z = (q * s[:, None]).astype(np.float32).T  # then stored into the float32 q
+    f = np.float64
     R = np.empty((len(q), 3, 3))
-    R[:, 0, 0] = 1.0 - qq[:, 2, 2] - qq[:, 3, 3]
-    R[:, 0, 1] = qq[:, 1, 2] - qq[:, 3, 0]
-    R[:, 0, 2] = qq[:, 1, 3] + qq[:, 2, 0]
-    R[:, 1, 0] = qq[:, 1, 2] + qq[:, 3, 0]
-    R[:, 1, 1] = 1.0 - qq[:, 1, 1] - qq[:, 3, 3]
-    R[:, 1, 2] = qq[:, 2, 3] - qq[:, 1, 0]
-    R[:, 2, 0] = qq[:, 1, 3] - qq[:, 2, 0]
-    R[:, 2, 1] = qq[:, 2, 3] + qq[:, 1, 0]
-    R[:, 2, 2] = 1.0 - qq[:, 1, 1] - qq[:, 2, 2]
-    R[n < 1e-12] = np.eye(3)
+    R[:, 0, 0] = 1.0 - f(y * y) - f(z * z)
+    R[:, 0, 1] = x * y - z * w
+    R[:, 0, 2] = x * z + y * w
+    R[:, 1, 0] = x * y + z * w
+    R[:, 1, 1] = 1.0 - f(x * x) - f(z * z)
+    R[:, 1, 2] = y * z - x * w
+    R[:, 2, 0] = x * z - y * w
+    R[:, 2, 1] = y * z + x * w
+    R[:, 2, 2] = 1.0 - f(x * x) - f(y * y)
+    R[small] = np.eye(3)
     return R
 
 
-def osc_goal(p: ControllerParams, ref_pos, ref_ori, arm_action):
-    """At a policy step: goal position and orientation in the world frame.
-
-    ref_pos [N, 3], ref_ori [N, 3, 3] (what the controller reads), arm_action [N, 6] in [-1, 1].
-    """
+def goal_deltas(p: ControllerParams, arm_action: np.ndarray):
+    """arm_action [N, 6] in [-1, 1] -> the goal's position delta [N, 3] in the controller's
+    frame and its rotation [N, 3, 3]: what a policy step adds to the current pose. They depend
+    on the action alone, so the engines compute them for a whole chunk at once."""
     d = scale_action(p, arm_action)
+    return d[:, :3], axisangle_to_mat(d[:, 3:6])
+
+
+def goal_from_deltas(p: ControllerParams, ref_pos, ref_ori, d_pos, rot):
+    """At a policy step: the goal position and orientation in the world frame, from what the
+    controller reads (ref_pos [N, 3], ref_ori [N, 3, 3]) and ``goal_deltas``' output."""
     Ro = p.origin_ori
-    goal_pos_base = (ref_pos - p.origin_pos) @ Ro + d[:, :3]  # world_to_origin_frame + delta
+    goal_pos_base = (ref_pos - p.origin_pos) @ Ro + d_pos  # world_to_origin_frame + delta
     cur_base = Ro.T @ ref_ori  # goal_origin_to_eef_pose
-    goal_ori_base = axisangle_to_mat(d[:, 3:6]) @ cur_base
+    goal_ori_base = rot @ cur_base
     return p.origin_pos + goal_pos_base @ Ro.T, Ro @ goal_ori_base
 
 

@@ -25,9 +25,10 @@ import numpy as np
 
 from diffsim_guide.sim.controller import (
     ControllerParams,
+    goal_deltas,
+    goal_from_deltas,
     gripper_commands,
     gripper_step,
-    osc_goal,
     osc_torques,
 )
 
@@ -140,7 +141,7 @@ class MujocoEngine:
             worlds = [self.worlds[i] for i in act]
             grip[act], grip_ctrl = gripper_step(p, grip[act], actions[act, t, 6])
             action_step = self._compiled_step if self.compiled is not None else self._numpy_step
-            action_step(worlds, actions[act, t, :6], grip_ctrl)
+            action_step(worlds, goal_deltas(p, actions[act, t, :6]), grip_ctrl)
             for k, i in enumerate(act):
                 out[i, t] = self._observe(worlds[k])
         return (out, snaps) if snapshots else out
@@ -153,6 +154,8 @@ class MujocoEngine:
         cc, n_sub = self.compiled, self.scene.substeps
         grip_ctrl, _ = gripper_commands(self.scene.controller, [s.gripper_action for s in starts],
                                         actions[..., 6], t0)
+        d_pos, rot = goal_deltas(self.scene.controller, actions[..., :6].reshape(-1, 6))  # the whole batch at once
+        d_pos, rot = d_pos.reshape(N, H, 3), rot.reshape(N, H, 3, 3)
         hist = [None] * N
 
         def run(part):
@@ -160,7 +163,7 @@ class MujocoEngine:
             for i in part:
                 d = self.worlds[i]
                 mujoco.mj_copyData(d, self.m, starts[i].data)
-                hist[i] = cc.chunk(d, actions[i, :, :6], grip_ctrl[i], int(t0[i]), n_sub, buf)
+                hist[i] = cc.chunk(d, d_pos[i], rot[i], grip_ctrl[i], int(t0[i]), n_sub, buf)
 
         # the threads' parts get worlds of every start step alike (a perturbation at step k
         # re-simulates H - k steps): dealt round-robin from the order of their start steps
@@ -199,16 +202,18 @@ class MujocoEngine:
         J = np.concatenate([Jp[:, :, p.qvel_idx], Jr[:, :, p.qvel_idx]], 1)
         return ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr
 
-    def _numpy_step(self, worlds, arm_actions, grip_ctrl):
-        """One action for every world: the batched numpy controller between MuJoCo's calls."""
+    def _numpy_step(self, worlds, goal, grip_ctrl):
+        """One action for every world (goal: the arm actions' ``goal_deltas``): the batched numpy
+        controller between MuJoCo's calls."""
         p = self.scene.controller
+        d_pos, rot = goal
         gc = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
         goal_pos = goal_ori = None
         for s in range(self.scene.substeps):
             self._step(worlds, mujoco.mj_step1)
             ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr = self._read(worlds)
             if s == 0:
-                goal_pos, goal_ori = osc_goal(p, ref_pos, ref_ori, arm_actions)
+                goal_pos, goal_ori = goal_from_deltas(p, ref_pos, ref_ori, d_pos, rot)
             tau = osc_torques(p, goal_pos, goal_ori, ref_pos, ref_ori, J, M, bias, q, qd, qv, Jp, Jr)
             tau = np.clip(tau, p.arm_ctrl_range[:, 0], p.arm_ctrl_range[:, 1])
             for k, d in enumerate(worlds):
@@ -216,14 +221,14 @@ class MujocoEngine:
                 d.ctrl[p.grip_actuators] = gc[k]
             self._step(worlds, mujoco.mj_step2)
 
-    def _compiled_step(self, worlds, arm_actions, grip_ctrl):
+    def _compiled_step(self, worlds, goal, grip_ctrl):
         """One action for every world: each world's whole action step in compiled code."""
         cc, n_sub = self.compiled, self.scene.substeps
 
         def run(part):
             buf = cc.scratch()
             for k in part:
-                cc.action_step(worlds[k], arm_actions[k], grip_ctrl[k], n_sub, buf)
+                cc.action_step(worlds[k], goal[0][k], goal[1][k], grip_ctrl[k], n_sub, buf)
 
         self._in_chunks(range(len(worlds)), run, min_parallel=2)
 

@@ -21,10 +21,12 @@ measures it. Its first use compiles MuJoCo Warp's kernels (minutes; cached after
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import numpy as np
 
-from diffsim_guide.sim.controller import axisangle_to_mat, gripper_commands, scale_action
+from diffsim_guide.sim.controller import goal_deltas, gripper_commands
 from diffsim_guide.sim.mujoco_engine import Scene, SimStart, copy_data, fresh_state
 
 try:  # optional: the engine is built only when asked for
@@ -213,6 +215,9 @@ class WarpEngine:
     contacts and constraint rows per world. ``graph``: capture an action step as a CUDA graph
     (CUDA devices only). ``iterations``: cap the constraint solver's iterations (default: the
     model's; ``benchmarks/warp_profile.py`` measures what a cap buys and costs in fidelity).
+    ``sensors``: compute the model's sensors at every substep (default off: nothing here reads
+    them and they feed nothing back, so the physics is the same, and they are about 30 of the
+    substep's 190 kernel launches, the wrist force-torque sensor's second pass over the tree).
     ``one_batch = True`` tells the gradient estimators to roll the nominal chunk and every
     perturbation together from the first step: on a GPU, one batch of 2*96+1 worlds costs
     about as much as one world.
@@ -221,7 +226,7 @@ class WarpEngine:
     one_batch = True
 
     def __init__(self, scene: Scene, device: str | None = None, nconmax: int = 64, njmax: int = 256, graph: bool = True,
-                 threads: int | None = None, iterations: int | None = None):
+                 threads: int | None = None, iterations: int | None = None, sensors: bool = False):
         if wp is None:
             raise RuntimeError(f"the warp engine needs warp-lang and mujoco-warp ({_IMPORT_ERROR}); "
                                "pip install 'diffsim-guide[warp]'")
@@ -234,7 +239,11 @@ class WarpEngine:
         p = scene.controller
         self.p = p
         with wp.ScopedDevice(self.device):
-            self.mw = mjw.put_model(self.m)
+            physics = self.m
+            if not sensors and self.m.nsensor:
+                physics = copy.copy(self.m)
+                physics.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
+            self.mw = mjw.put_model(physics)
             if iterations is not None:  # a cap on the constraint solver's iterations (the model's: 100)
                 self.mw.opt.iterations = int(iterations)
             self.c = self._controller_arrays(p)
@@ -330,9 +339,9 @@ class WarpEngine:
         p = self.p
         # per action, on the host in float64: the goal's deltas in the world frame, the gripper's ctrl
         Ro = p.origin_ori
-        delta = scale_action(p, actions[..., :6].reshape(-1, 6))
-        dpos = (delta[:, :3] @ Ro.T).reshape(N, H, 3)
-        drot = (Ro @ axisangle_to_mat(delta[:, 3:6]) @ Ro.T).reshape(N, H, 3, 3)
+        d_pos, rot = goal_deltas(p, actions[..., :6].reshape(-1, 6))
+        dpos = (d_pos @ Ro.T).reshape(N, H, 3)
+        drot = (Ro @ rot @ Ro.T).reshape(N, H, 3, 3)
         # the gripper controller's output and its accumulated action after each step
         grip_ctrl, grip_cur = gripper_commands(p, [s.gripper_action for s in starts], actions[..., 6], t0)
         grip_ctrl = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])

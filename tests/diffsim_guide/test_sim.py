@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from diffsim_guide.sim.controller import axisangle_to_mat
+from diffsim_guide.sim.controller import axisangle_to_mat, goal_deltas
 from diffsim_guide.sim.gradients import jacobian_fd, jacobian_smooth
 from diffsim_guide.sim.mujoco_engine import MujocoEngine
 from eval.can_env import CanEnv
@@ -19,11 +19,26 @@ def env():
 
 
 def test_axis_angle_matches_scipy():
+    """A rotation to robosuite's float32 rounding of the quaternion."""
     from scipy.spatial.transform import Rotation
 
     v = np.random.default_rng(0).normal(size=(5, 3)) * 0.3
     v[0] = 0.0
-    np.testing.assert_allclose(axisangle_to_mat(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-12)
+    np.testing.assert_allclose(axisangle_to_mat(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-6)
+
+
+def test_axis_angle_is_robosuites_to_the_bit():
+    """The goal orientation's rotation as robosuite's OSC computes it, float32 steps included
+    (a float64 version is off by up to 1e-8, which contact grows into visible deviations)."""
+    import robosuite.utils.transform_utils as T
+
+    rng = np.random.default_rng(0)
+    v = rng.uniform(-0.5, 0.5, (20000, 3)) * rng.uniform(0, 1, (20000, 1))
+    v[0] = 0.0
+    v[1] = (1e-12, 0.0, 0.0)  # tiny but not zero: robosuite rotates by it
+    ours = axisangle_to_mat(v)
+    theirs = np.array([T.quat2mat(T.axisangle2quat(x)) for x in v])
+    assert np.array_equal(ours, theirs), np.abs(ours - theirs).max()
 
 
 def test_engine_matches_robosuite_env_step(env):
@@ -94,8 +109,8 @@ def test_native_substep_loop_equals_the_python_loop(env):
         d = mujoco.MjData(scene.model)
         mujoco.mj_copyData(d, scene.model, start.data)
         buf = cc.scratch()
-        for a in acts:
-            cc.action_step(d, a, np.array([0.3, -0.3]), scene.substeps, buf)
+        for d_pos, rot in zip(*goal_deltas(scene.controller, acts)):
+            cc.action_step(d, d_pos, rot, np.array([0.3, -0.3]), scene.substeps, buf)
         out.append(np.r_[d.qpos, d.qvel, d.ctrl])
     np.testing.assert_array_equal(out[0], out[1])
 
