@@ -233,7 +233,7 @@ def cmd_check_sim(args) -> int:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=1))
     keys = ("engine", "states", "max", "floor_max", "median", "p90", "floor_median", "fraction_within_1e-4",
-            "fraction_within_1e-3", "robosuite_s_per_chunk", "engine_s_per_chunk")
+            "fraction_within_1e-3", "reproducible", "beyond_floors", "robosuite_s_per_chunk", "engine_s_per_chunk")
     print(json.dumps({k: report[k] for k in keys}, indent=1))
     return 0
 

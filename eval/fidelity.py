@@ -5,10 +5,13 @@ random 16-step chunk is applied by robosuite and by the engine. Both states are 
 the same observation function on fresh kinematics; the largest deviation of the can's and the
 end effector's position (m) and rotation (rad) is reported per step.
 
-The check also reports a floor: robosuite against itself, restarted from the same state with
-one joint velocity changed by 1e-12. Under contact with random actions the scene is chaotic,
-and rounding-level differences grow to about 1e-4 m in 16 steps. No reimplementation can
-match robosuite more closely than that floor there, whatever its arithmetic.
+The check also reports two floors: robosuite against itself, restarted from the same state
+with one joint velocity changed by 1e-12 (``floor_*``), and with the arm's torques moved up by
+one unit in the last place at every substep (``floor_ulp_*``), the difference any other code
+for the same controller makes. Under contact with random actions the scene is chaotic (and
+MuJoCo's solver, which stops at a tolerance, is discontinuous in its inputs), so that
+rounding-level differences grow to about 1e-4 m in 16 steps. No reimplementation can match
+robosuite more closely than those floors there, whatever its arithmetic.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ import dataclasses
 import lzma
 import pickle
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 import mujoco
@@ -54,9 +58,28 @@ def _deviation(a: np.ndarray, b: np.ndarray) -> dict:
     }
 
 
+@contextmanager
+def _torques_one_ulp_up(env, actuators):
+    """robosuite's env.step with the arm torques its controller writes moved up by one ulp."""
+    e = env.env
+    pre_action = e._pre_action
+
+    def nudged(action, policy_step=False):
+        pre_action(action, policy_step)
+        ctrl = e.sim.data._data.ctrl
+        ctrl[actuators] = np.nextafter(ctrl[actuators], np.inf)
+
+    e._pre_action = nudged
+    try:
+        yield
+    finally:
+        e._pre_action = pre_action
+
+
 def record_cases(starts, horizon: int = 16, seed: int = 0, env=None) -> list[dict]:
     """robosuite's side of the check, per start: the scene, the simulator start, a random chunk,
-    robosuite's states under it and under the 1e-12 nudge (the floor).
+    robosuite's states under it, under the 1e-12 nudge and under the one-ulp torques (the
+    floors).
 
     ``starts``: list of (episode seed, actions [T, 7] to replay before the check)."""
     from eval.can_env import CanEnv
@@ -74,7 +97,7 @@ def record_cases(starts, horizon: int = 16, seed: int = 0, env=None) -> list[dic
         actions = rng.uniform(-1, 1, (horizon, 7))
         scratch = mujoco.MjData(scene.model)
 
-        def robosuite_chunk(nudge: float):
+        def robosuite_chunk(nudge: float = 0.0):
             env.set_state(saved)
             env.env.sim.data._data.qvel[scene.controller.qvel_idx[0]] += nudge
             out = []
@@ -85,10 +108,12 @@ def record_cases(starts, horizon: int = 16, seed: int = 0, env=None) -> list[dic
             return np.array(out)
 
         t = time.perf_counter()
-        ref = robosuite_chunk(0.0)
+        ref = robosuite_chunk()
         t_rs = time.perf_counter() - t
+        with _torques_one_ulp_up(env, scene.controller.arm_actuators):
+            ulp = robosuite_chunk()
         cases.append({"seed": int(ep_seed), "t": len(prefix), "scene": scene, "start": start, "actions": actions,
-                      "robosuite": ref, "nudged": robosuite_chunk(1e-12), "robosuite_s": t_rs})
+                      "robosuite": ref, "nudged": robosuite_chunk(1e-12), "nudged_ulp": ulp, "robosuite_s": t_rs})
     return cases
 
 
@@ -114,8 +139,12 @@ def compare_cases(cases: list[dict], engine: str = "mujoco", threads: int = 1, e
         for k in KEYS:
             worst[k] = np.maximum(worst[k], dev[k])
             floor[k] = np.maximum(floor[k], fl[k])
-        per_state.append({"seed": c["seed"], "t": c["t"], **{k: float(dev[k].max()) for k in KEYS},
-                          **{f"floor_{k}": float(fl[k].max()) for k in KEYS}})
+        row = {"seed": c["seed"], "t": c["t"], **{k: float(dev[k].max()) for k in KEYS},
+               **{f"floor_{k}": float(fl[k].max()) for k in KEYS}}
+        if "nudged_ulp" in c:  # cases recorded before the one-ulp floor have only the other
+            ulp = _deviation(c["robosuite"], c["nudged_ulp"])
+            row.update({f"floor_ulp_{k}": float(ulp[k].max()) for k in KEYS})
+        per_state.append(row)
     n = len(cases)
 
     def within(tol):
@@ -128,8 +157,29 @@ def compare_cases(cases: list[dict], engine: str = "mujoco", threads: int = 1, e
             "median": {k: float(np.median([r[k] for r in per_state])) for k in KEYS},
             "p90": {k: float(np.percentile([r[k] for r in per_state], 90)) for k in KEYS},
             "floor_median": {k: float(np.median([r[f"floor_{k}"] for r in per_state])) for k in KEYS},
-            "fraction_within_1e-4": within(1e-4), "fraction_within_1e-3": within(1e-3), "per_state": per_state,
+            "fraction_within_1e-4": within(1e-4), "fraction_within_1e-3": within(1e-3),
+            "reproducible": reproducible(per_state), "beyond_floors": beyond_floors(per_state), "per_state": per_state,
             "robosuite_s_per_chunk": t_rs / max(n, 1), "engine_s_per_chunk": t_sim / max(n, 1)}
+
+
+def reproducible(per_state: list[dict], tol: float = 1e-4) -> dict:
+    """Among the states where robosuite reproduces itself within ``tol`` (both floors under it
+    for every key), how many the engine matches within ``tol``."""
+    rows = [r for r in per_state if all(max(r[f"floor_{k}"], r.get(f"floor_ulp_{k}", 0.0)) < tol for k in KEYS)]
+    return {"states": len(rows), "within": sum(all(r[k] < tol for k in KEYS) for r in rows), "tolerance": tol}
+
+
+def beyond_floors(per_state: list[dict], tol: float = 1e-4, factor: float = 10.0) -> list[dict]:
+    """The states over ``tol`` that robosuite's own floors do not account for: some deviation
+    over ``tol`` and more than ``factor`` times the larger of its two floors."""
+    out = []
+    for r in per_state:
+        for k in KEYS:
+            fl = max(r[f"floor_{k}"], r.get(f"floor_ulp_{k}", 0.0))
+            if r[k] >= tol and r[k] > factor * fl:
+                out.append({"seed": r["seed"], "t": r["t"], "key": k, "deviation": r[k], "floor": fl})
+                break
+    return out
 
 
 def check_fidelity(starts, horizon: int = 16, seed: int = 0, threads: int = 1, env=None,

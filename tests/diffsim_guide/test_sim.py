@@ -45,6 +45,8 @@ def test_engine_matches_robosuite_env_step(env):
     rng = np.random.default_rng(1)
     starts = [(3, rng.uniform(-1, 1, (k, 7))) for k in (0, 20, 45)]
     rep = check_fidelity(starts, env=env)
+    assert "_pre_action" not in vars(env.env) or vars(env.env)["_pre_action"] == type(env.env)._pre_action.__get__(env.env)
+    assert all("floor_ulp_can_pos_m" in r for r in rep["per_state"]) and rep["beyond_floors"] == []
     assert rep["max"]["can_pos_m"] < 1e-4 and rep["max"]["eef_pos_m"] < 1e-4
     assert rep["max"]["can_rot_rad"] < 1e-4 and rep["max"]["eef_rot_rad"] < 1e-4
 
