@@ -77,8 +77,11 @@ def export_scene(env: CanEnv) -> Scene:
         eef_site=int(params.eef_site),
         grip_qpos=np.array([m.jnt_qposadr[m.joint(j).id] for j in robot.gripper["right"].joints]),
         arm_qpos=np.asarray(params.qpos_idx), arm_qvel=np.asarray(params.qvel_idx))
+    # PickPlaceCan keeps the other three objects out of play: they drop from their perch far
+    # from the table onto the floor and rest there
+    parked = tuple(int(e.obj_body_id[name]) for name in e.obj_names if name != "Can")
     return Scene(model=m, controller=params, substeps=int(round(e.control_timestep / e.model_timestep)), observe=observe,
-                 state_dim=STATE_DIM)
+                 state_dim=STATE_DIM, parked_bodies=parked)
 
 
 def sim_start(env: CanEnv) -> SimStart:

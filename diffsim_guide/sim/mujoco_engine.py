@@ -15,6 +15,7 @@ states to the bit.
 
 from __future__ import annotations
 
+import copy
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -43,6 +44,9 @@ class Scene:
     observe: Callable[[mujoco.MjModel, mujoco.MjData], np.ndarray]  # fresh kinematics -> state vector [D]
     state_dim: int
     action_dim: int = 7
+    # bodies that the task keeps out of play (PickPlaceCan's milk, bread and cereal, resting on
+    # the floor far from the table): the engines may switch them off (``physics_model``)
+    parked_bodies: tuple = ()
 
 
 @dataclass
@@ -64,6 +68,23 @@ def fresh_state(scene: Scene, scratch: mujoco.MjData, qpos, qvel) -> np.ndarray:
     return scene.observe(scene.model, scratch)
 
 
+def physics_model(scene: Scene, prune_parked: bool = True) -> mujoco.MjModel:
+    """The model the engines step: the scene's, or with ``prune_parked`` a copy in which the
+    parked bodies collide with nothing and float in place (gravity compensated), the same sizes
+    and state layout. In most live states they rest on the floor with more than half of the
+    scene's contacts; without them MuJoCo's solver has less to do, and the can's and the arm's
+    rollouts stay as close to robosuite's as before (``benchmarks/parked_objects.py``)."""
+    if not prune_parked or not scene.parked_bodies:
+        return scene.model
+    m = copy.copy(scene.model)
+    ids = list(scene.parked_bodies)
+    off = np.isin(m.geom_bodyid, ids)
+    m.geom_contype[off] = 0
+    m.geom_conaffinity[off] = 0
+    m.body_gravcomp[ids] = 1.0
+    return m
+
+
 def copy_data(m: mujoco.MjModel, d: mujoco.MjData) -> mujoco.MjData:
     out = mujoco.MjData(m)
     mujoco.mj_copyData(out, m, d)
@@ -71,9 +92,11 @@ def copy_data(m: mujoco.MjModel, d: mujoco.MjData) -> mujoco.MjData:
 
 
 class MujocoEngine:
-    def __init__(self, scene: Scene, threads: int | None = None, compiled: bool | None = None):
+    def __init__(self, scene: Scene, threads: int | None = None, compiled: bool | None = None,
+                 prune_parked: bool = True):
         """``compiled``: the numba controller (True), the numpy one (False), or the numba one
-        where numba is installed (None, the default)."""
+        where numba is installed (None, the default). ``prune_parked``: step
+        ``physics_model(scene)``, the parked bodies switched off (False: the scene as it is)."""
         if compiled is None:
             try:
                 import numba  # noqa: F401
@@ -82,7 +105,7 @@ class MujocoEngine:
             else:
                 compiled = True
         self.scene = scene
-        self.m = scene.model
+        self.m = physics_model(scene, prune_parked)
         self.use_compiled = compiled
         self.set_scene(scene)
         self.worlds: list[mujoco.MjData] = []
@@ -97,7 +120,7 @@ class MujocoEngine:
     def set_scene(self, scene: Scene):
         """The same model with another episode's controller parameters (robosuite randomizes the
         robot's initial joints, the controller's nullspace posture, at every reset)."""
-        if scene.model is not self.m:
+        if scene.model is not self.scene.model:
             raise ValueError("set_scene keeps the model: build a new engine for another model")
         self.scene = scene
         if self.use_compiled:

@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from diffsim_guide.sim.controller import goal_deltas, gripper_commands
-from diffsim_guide.sim.mujoco_engine import Scene, SimStart, copy_data, fresh_state
+from diffsim_guide.sim.mujoco_engine import Scene, SimStart, copy_data, fresh_state, physics_model
 
 try:  # optional: the engine is built only when asked for
     import mujoco_warp as mjw
@@ -218,6 +218,9 @@ class WarpEngine:
     ``sensors``: compute the model's sensors at every substep (default off: nothing here reads
     them and they feed nothing back, so the physics is the same, and they are about 30 of the
     substep's 190 kernel launches, the wrist force-torque sensor's second pass over the tree).
+    ``prune_parked``: step ``mujoco_engine.physics_model(scene)``, as the C engine does by
+    default (off here: on 10 cases on the CPU it moved this engine's float32 deviations both
+    ways, the largest end-effector one from 7.3e-4 to 1.1e-3 m, and the GPU has not run it).
     ``one_batch = True`` tells the gradient estimators to roll the nominal chunk and every
     perturbation together from the first step: on a GPU, one batch of 2*96+1 worlds costs
     about as much as one world.
@@ -226,7 +229,8 @@ class WarpEngine:
     one_batch = True
 
     def __init__(self, scene: Scene, device: str | None = None, nconmax: int = 64, njmax: int = 256, graph: bool = True,
-                 threads: int | None = None, iterations: int | None = None, sensors: bool = False):
+                 threads: int | None = None, iterations: int | None = None, sensors: bool = False,
+                 prune_parked: bool = False):
         if wp is None:
             raise RuntimeError(f"the warp engine needs warp-lang and mujoco-warp ({_IMPORT_ERROR}); "
                                "pip install 'diffsim-guide[warp]'")
@@ -239,10 +243,11 @@ class WarpEngine:
         p = scene.controller
         self.p = p
         with wp.ScopedDevice(self.device):
-            physics = self.m
-            if not sensors and self.m.nsensor:
-                physics = copy.copy(self.m)
+            physics = physics_model(scene, prune_parked)
+            if not sensors and physics.nsensor:
+                physics = copy.copy(physics)
                 physics.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_SENSOR
+            self.physics = physics
             self.mw = mjw.put_model(physics)
             if iterations is not None:  # a cap on the constraint solver's iterations (the model's: 100)
                 self.mw.opt.iterations = int(iterations)
@@ -283,7 +288,7 @@ class WarpEngine:
         if n == self.n:
             return
         with wp.ScopedDevice(self.device):
-            self.d = mjw.put_data(self.m, start.data, nworld=n, nconmax=self.nconmax, njmax=self.njmax)
+            self.d = mjw.put_data(self.physics, start.data, nworld=n, nconmax=self.nconmax, njmax=self.njmax)
             self.dpos = wp.zeros(n, dtype=wp.vec3)
             self.drot = wp.zeros(n, dtype=wp.mat33)
             self.grip = wp.zeros((n, 2), dtype=float)

@@ -244,3 +244,20 @@ def test_warp_staggered_restarts_continue_the_nominal_rollout(env):
     np.testing.assert_allclose(both[0], nominal[0], atol=1e-6)  # one world or two: float32 sums
     assert np.isnan(both[1, :3]).all()
     np.testing.assert_allclose(both[1, 3:], nominal[0, 3:], atol=1e-5)
+
+
+def test_physics_model_switches_off_only_the_parked_bodies(env):
+    from diffsim_guide.sim.mujoco_engine import physics_model
+
+    env.reset(3)
+    scene = export_scene(env)
+    m = scene.model
+    assert len(scene.parked_bodies) == 3 and m.body("Can_main").id not in scene.parked_bodies
+    pruned = physics_model(scene)
+    parked = np.isin(m.geom_bodyid, scene.parked_bodies)
+    assert pruned is not m and (pruned.nq, pruned.nv, pruned.ngeom) == (m.nq, m.nv, m.ngeom)
+    assert not pruned.geom_contype[parked].any() and not pruned.geom_conaffinity[parked].any()
+    np.testing.assert_array_equal(pruned.geom_contype[~parked], m.geom_contype[~parked])
+    assert m.geom_contype[parked].any()  # the scene's own model is left as it was
+    assert physics_model(scene, prune_parked=False) is m
+    assert MujocoEngine(scene, threads=1, prune_parked=False).m is m
