@@ -12,7 +12,7 @@ of their contacts are the parked objects' (they fall from their perch onto the f
 an infinite plane, and rest there), the C engine's 16-step rollouts timed as it is and pruned
 (alternating, median of 7), and whether pruning leaves the rollouts unchanged: the engine's
 deviation from robosuite's recorded states, as it is and pruned (the parked objects' geoms
-colliding with nothing, their gravity compensated so that they hover).
+colliding with nothing).
 
     python benchmarks/parked_objects.py [--cases FILE --states 30]
 """

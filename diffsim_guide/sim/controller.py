@@ -73,8 +73,9 @@ def quat_to_mat(q: np.ndarray) -> np.ndarray:
 
     robosuite's (numba-compiled) ``quat2mat`` rounds the quaternion to float32, computes its
     squared norm and the products in float32, scales it in float64 and rounds it back; the
-    diagonal's ``1.0 - a - b`` then runs in float64 and the off-diagonal sums in float32. The rounding is not noise here: the goal orientation is off by
-    up to 1e-8 without it, which the contact solver can grow to a visible deviation in 16 steps.
+    diagonal's ``1.0 - a - b`` then runs in float64 and the off-diagonal sums in float32. The
+    rounding is not noise here: the goal orientation is off by up to 1e-8 without it, which
+    the contact solver can grow to a visible deviation in 16 steps.
     """
     q = np.ascontiguousarray(np.asarray(q).astype(np.float32)[:, [3, 0, 1, 2]])  # w, x, y, z
     n = _dot_rows(q)  # float32

@@ -70,10 +70,11 @@ def fresh_state(scene: Scene, scratch: mujoco.MjData, qpos, qvel) -> np.ndarray:
 
 def physics_model(scene: Scene, prune_parked: bool = True) -> mujoco.MjModel:
     """The model the engines step: the scene's, or with ``prune_parked`` a copy in which the
-    parked bodies collide with nothing and float in place (gravity compensated), the same sizes
-    and state layout. In most live states they rest on the floor with more than half of the
-    scene's contacts; without them MuJoCo's solver has less to do, and the can's and the arm's
-    rollouts stay as close to robosuite's as before (``benchmarks/parked_objects.py``)."""
+    parked bodies collide with nothing (they sink through the floor, about 3 m over a chunk,
+    touching nothing), the same sizes and state layout. In most live states they rest on the
+    floor with more than half of the scene's contacts; without them MuJoCo's solver has less
+    to do, and the can's and the arm's rollouts stay as close to robosuite's as before
+    (``benchmarks/parked_objects.py``). Every rollout restarts them from the live state."""
     if not prune_parked or not scene.parked_bodies:
         return scene.model
     m = copy.copy(scene.model)
@@ -81,7 +82,6 @@ def physics_model(scene: Scene, prune_parked: bool = True) -> mujoco.MjModel:
     off = np.isin(m.geom_bodyid, ids)
     m.geom_contype[off] = 0
     m.geom_conaffinity[off] = 0
-    m.body_gravcomp[ids] = 1.0
     return m
 
 
