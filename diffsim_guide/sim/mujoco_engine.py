@@ -148,9 +148,12 @@ class MujocoEngine:
         starts = [starts] * N if isinstance(starts, SimStart) else list(starts)
         t0 = np.zeros(N, int) if t0 is None else np.asarray(t0, int)
         self._ensure(N)
-        if not snapshots and self.compiled is not None and self.compiled.native:
-            return self._rollout_chunks(starts, actions, t0)
         p = self.scene.controller
+        # the goal's deltas depend on the actions alone: the whole batch at once
+        d_pos, rot = goal_deltas(p, actions[..., :6].reshape(-1, 6))
+        goal = d_pos.reshape(N, H, 3), rot.reshape(N, H, 3, 3)
+        if not snapshots and self.compiled is not None and self.compiled.native:
+            return self._rollout_chunks(starts, actions, goal, t0)
         grip = np.zeros((N, 2))
         out = np.full((N, H, self.scene.state_dim), np.nan)
         snaps = []
@@ -164,21 +167,21 @@ class MujocoEngine:
             worlds = [self.worlds[i] for i in act]
             grip[act], grip_ctrl = gripper_step(p, grip[act], actions[act, t, 6])
             action_step = self._compiled_step if self.compiled is not None else self._numpy_step
-            action_step(worlds, goal_deltas(p, actions[act, t, :6]), grip_ctrl)
+            action_step(worlds, (goal[0][act, t], goal[1][act, t]), grip_ctrl)
             for k, i in enumerate(act):
                 out[i, t] = self._observe(worlds[k])
         return (out, snaps) if snapshots else out
 
-    def _rollout_chunks(self, starts, actions, t0):
+    def _rollout_chunks(self, starts, actions, goal, t0):
         """``rollout`` without snapshots, each world's whole chunk in one native call (worlds
-        spread over the threads). The gripper controller does not depend on the physics, so its
-        commands for every step are computed first."""
+        spread over the threads; goal: the ``goal_deltas`` of every world and step). The gripper
+        controller does not depend on the physics, so its commands for every step are computed
+        first."""
         N, H, _ = actions.shape
         cc, n_sub = self.compiled, self.scene.substeps
         grip_ctrl, _ = gripper_commands(self.scene.controller, [s.gripper_action for s in starts],
                                         actions[..., 6], t0)
-        d_pos, rot = goal_deltas(self.scene.controller, actions[..., :6].reshape(-1, 6))  # the whole batch at once
-        d_pos, rot = d_pos.reshape(N, H, 3), rot.reshape(N, H, 3, 3)
+        d_pos, rot = goal
         hist = [None] * N
 
         def run(part):
