@@ -162,10 +162,15 @@ def compare_cases(cases: list[dict], engine: str = "mujoco", threads: int = 1, e
             "robosuite_s_per_chunk": t_rs / max(n, 1), "engine_s_per_chunk": t_sim / max(n, 1)}
 
 
+def _floor(r: dict, k: str) -> float:
+    """A state's larger floor for key k (cases recorded before the one-ulp floor have one)."""
+    return max(r[f"floor_{k}"], r.get(f"floor_ulp_{k}", 0.0))
+
+
 def reproducible(per_state: list[dict], tol: float = 1e-4) -> dict:
     """Among the states where robosuite reproduces itself within ``tol`` (both floors under it
     for every key), how many the engine matches within ``tol``."""
-    rows = [r for r in per_state if all(max(r[f"floor_{k}"], r.get(f"floor_ulp_{k}", 0.0)) < tol for k in KEYS)]
+    rows = [r for r in per_state if all(_floor(r, k) < tol for k in KEYS)]
     return {"states": len(rows), "within": sum(all(r[k] < tol for k in KEYS) for r in rows), "tolerance": tol}
 
 
@@ -175,7 +180,7 @@ def beyond_floors(per_state: list[dict], tol: float = 1e-4, factor: float = 10.0
     out = []
     for r in per_state:
         for k in KEYS:
-            fl = max(r[f"floor_{k}"], r.get(f"floor_ulp_{k}", 0.0))
+            fl = _floor(r, k)
             if r[k] >= tol and r[k] > factor * fl:
                 out.append({"seed": r["seed"], "t": r["t"], "key": k, "deviation": r[k], "floor": fl})
                 break
