@@ -28,33 +28,10 @@ from typing import NamedTuple
 import torch
 
 import stl
-from diffsim_guide.dynamics import Dynamics
 from diffsim_guide.policy import DiffusionPolicy, StepInfo
+from diffsim_guide.types import Dynamics, GuidanceConfig
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class GuidanceConfig:
-    scale: float = 0.5  # lambda: step along the (clipped) gradient, normalized action units
-    last_k: int | None = None  # guide only the last k reverse steps (None: all)
-    target: str = "pred_x0"  # 'sample' (noisy chunk a^k) | 'pred_x0'
-    final_steps: int = 5  # plain gradient-ascent steps on a^0
-    final_lr: float = 0.5
-    semantics: str = "smooth"
-    temperature: float = 0.5
-    clip: float | None = 1.0  # largest gradient norm per chunk (None: no clipping)
-    horizon: int | None = None  # steps of predicted future checked (None: the dynamics' horizon)
-    truncate: bool = False  # allow a formula whose horizon exceeds the prediction, truncating windows
-    rank_samples: int = 16  # N for sample-and-rank
-    frozen_dims: tuple = ()  # action dimensions guidance never changes (e.g. a sign-thresholded gripper)
-    margin: float | None = 1.0  # guide only chunks whose predicted robustness is below this (None: always)
-
-    def __post_init__(self):
-        if self.target not in ("sample", "pred_x0"):
-            raise ValueError(f"target must be 'sample' or 'pred_x0', got {self.target!r}")
-        if self.semantics not in ("exact", "smooth"):
-            raise ValueError(f"semantics must be 'exact' or 'smooth', got {self.semantics!r}")
 
 
 @dataclass
@@ -115,7 +92,7 @@ class Objective:
         the simulators) first checks the margin with one plain rollout; the others check it on
         the differentiable forward pass itself."""
         margin = self.cfg.margin
-        if margin is not None and getattr(self.dynamics, "gradient_in_forward", False):
+        if margin is not None and self.dynamics.gradient_in_forward:
             with torch.no_grad():
                 sig = self.signals(start, a_norm)
                 J = self.robustness(sig)

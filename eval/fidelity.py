@@ -1,9 +1,10 @@
-"""The simulator backend against robosuite's own ``env.step``: the fidelity check.
+"""A simulator engine against the task's own environment: the fidelity check.
 
 From a live state (a demonstration seed's episode advanced by some recorded actions), one
-random 16-step chunk is applied by robosuite and by the engine. Both states are read through
-the same observation function on fresh kinematics; the largest deviation of the can's and the
-end effector's position (m) and rotation (rad) is reported per step.
+random 16-step chunk is applied by the environment (robosuite, for Can) and by the engine.
+Both states are read through the same observation function on fresh kinematics; the largest
+deviations the task defines (``Task.pose_deviation``: for Can, the can's and the end
+effector's position in m and rotation in rad) are reported per step.
 
 The check also reports two floors: robosuite against itself, restarted from the same state
 with one joint velocity changed by 1e-12 (``floor_*``), and with the arm's torques moved up by
@@ -21,105 +22,63 @@ import dataclasses
 import lzma
 import pickle
 import time
-from contextlib import contextmanager
 from pathlib import Path
 
 import mujoco
 import numpy as np
 from tqdm import tqdm
 
-from diffsim_guide.sim.backend import make_engine
+from diffsim_guide.dynamics import make_engine
 from diffsim_guide.sim.mujoco_engine import fresh_state
-from eval.signals import SLICES
-
-KEYS = ("can_pos_m", "can_rot_rad", "eef_pos_m", "eef_rot_rad")
+from diffsim_guide.types import SimState, Task
 
 
-def _angle_between(q1, q2):
-    """Rotation angle (rad) of q1^-1 q2 for (x, y, z, w) quaternions [..., 4], accurate near 0."""
-    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
-    q2 = q2 / np.linalg.norm(q2, axis=-1, keepdims=True)
-    v1, w1, v2, w2 = -q1[..., :3], q1[..., 3:], q2[..., :3], q2[..., 3:]  # conj(q1) * q2
-    v = w1 * v2 + w2 * v1 + np.cross(v1, v2)
-    w = (w1 * w2)[..., 0] - np.sum(v1 * v2, -1)
-    return 2 * np.arctan2(np.linalg.norm(v, axis=-1), np.abs(w))
+def record_cases(task: Task, starts, horizon: int = 16, seed: int = 0, env=None) -> list[dict]:
+    """The environment's side of the check, per start: the scene, the simulator start, a random
+    chunk, the environment's states under it, under the 1e-12 nudge and under the one-ulp
+    controls (the floors).
 
-
-def _deviation(a: np.ndarray, b: np.ndarray) -> dict:
-    """a, b: state vectors [H, D] -> per step deviations [H] for each key."""
-    obj_a, obj_b = a[:, SLICES["object"]], b[:, SLICES["object"]]
-    qa, qb = a[:, SLICES["robot0_eef_quat"]], b[:, SLICES["robot0_eef_quat"]]
-    rot = _angle_between
-    return {
-        "can_pos_m": np.abs(obj_a[:, :3] - obj_b[:, :3]).max(1),
-        "can_rot_rad": rot(obj_a[:, 3:7], obj_b[:, 3:7]),
-        "eef_pos_m": np.abs(a[:, SLICES["robot0_eef_pos"]] - b[:, SLICES["robot0_eef_pos"]]).max(1),
-        "eef_rot_rad": rot(qa, qb),
-    }
-
-
-@contextmanager
-def _torques_one_ulp_up(env, actuators):
-    """robosuite's env.step with the arm torques its controller writes moved up by one ulp."""
-    e = env.env
-    pre_action = e._pre_action
-
-    def nudged(action, policy_step=False):
-        pre_action(action, policy_step)
-        ctrl = e.sim.data._data.ctrl
-        ctrl[actuators] = np.nextafter(ctrl[actuators], np.inf)
-
-    e._pre_action = nudged
-    try:
-        yield
-    finally:
-        e._pre_action = pre_action
-
-
-def record_cases(starts, horizon: int = 16, seed: int = 0, env=None) -> list[dict]:
-    """robosuite's side of the check, per start: the scene, the simulator start, a random chunk,
-    robosuite's states under it, under the 1e-12 nudge and under the one-ulp torques (the
-    floors).
-
-    ``starts``: list of (episode seed, actions [T, 7] to replay before the check)."""
-    from eval.can_env import CanEnv
-    from eval.scene import export_scene, sim_start
-
-    env = env or CanEnv()
+    ``starts``: list of (episode seed, actions [T, A] to replay before the check)."""
+    env = env or task.make_env()
     rng = np.random.default_rng(seed)
     cases = []
     for ep_seed, prefix in tqdm(starts, desc="robosuite", unit="state"):
         env.reset(ep_seed)
         for a in prefix:
             env.step(a)
-        scene = export_scene(env)
-        start, saved = sim_start(env), env.get_state()
-        actions = rng.uniform(-1, 1, (horizon, 7))
+        scene = env.scene()
+        start = saved = env.get_state()
+        actions = rng.uniform(-1, 1, (horizon, task.action_dim))
         scratch = mujoco.MjData(scene.model)
 
         def robosuite_chunk(nudge: float = 0.0):
             env.set_state(saved)
-            env.env.sim.data._data.qvel[scene.controller.qvel_idx[0]] += nudge
+            d = env.get_state().data  # a copy: the environment's own data is nudged through set_state
+            d.qvel[0] += nudge
+            if nudge:
+                env.set_state(SimState(d, saved.controller_state, saved.timestep, saved.obs))
             out = []
             for a in actions:
                 env.step(a)
-                d = env.env.sim.data._data
+                d = env.get_state().data
                 out.append(fresh_state(scene, scratch, d.qpos, d.qvel))
             return np.array(out)
 
         t = time.perf_counter()
         ref = robosuite_chunk()
         t_rs = time.perf_counter() - t
-        with _torques_one_ulp_up(env, scene.controller.arm_actuators):
+        with env.controls_one_ulp_up():
             ulp = robosuite_chunk()
         cases.append({"seed": int(ep_seed), "t": len(prefix), "scene": scene, "start": start, "actions": actions,
                       "robosuite": ref, "nudged": robosuite_chunk(1e-12), "nudged_ulp": ulp, "robosuite_s": t_rs})
     return cases
 
 
-def compare_cases(cases: list[dict], engine: str = "mujoco", threads: int = 1, engine_options: dict | None = None) -> dict:
-    """The engine's side: roll each case's chunk and report deviations from robosuite's states.
-    Needs no robosuite (cases may come from ``load_cases``)."""
+def compare_cases(task: Task, cases: list[dict], engine: str = "mujoco", threads: int = 1,
+                  engine_options: dict | None = None) -> dict:
+    """The engine's side: roll each case's chunk and report deviations from the environment's
+    states. Needs no robosuite (cases may come from ``load_cases``)."""
+    KEYS = task.fidelity_keys
     horizon = len(cases[0]["actions"]) if cases else 0
     worst = {k: np.zeros(horizon) for k in KEYS}
     floor = {k: np.zeros(horizon) for k in KEYS}
@@ -135,21 +94,20 @@ def compare_cases(cases: list[dict], engine: str = "mujoco", threads: int = 1, e
         sim = engines[key].rollout(c["start"], c["actions"][None])[0]
         t_sim += time.perf_counter() - t
         t_rs += c["robosuite_s"]
-        dev, fl = _deviation(c["robosuite"], sim), _deviation(c["robosuite"], c["nudged"])
+        dev, fl = task.pose_deviation(c["robosuite"], sim), task.pose_deviation(c["robosuite"], c["nudged"])
         for k in KEYS:
             worst[k] = np.maximum(worst[k], dev[k])
             floor[k] = np.maximum(floor[k], fl[k])
         row = {"seed": c["seed"], "t": c["t"], **{k: float(dev[k].max()) for k in KEYS},
                **{f"floor_{k}": float(fl[k].max()) for k in KEYS}}
         if "nudged_ulp" in c:  # cases recorded before the one-ulp floor have only the other
-            ulp = _deviation(c["robosuite"], c["nudged_ulp"])
+            ulp = task.pose_deviation(c["robosuite"], c["nudged_ulp"])
             row.update({f"floor_ulp_{k}": float(ulp[k].max()) for k in KEYS})
         per_state.append(row)
     n = len(cases)
 
     def within(tol):
-        return float(np.mean([max(r["can_pos_m"], r["eef_pos_m"]) < tol and max(r["can_rot_rad"], r["eef_rot_rad"]) < tol
-                              for r in per_state]))
+        return float(np.mean([all(r[k] < tol for k in KEYS) for r in per_state]))
 
     return {"engine": engine, "states": n, "horizon": horizon, "max_per_step": {k: v.tolist() for k, v in worst.items()},
             "max": {k: float(v.max()) for k, v in worst.items()},
@@ -158,7 +116,8 @@ def compare_cases(cases: list[dict], engine: str = "mujoco", threads: int = 1, e
             "p90": {k: float(np.percentile([r[k] for r in per_state], 90)) for k in KEYS},
             "floor_median": {k: float(np.median([r[f"floor_{k}"] for r in per_state])) for k in KEYS},
             "fraction_within_1e-4": within(1e-4), "fraction_within_1e-3": within(1e-3),
-            "reproducible": reproducible(per_state), "beyond_floors": beyond_floors(per_state), "per_state": per_state,
+            "reproducible": reproducible(per_state, KEYS), "beyond_floors": beyond_floors(per_state, KEYS),
+            "per_state": per_state,
             "robosuite_s_per_chunk": t_rs / max(n, 1), "engine_s_per_chunk": t_sim / max(n, 1)}
 
 
@@ -167,30 +126,24 @@ def _floor(r: dict, k: str) -> float:
     return max(r[f"floor_{k}"], r.get(f"floor_ulp_{k}", 0.0))
 
 
-def reproducible(per_state: list[dict], tol: float = 1e-4) -> dict:
+def reproducible(per_state: list[dict], keys: tuple, tol: float = 1e-4) -> dict:
     """Among the states where robosuite reproduces itself within ``tol`` (both floors under it
     for every key), how many the engine matches within ``tol``."""
-    rows = [r for r in per_state if all(_floor(r, k) < tol for k in KEYS)]
-    return {"states": len(rows), "within": sum(all(r[k] < tol for k in KEYS) for r in rows), "tolerance": tol}
+    rows = [r for r in per_state if all(_floor(r, k) < tol for k in keys)]
+    return {"states": len(rows), "within": sum(all(r[k] < tol for k in keys) for r in rows), "tolerance": tol}
 
 
-def beyond_floors(per_state: list[dict], tol: float = 1e-4, factor: float = 10.0) -> list[dict]:
+def beyond_floors(per_state: list[dict], keys: tuple, tol: float = 1e-4, factor: float = 10.0) -> list[dict]:
     """The states over ``tol`` that robosuite's own floors do not account for: some deviation
     over ``tol`` and more than ``factor`` times the larger of its two floors."""
     out = []
     for r in per_state:
-        for k in KEYS:
+        for k in keys:
             fl = _floor(r, k)
             if r[k] >= tol and r[k] > factor * fl:
                 out.append({"seed": r["seed"], "t": r["t"], "key": k, "deviation": r[k], "floor": fl})
                 break
     return out
-
-
-def check_fidelity(starts, horizon: int = 16, seed: int = 0, threads: int = 1, env=None,
-                   engine: str = "mujoco", engine_options: dict | None = None) -> dict:
-    """``record_cases`` then ``compare_cases``: the engine against robosuite's ``env.step``."""
-    return compare_cases(record_cases(starts, horizon, seed, env), engine, threads, engine_options)
 
 
 def save_cases(path, cases: list[dict]) -> None:
@@ -208,7 +161,7 @@ def save_cases(path, cases: list[dict]) -> None:
         # the controller's parameters stay per case: the robot's initial joints (its nullspace
         # posture) are randomized at every reset
         out.append({**c, "scene": (index[k], dataclasses.replace(c["scene"], model=None)),
-                    "start": (mujoco_state(c["start"].data, c["scene"].model), c["start"].gripper_action)})
+                    "start": (mujoco_state(c["start"].data, c["scene"].model), c["start"].controller_state)})
     Path(path).parent.mkdir(parents=True, exist_ok=True)
     with lzma.open(path, "wb", preset=6) as f:
         pickle.dump({"models": models, "cases": out}, f)
@@ -224,9 +177,7 @@ def _model_digest(m) -> str:
 
 
 def load_cases(path) -> list[dict]:
-    """Cases written by ``save_cases``: each with its Scene and a SimStart rebuilt from its state."""
-    from diffsim_guide.sim.mujoco_engine import SimStart
-
+    """Cases written by ``save_cases``: each with its Scene and a SimState rebuilt from its state."""
     with lzma.open(path, "rb") as f:
         blob = pickle.load(f)
     out = []
@@ -236,7 +187,7 @@ def load_cases(path) -> list[dict]:
         state, grip = c["start"]
         d = mujoco.MjData(scene.model)
         mujoco.mj_setState(scene.model, d, state, STATE_SPEC)
-        out.append({**c, "scene": scene, "start": SimStart(d, np.asarray(grip))})
+        out.append({**c, "scene": scene, "start": SimState(d, np.asarray(grip))})
     return out
 
 

@@ -1,4 +1,8 @@
-"""Metrics over episodes, the paper's table (Markdown, CSV, JSON) and plots."""
+"""Metrics over episodes, the table (Markdown, CSV, JSON) and plots, for any task.
+
+The generic columns (episodes, success, chunk time, guidance's share) come from the episodes
+themselves; the task adds its own (``Task.summarize``, ``Task.table_columns``) and its plots.
+"""
 
 from __future__ import annotations
 
@@ -8,29 +12,21 @@ from pathlib import Path
 
 import numpy as np
 
-PAPER = {  # the paper's Can result, 50 rollouts
-    "base": {"max_tilt_deg_mean": 8.51, "success": 1.00, "violation": 0.84},
-    "rank": {"max_tilt_deg_mean": 8.42, "success": 0.98, "violation": 0.82},
-    "guided": {"max_tilt_deg_mean": 1.93, "success": 1.00, "violation": 0.04},
-}
+from diffsim_guide.types import Task
+
 LABELS = {"base": "Base policy", "rank": "Sample & rank", "guided": "Guidance"}
 
 
-def summarize(episodes: list[dict]) -> dict:
-    """Per method: episodes, success, violation (transport window), violation_episode,
-    max_tilt_deg_mean (the paper's Avg. tilt), tilt_deg_mean, chunk_ms, guidance share."""
+def summarize(episodes: list[dict], task: Task) -> dict:
+    """Per method: episodes, success, chunk_ms, guidance_ms, guidance_share, skipped_nonfinite,
+    seeds, and the task's metrics."""
     out = {}
     for m in sorted({e["method"] for e in episodes}, key=_order):
         es = [e for e in episodes if e["method"] == m]
-        mt = np.array([e["max_tilt_deg"] for e in es], dtype=float)
         out[m] = {
             "episodes": len(es),
             "success": float(np.mean([e["success"] for e in es])),
-            "violation": float(np.mean([e["violation"] for e in es])),
-            "violation_episode": float(np.mean([e["violation_episode"] for e in es])),
-            "max_tilt_deg_mean": float(np.nanmean(mt)) if np.isfinite(mt).any() else float("nan"),
-            "tilt_deg_mean": float(np.nanmean([e["tilt_deg_mean"] for e in es])),
-            "no_transport": int(np.sum(~np.isfinite(mt))),
+            **task.summarize(es),
             "chunk_ms": float(np.mean([e["chunk_ms"] for e in es])),
             "guidance_ms": float(np.mean([e["guidance_ms"] for e in es])),
             "guidance_share": float(np.sum([e["guidance_ms"] for e in es]) / max(1e-9, np.sum([e["chunk_ms"] for e in es]))),
@@ -45,98 +41,95 @@ def _order(m: str):
     return ({"base": 0, "rank": 1, "guided": 2}.get(kind, 3), m)
 
 
-def markdown_table(summary: dict) -> str:
-    rows = ["| Method | Episodes | Avg. tilt (deg) | Success (%) | Violations (%) | Violations, whole episode (%) | Mean tilt (deg) | Chunk (ms) |",
-            "|---|---|---|---|---|---|---|---|"]
+def label(method: str) -> str:
+    kind, _, dyn = method.partition("-")
+    return LABELS.get(kind, method) + (f" ({dyn})" if dyn else "")
+
+
+def _cell(value, fmt: str) -> str:
+    return f"{100 * value:.0f}" if fmt == "pct" else fmt.format(value)
+
+
+def _columns(task: Task) -> list:
+    head, *rest = task.table_columns()  # the task's first column (the paper's) before success
+    return [head, ("Success (%)", "success", "pct"), *rest, ("Chunk (ms)", "chunk_ms", "{:.0f}")]
+
+
+def markdown_table(summary: dict, task: Task) -> str:
+    cols = _columns(task)
+    rows = ["| Method | Episodes | " + " | ".join(h for h, _, _ in cols) + " |", "|---|---|" + "---|" * len(cols)]
     for m, s in summary.items():
-        kind, _, dyn = m.partition("-")
-        label = LABELS.get(kind, m) + (f" ({dyn})" if dyn else "")
-        rows.append(f"| {label} | {s['episodes']} | {s['max_tilt_deg_mean']:.2f} | {100 * s['success']:.0f} | {100 * s['violation']:.0f} | "
-                    f"{100 * s['violation_episode']:.0f} | {s['tilt_deg_mean']:.2f} | {s['chunk_ms']:.0f} |")
-    rows += ["", "The paper (50 rollouts): " + "; ".join(
-        f"{LABELS[k]} {v['max_tilt_deg_mean']} deg, {100 * v['success']:.0f}% success, {100 * v['violation']:.0f}% violations"
-        for k, v in PAPER.items())]
-    return "\n".join(rows)
+        rows.append(f"| {label(m)} | {s['episodes']} | " + " | ".join(_cell(s[k], f) for _, k, f in cols) + " |")
+    note = task.table_note()
+    return "\n".join(rows + (["", note] if note else []))
 
 
-def write_report(episodes: list[dict], out_dir) -> dict:
+def write_report(episodes: list[dict], task: Task, out_dir) -> dict:
     out_dir = Path(out_dir)
-    summary = summarize(episodes)
+    summary = summarize(episodes, task)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
-    (out_dir / "table.md").write_text(markdown_table(summary) + "\n")
-    keys = ["episodes", "success", "violation", "violation_episode", "max_tilt_deg_mean", "tilt_deg_mean", "chunk_ms", "guidance_share"]
+    (out_dir / "table.md").write_text(markdown_table(summary, task) + "\n")
+    keys = ["episodes"] + [k for _, k, _ in _columns(task)] + ["guidance_share"]
     with open(out_dir / "table.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["method", *keys])
         for m, s in summary.items():
             w.writerow([m, *[s[k] for k in keys]])
-    plot_all(episodes, summary, out_dir)
+    plot_robustness(episodes, summary, out_dir / "robustness_per_chunk.png")
+    plot_table(summary, task, out_dir / "table.png")
+    task.plots(episodes, summary, out_dir)
     return summary
 
 
-def plot_all(episodes, summary, out_dir):
+def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    methods = list(summary)
-    # tilt over time, aligned at the transport window's start
-    fig, ax = plt.subplots(figsize=(7, 3.8))
-    for m in methods:
-        traces = []
-        for e in episodes:
-            if e["method"] != m or e["window"][1] <= e["window"][0]:
-                continue
-            a, b = e["window"]
-            traces.append(np.array(e["tilt_deg"][a:b]))
-        if not traces:
-            continue
-        L = max(len(t) for t in traces)
-        M = np.full((len(traces), L), np.nan)
-        for i, t in enumerate(traces):
-            M[i, : len(t)] = t
-        keep = np.isfinite(M).sum(0) >= max(1, len(traces) // 4)  # steps where a quarter of episodes remain
-        M = M[:, keep]
-        med, lo, hi = np.nanmedian(M, 0), np.nanpercentile(M, 10, 0), np.nanpercentile(M, 90, 0)
-        x = np.arange(M.shape[1])
-        ax.plot(x, med, label=m)
-        ax.fill_between(x, lo, hi, alpha=0.2)
-    ax.axhline(5.0, color="k", ls="--", lw=1)
-    ax.set_xlabel("step since the can was lifted")
-    ax.set_ylabel("can tilt (deg): median, 10-90%")
-    ax.set_title("while at least a quarter of the episodes are still in transport", fontsize=9)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(out_dir / "tilt_over_time.png", dpi=120)
-    plt.close(fig)
+    return plt
 
-    # robustness per chunk (guided and ranked methods)
+
+def plot_robustness(episodes: list[dict], summary: dict, path) -> None:
+    """Predicted robustness per chunk (guided and ranked methods): the policy's own chunk and
+    the executed one, in the formula's units."""
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 3.8))
+    methods = [m for m in summary if m != "base"]
     for m in methods:
-        if m == "base":
+        chunks = [c for e in episodes if e["method"] == m for c in e["chunks"] if c.get("guided", True)]
+        first = np.array([c["rho_first"] for c in chunks], float)
+        final = np.array([c["rho_final"] for c in chunks], float)
+        both = np.concatenate([first, final])
+        both = both[np.isfinite(both)]
+        if not len(both):
             continue
-        first = [c["rho_first"] for e in episodes if e["method"] == m for c in e["chunks"] if c.get("guided", True)]
-        final = [c["rho_final"] for e in episodes if e["method"] == m for c in e["chunks"] if c.get("guided", True)]
-        bins = np.linspace(-30, 10, 41)
-        ax.hist(np.clip(first, -30, 10), bins=bins, histtype="step", label=f"{m}: policy's own")
-        ax.hist(np.clip(final, -30, 10), bins=bins, histtype="step", lw=2, label=f"{m}: executed")
-    ax.set_xlabel("predicted robustness of a chunk (deg), clipped to [-30, 10]")
+        lo, hi = np.percentile(both, [1, 99])
+        bins = np.linspace(lo, hi if hi > lo else lo + 1, 41)
+        ax.hist(np.clip(first, bins[0], bins[-1]), bins=bins, histtype="step", label=f"{m}: policy's own")
+        ax.hist(np.clip(final, bins[0], bins[-1]), bins=bins, histtype="step", lw=2, label=f"{m}: executed")
+    ax.set_xlabel("predicted robustness of a chunk (formula units), 1-99% range")
     ax.set_ylabel("chunks")
-    if any(m != "base" for m in methods):
+    if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7)
     else:
         ax.text(0.5, 0.5, "no guided or ranked method in this run", ha="center", va="center", transform=ax.transAxes)
     fig.tight_layout()
-    fig.savefig(out_dir / "robustness_per_chunk.png", dpi=120)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
 
-    # the table as bars
-    fig, axes = plt.subplots(1, 3, figsize=(10, 3.2))
-    for ax, key, title, scale in zip(axes, ["max_tilt_deg_mean", "success", "violation"], ["Avg. tilt (deg)", "Success (%)", "Violations (%)"], [1, 100, 100]):
+
+def plot_table(summary: dict, task: Task, path) -> None:
+    """The table's columns as bars, one panel each."""
+    plt = _pyplot()
+    cols = _columns(task)[:-1]
+    methods = list(summary)
+    fig, axes = plt.subplots(1, len(cols), figsize=(3.3 * len(cols), 3.2), squeeze=False)
+    for ax, (title, key, fmt) in zip(axes[0], cols):
+        scale = 100 if fmt == "pct" else 1
         ax.bar(range(len(methods)), [scale * summary[m][key] for m in methods])
         ax.set_xticks(range(len(methods)), methods, rotation=20, fontsize=8)
-        ax.set_title(title)
+        ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(out_dir / "table.png", dpi=120)
+    fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -4,7 +4,7 @@ A world model trained on demonstrations alone has seen the expert's grasps and c
 policy's; guidance then asks it about the policy's chunks, and about guided ones. This runs the
 policy (any methods of ``eval.runner``, optionally with Gaussian noise on the executed arm
 actions) on seeds disjoint from the demonstrations' and the evaluation's, and writes the state
-vectors and executed actions in the arrays format of ``eval.dataset`` (``train_*`` and
+vectors and executed actions in the arrays format of ``eval.robomimic`` (``train_*`` and
 ``valid_*``, split by seed, so that a validation scene is never trained on). ``train-wm`` reads
 it beside the demonstrations. Failed episodes are kept: a missed grasp is data too.
 
@@ -19,19 +19,20 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.runner import EvalSetup, run_evaluation
+from diffsim_guide.types import EvalConfig, Task
+from eval.runner import run_evaluation
 
-ROLLOUT_SEED_BASE = 20_000_000_000  # disjoint from demonstration seeds and from EVAL_SEED_BASE's 10^10 + i
 
-
-def collect(setup: EvalSetup, methods: list[str], episodes: int, out_dir, workers: int = 1, resume: bool = False,
-            valid_fraction: float = 0.1, split_seed: int = 0, successful_only: bool = False, first: int = 0) -> dict:
+def collect(task: Task, config: EvalConfig, methods: list[str], episodes: int, out_dir, workers: int = 1, resume: bool = False,
+            valid_fraction: float = 0.1, split_seed: int = 0, successful_only: bool = False, first: int = 0,
+            setup: dict | None = None) -> dict:
     """Run ``methods`` on ``episodes`` rollout seeds each; write ``out_dir/rollouts.npz`` (with
     ``successful_only``, only the episodes that succeeded: no tumbling cans, no missed grasps).
     ``first``: the index of the first rollout seed, so that a second round gets new scenes."""
     out_dir = Path(out_dir)
-    seeds = [ROLLOUT_SEED_BASE + first + i for i in range(episodes)]
-    eps = run_evaluation(dataclasses.replace(setup, record=True), methods, seeds, out_dir, workers=workers, resume=resume)
+    seeds = [task.rollout_seed_base + first + i for i in range(episodes)]
+    eps = run_evaluation(task, dataclasses.replace(config, record=True), methods, seeds, out_dir, workers=workers,
+                         resume=resume, setup=setup)
     eps = [e for e in eps if e["method"] in methods and e["seed"] in seeds and (e["success"] or not successful_only)]
     rng = np.random.default_rng(split_seed)
     valid_seeds = set(rng.permutation(seeds)[: int(round(valid_fraction * len(seeds)))].tolist())
@@ -39,18 +40,17 @@ def collect(setup: EvalSetup, methods: list[str], episodes: int, out_dir, worker
     path = out_dir / ("rollouts_successful.npz" if successful_only else "rollouts.npz")
     write_arrays(split, path)
     summary = {"path": str(path),
-        "episodes": len(eps), "methods": methods, "action_noise": setup.action_noise, "successful_only": successful_only,
+        "episodes": len(eps), "methods": methods, "action_noise": config.action_noise, "successful_only": successful_only,
         "train_episodes": len(split["train"]), "valid_episodes": len(split["valid"]),
         "steps": int(sum(len(e["actions"]) for e in eps)),
         "success": float(np.mean([e["success"] for e in eps])) if eps else None,
-        "lifted": float(np.mean([e["window"][1] > 0 for e in eps])) if eps else None,
     }
     path.with_suffix(".summary.json").write_text(json.dumps(summary, indent=1))
     return summary
 
 
 def write_arrays(split: dict[str, list[dict]], path) -> None:
-    """Episodes (with ``states`` and ``actions``) as the .npz of ``eval.dataset.load_arrays``;
+    """Episodes (with ``states`` and ``actions``) as the .npz of ``eval.robomimic.load_arrays``;
     no policy observations (``{split}_obs`` has zero columns)."""
     arrays = {}
     for name, eps in split.items():

@@ -1,9 +1,10 @@
-"""Evaluation episodes in the real robosuite environment, per method and backend.
+"""Evaluation episodes of any ``Task``, per method and dynamics backend.
 
 A *method* is one of ``base``, ``rank-<dynamics>``, ``guided-<dynamics>`` (for example
 ``guided-learned``, ``guided-mujoco``). Each finished episode is appended as one JSON line
 to ``episodes.jsonl``; ``resume`` skips the (method, seed) pairs already there, so an
-interrupted run loses at most the episodes in progress.
+interrupted run loses at most the episodes in progress. The runner knows a task only through
+the ``Task`` protocol (``diffsim_guide.types``), and backends only through the registry.
 """
 
 from __future__ import annotations
@@ -14,40 +15,16 @@ import multiprocessing as mp
 import os
 import queue
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
+from diffsim_guide.types import EvalConfig, Task
+
 log = logging.getLogger(__name__)
-
-STEPS_AFTER_SUCCESS = 10
-
-
-@dataclass
-class EvalSetup:
-    """Everything a worker needs to build its own policy, dynamics and environment."""
-
-    policy_path: str
-    wm_path: str | None
-    spec: str
-    guidance: dict = field(default_factory=dict)
-    horizon_steps: int = 500
-    steps_after_success: int = STEPS_AFTER_SUCCESS
-    sampler: str | None = None
-    limit_deg: float = 5.0
-    sim_options: dict = field(default_factory=dict)
-    # 'always': guide (and rank) from the first step; 'transport': only once the can is lifted
-    # LIFT_M above its start, the window the specification is about (tilts from the grasp are
-    # then already there when guidance starts).
-    guide_during: str = "always"
-    # world-model data collection (eval/rollouts.py): keep each episode's state vectors and the
-    # executed actions, and add Gaussian noise of this standard deviation to the executed arm
-    # actions (not the gripper's) so that the data also shows actions off the policy's own
-    record: bool = False
-    action_noise: float = 0.0
 
 
 def parse_method(method: str) -> tuple[str, str | None]:
@@ -63,34 +40,26 @@ def parse_method(method: str) -> tuple[str, str | None]:
 class Runner:
     """Holds one environment, the policy and the dynamics backends of one process."""
 
-    def __init__(self, setup: EvalSetup):
+    def __init__(self, task: Task, config: EvalConfig):
         import stl
-        from diffsim_guide.guidance import GuidanceConfig
-        from diffsim_guide.policy import DiffusionPolicy
-        from eval.can_env import CanEnv
+        from diffsim_guide.checkpoint import load_policy
 
         torch.set_num_threads(1)
-        self.setup = setup
-        overrides = {"sampler": setup.sampler} if setup.sampler else {}
-        self.policy = DiffusionPolicy.load(setup.policy_path, **overrides)
-        self.formula = stl.parse(setup.spec)
-        self.gcfg = GuidanceConfig(**setup.guidance)
-        self.env = CanEnv()
+        self.task, self.config = task, config
+        overrides = {"sampler": config.sampler} if config.sampler else {}
+        self.policy = load_policy(config.policy, expect={"action_dim": task.action_dim}, **overrides)
+        self.formula = stl.parse(config.spec)
+        if config.guide_during != "always" and config.guide_during not in task.phases:
+            raise ValueError(f"guide_during must be 'always' or one of the task's phases {task.phases}, "
+                             f"got {config.guide_during!r}")
+        self.env = task.make_env()
         self._dynamics: dict = {}
-        if setup.guide_during not in ("transport", "always"):
-            raise ValueError(f"guide_during must be 'transport' or 'always', got {setup.guide_during!r}")
-
-    @property
-    def base_sampler(self):
-        from diffsim_guide.guidance import Sampler
-
-        return Sampler(self.policy, "base")
 
     def dynamics(self, name: str):
-        if name not in self._dynamics:
-            from eval.backends import make_can_dynamics
+        from diffsim_guide.dynamics import make_dynamics
 
-            self._dynamics[name] = make_can_dynamics(name, self.setup.wm_path, self.env, **self.setup.sim_options)
+        if name not in self._dynamics:
+            self._dynamics[name] = make_dynamics(name, self.task, self.config)
         return self._dynamics[name]
 
     def sampler(self, method: str):
@@ -100,58 +69,57 @@ class Runner:
         if kind == "base":
             return Sampler(self.policy, "base"), None
         d = self.dynamics(dyn)
-        return Sampler(self.policy, kind, Objective(self.policy, d, self.formula, self.gcfg), self.gcfg), d
+        g = self.config.guidance
+        return Sampler(self.policy, kind, Objective(self.policy, d, self.formula, g), g), d
 
     def run(self, method: str, seed: int) -> dict:
-        from eval.can_env import LIFT_M, episode_tilt_stats
+        from diffsim_guide.guidance import Sampler
 
+        cfg, task = self.config, self.task
         sampler, dyn = self.sampler(method)
+        base = Sampler(self.policy, "base")
         env, pol = self.env, self.policy
         keys = pol.config.obs_keys
         gen = torch.Generator().manual_seed(seed)
         state = env.reset(seed)
+        if dyn is not None:
+            dyn.begin_episode(env)
         policy_obs = lambda: np.concatenate([np.asarray(env.obs()[k]) for k in keys])  # noqa: E731
         obs_hist = [policy_obs()] * pol.config.obs_horizon
-        states, in_bin, chunks, queue, executed = [state], [env.in_target_bin(env.obs()["Can_pos"])], [], [], []
+        states, chunks, queue, executed = [state], [], [], []
+        noisy = [j for j in range(task.action_dim) if j not in task.frozen_action_dims]
         success_at = None
-        lifted = False
         t0 = time.perf_counter()
-        for t in range(self.setup.horizon_steps):
-            lifted = lifted or bool(env.obs()["Can_pos"][2] >= env.can_z0 + LIFT_M)
+        for t in range(cfg.horizon_steps or task.horizon_steps):
             if not queue:
                 obs = torch.as_tensor(np.stack(obs_hist[-pol.config.obs_horizon:]), dtype=torch.float32)
-                active = dyn is not None and (self.setup.guide_during == "always" or lifted)
-                start = dyn.start_from(env) if active else None
-                chunk, rec = (sampler if active else self.base_sampler).sample(obs, start, gen)
+                active = dyn is not None and (cfg.guide_during == "always" or env.in_phase(cfg.guide_during))
+                start = dyn.start(env) if active else None
+                chunk, rec = (sampler if active else base).sample(obs, start, gen)
                 queue = list(chunk[: pol.config.n_action_steps].numpy())
                 chunks.append({"t": t, "guided": active, **rec.as_dict()})
             action = queue.pop(0)
-            if self.setup.action_noise > 0:
-                noise = torch.randn(len(action) - 1, generator=gen).numpy() * self.setup.action_noise
-                action = np.r_[np.clip(action[:-1] + noise, -1.0, 1.0), action[-1:]]
+            if cfg.action_noise > 0:
+                action = np.array(action, copy=True)
+                noise = torch.randn(len(noisy), generator=gen).numpy() * cfg.action_noise
+                action[noisy] = np.clip(action[noisy] + noise, -1.0, 1.0)
             executed.append(np.asarray(action, np.float32))
             state, ok = env.step(action)
             states.append(state)
-            in_bin.append(env.in_target_bin(env.obs()["Can_pos"]))
             obs_hist.append(policy_obs())
             if ok and success_at is None:
                 success_at = t
-            if success_at is not None and t >= success_at + self.setup.steps_after_success:
+            if success_at is not None and t >= success_at + task.steps_after_success:
                 break
-        stats = episode_tilt_stats(np.array(states), in_bin, env.can_z0, self.setup.limit_deg)
-        from eval.signals import can_signals
-
-        tilt = can_signals(np.array(states))["can_tilt_deg"]
-        recorded = {"states": np.array(states[:-1], np.float32), "actions": np.array(executed)} if self.setup.record else {}
+        recorded = {"states": np.array(states[:-1], np.float32), "actions": np.array(executed)} if cfg.record else {}
         return {
             "method": method, "seed": seed, "success": success_at is not None, "success_step": success_at,
-            "steps": len(states) - 1, **stats,
+            "steps": len(states) - 1, **task.episode_metrics(np.array(states), env),
             "chunk_ms": float(np.mean([c["chunk_ms"] for c in chunks])),
             "guidance_ms": float(np.mean([c["guidance_ms"] for c in chunks])),
             "skipped_nonfinite": int(sum(c["skipped_nonfinite"] for c in chunks)),
             "wall_s": round(time.perf_counter() - t0, 2),
             "chunks": chunks,
-            "tilt_deg": [round(float(v), 3) for v in tilt],
             **recorded,
         }
 
@@ -159,9 +127,9 @@ class Runner:
 _runner: Runner | None = None
 
 
-def _init(setup: EvalSetup):
+def _init(task: Task, config: EvalConfig):
     global _runner
-    _runner = Runner(setup)
+    _runner = Runner(task, config)
 
 
 def _run(job):
@@ -187,6 +155,23 @@ def done_jobs(path: Path) -> set:
     return out
 
 
+def failed_jobs(path: Path) -> dict:
+    """(method, seed) -> error of every episode in ``episodes.jsonl`` that failed and has not
+    been run again since."""
+    failed = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if "error" in r:
+                failed[(r["method"], r["seed"])] = r["error"]
+            else:
+                failed.pop((r["method"], r["seed"]), None)
+    return failed
+
+
 def _drop_torn_line(path: Path) -> None:
     """A run killed mid-write leaves a last line without its newline: cut it off."""
     if not path.exists():
@@ -208,8 +193,9 @@ def read_episodes(path: Path) -> list[dict]:
     return out
 
 
-def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_dir, workers: int = 1, resume: bool = False,
-                   ray_address: str | None = None, time_limit: float | None = None) -> list[dict]:
+def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: list[int], out_dir, workers: int = 1,
+                   resume: bool = False, ray_address: str | None = None, time_limit: float | None = None,
+                   setup: dict | None = None) -> list[dict]:
     """Run every (method, seed) not yet in ``out_dir/episodes.jsonl``; returns all episodes.
 
     ``workers > 1``: that many local processes. ``ray_address``: Ray actors instead ('local'
@@ -218,7 +204,8 @@ def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_d
     not depend on where they ran: each is seeded by its own seed. ``time_limit`` (seconds):
     no episode starts after it; those running finish, and ``resume`` continues later. Jobs
     start in order (every seed of the first method, then the next method's), so that a cut run
-    holds a prefix of the seeds."""
+    holds a prefix of the seeds. ``setup``: what else ``setup.json`` records (commit, checkpoints'
+    sha256), beside the whole configuration, the methods and the seeds."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "episodes.jsonl"
@@ -229,16 +216,17 @@ def run_evaluation(setup: EvalSetup, methods: list[str], seeds: list[int], out_d
     _drop_torn_line(path)
     done = done_jobs(path)
     jobs = [(m, s) for m in methods for s in seeds if (m, s) not in done]
-    (out_dir / "setup.json").write_text(json.dumps({**asdict(setup), "methods": methods, "seeds": seeds}, indent=1))
+    (out_dir / "setup.json").write_text(json.dumps({"config": asdict(config), "methods": methods, "seeds": seeds,
+                                                    **(setup or {})}, indent=1))
     deadline = None if time_limit is None else _clock() + time_limit
     bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - len(jobs), desc="eval", unit="ep")
     with open(path, "a") as f:
         if ray_address is not None:
-            results = _ray_results(setup, jobs, ray_address, workers, deadline)
+            results = _ray_results((task, config), jobs, ray_address, workers, deadline)
         elif workers > 1:
-            results = _pool_results(setup, jobs, workers, deadline)
+            results = _pool_results((task, config), jobs, workers, deadline)
         else:
-            results = _local_results(setup, jobs, deadline)
+            results = _local_results((task, config), jobs, deadline)
         written = 0
         for r in results:  # every job started yields its episode (or its error) once
             _write(f, r, bar)
@@ -258,19 +246,19 @@ def _next_job(todo, deadline):
     return next(todo, None) if deadline is None or _clock() < deadline else None
 
 
-def _local_results(setup: EvalSetup, jobs: list, deadline):
-    _init(setup)
+def _local_results(setup: tuple, jobs: list, deadline):
+    _init(*setup)
     todo = iter(jobs)
     while (job := _next_job(todo, deadline)) is not None:
         yield _run(job)
 
 
-def _pool_results(setup: EvalSetup, jobs: list, workers: int, deadline):
+def _pool_results(setup: tuple, jobs: list, workers: int, deadline):
     """Yield each job's episode as a worker process finishes it, keeping ``workers`` jobs in
     flight and starting none after the deadline."""
     finished = queue.Queue()
     todo = iter(jobs)
-    with mp.get_context("spawn").Pool(workers, initializer=_init, initargs=(setup,)) as pool:
+    with mp.get_context("spawn").Pool(workers, initializer=_init, initargs=setup) as pool:
 
         def start() -> bool:
             job = _next_job(todo, deadline)
@@ -288,7 +276,7 @@ def _pool_results(setup: EvalSetup, jobs: list, workers: int, deadline):
             yield r
 
 
-def _ray_results(setup: EvalSetup, jobs: list, address: str, workers: int, deadline=None):
+def _ray_results(setup: tuple, jobs: list, address: str, workers: int, deadline=None):
     """Yield each job's episode as a Ray actor finishes it (each actor holds one Runner).
 
     On a cluster every node needs this package and its checkpoints at the same paths (an
@@ -304,7 +292,7 @@ def _ray_results(setup: EvalSetup, jobs: list, address: str, workers: int, deadl
     try:
         actor = ray.remote(num_cpus=1)(_RayWorker)
         n = min(workers if workers > 1 else max(1, int(ray.cluster_resources().get("CPU", 1))), len(jobs))
-        pool = ActorPool([actor.remote(setup) for _ in range(n)])
+        pool = ActorPool([actor.remote(*setup) for _ in range(n)])
         todo = iter(jobs)
 
         def start():
@@ -325,8 +313,8 @@ def _ray_results(setup: EvalSetup, jobs: list, address: str, workers: int, deadl
 class _RayWorker:
     """A Ray actor: one process with its own environment, policy and dynamics."""
 
-    def __init__(self, setup: EvalSetup):
-        _init(setup)
+    def __init__(self, task: Task, config: EvalConfig):
+        _init(task, config)
 
     def run(self, job):
         return _run(job)
@@ -345,4 +333,4 @@ def _write(f, r: dict, bar):
     if "error" in r:
         tqdm.write(f"episode {r['method']} seed {r['seed']} failed: {r['error']}")
     else:
-        bar.set_postfix(last=f"{r['method']} ok={int(r['success'])} tilt={r['max_tilt_deg']:.1f}")
+        bar.set_postfix(last=f"{r['method']} seed {r['seed']} success={int(r['success'])}")

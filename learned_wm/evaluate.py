@@ -12,13 +12,13 @@ from learned_wm.train import state_windows
 
 
 @torch.no_grad()
-def prediction_errors(wm: WorldModel, states, actions, signal_fn: Callable, horizon: int | None = None,
-                      signals=("can_tilt_deg",), position_signals=("eef_x", "eef_y", "eef_z")) -> dict:
+def prediction_errors(wm: WorldModel, states, actions, signal_fn: Callable, signals: tuple, groups: dict | None = None,
+                      horizon: int | None = None) -> dict:
     """Roll ``wm`` open-loop from every window start of the given episodes.
 
     Returns per-step arrays ``[H]`` of the median and 90th percentile of the absolute error
-    of each signal in ``signals``, and of the Euclidean error of ``position_signals``
-    (named ``position``), plus their values at the last step.
+    of each signal in ``signals``, and of the Euclidean error of each group of ``groups``
+    (name -> signal names, e.g. a position's x, y, z), plus their values at the last step.
     """
     H = horizon or wm.config.horizon
     S, A = state_windows(states, actions, H)
@@ -26,7 +26,8 @@ def prediction_errors(wm: WorldModel, states, actions, signal_fn: Callable, hori
     p, t = signal_fn(preds), signal_fn(S[:, 1:])
     out = {"windows": len(S), "horizon": H}
     errs = {name: (p[name] - t[name]).abs().numpy() for name in signals}
-    errs["position"] = torch.sqrt(sum((p[n] - t[n]) ** 2 for n in position_signals)).numpy()
+    for group, names in (groups or {}).items():
+        errs[group] = torch.sqrt(sum((p[n] - t[n]) ** 2 for n in names)).numpy()
     for name, e in errs.items():  # e: [N, H]
         out[name] = {
             "median_per_step": np.median(e, 0).tolist(),
@@ -39,24 +40,24 @@ def prediction_errors(wm: WorldModel, states, actions, signal_fn: Callable, hori
     return out
 
 
-def plot_errors(reports: dict, path):
-    """reports: label -> prediction_errors(...) output. Two panels: tilt and position."""
+def plot_errors(reports: dict, path, panels: tuple) -> None:
+    """reports: label -> prediction_errors(...) output; panels: ((key, unit, scale), ...), one
+    panel each (a signal's or a group's error, times ``scale`` in ``unit``)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
-    for label, r in reports.items():
-        steps = np.arange(1, r["horizon"] + 1)
-        for ax, key, scale, unit in ((axes[0], "can_tilt_deg", 1.0, "deg"), (axes[1], "position", 100.0, "cm")):
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.5), squeeze=False)
+    for ax, (key, unit, scale) in zip(axes[0], panels):
+        for label, r in reports.items():
+            steps = np.arange(1, r["horizon"] + 1)
             ax.plot(steps, np.array(r[key]["median_per_step"]) * scale, "-", label=f"{label} median")
             ax.plot(steps, np.array(r[key]["p90_per_step"]) * scale, "--", label=f"{label} p90")
-            ax.set_xlabel("prediction step")
-            ax.set_ylabel(f"error ({unit})")
-    axes[0].set_title("can tilt")
-    axes[1].set_title("end-effector position")
-    axes[0].legend(fontsize=7)
+        ax.set_xlabel("prediction step")
+        ax.set_ylabel(f"error ({unit})")
+        ax.set_title(key)
+    axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

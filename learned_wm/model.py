@@ -3,14 +3,13 @@
 Residual form in normalized units: ``s_{t+1}[m] = s_t[m] + dscale * MLP(norm(s_t[m]), a_t)``
 over the modeled entries ``m`` of the state vector (``config.modeled``); entries that are not
 modeled (derived quantities such as relative poses, or quaternions with sign flips) are held
-at their start value. The normalizer and the configuration live in the checkpoint.
+at their start value. The normalizer is a set of buffers, so it travels with the weights
+(checkpoints: ``diffsim_guide.checkpoint``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from pathlib import Path
 
 import torch
 from torch import nn
@@ -30,10 +29,6 @@ class WorldModelConfig:
         self.modeled = tuple(int(i) for i in (self.modeled or range(self.state_dim)))
         if any(not 0 <= i < self.state_dim for i in self.modeled):
             raise ValueError(f"modeled indices must lie in [0, {self.state_dim})")
-
-
-class IncompatibleWorldModel(ValueError):
-    """A checkpoint whose configuration differs from the one asked for."""
 
 
 @dataclass
@@ -161,24 +156,3 @@ class WorldModel(nn.Module):
     def normalized_error(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         """Per-entry squared error of modeled entries in units of the state's std: [..., m]."""
         return ((pred[..., self.idx] - target[..., self.idx]) / self.s_std) ** 2
-
-    def save(self, path, extra: dict | None = None):
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"kind": "world_model", "config": dataclasses.asdict(self.config), "state_dict": self.state_dict(),
-                    **(extra or {})}, path)
-
-    @classmethod
-    def load(cls, path, expect: WorldModelConfig | None = None) -> "WorldModel":
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-        if ckpt.get("kind") != "world_model":
-            raise IncompatibleWorldModel(f"{path} is not a world model checkpoint (kind={ckpt.get('kind')!r})")
-        cfg = WorldModelConfig(**ckpt["config"])
-        if expect is not None:
-            diff = {f.name: (getattr(expect, f.name), getattr(cfg, f.name)) for f in dataclasses.fields(cfg)
-                    if getattr(expect, f.name) != getattr(cfg, f.name)}
-            if diff:
-                lines = ", ".join(f"{k}: expected {a!r}, checkpoint has {b!r}" for k, (a, b) in diff.items())
-                raise IncompatibleWorldModel(f"{path} was trained with another configuration: {lines}")
-        wm = cls(cfg)
-        wm.load_state_dict(ckpt["state_dict"])
-        return wm.eval()

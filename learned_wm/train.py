@@ -7,11 +7,9 @@ compound unseen; ``loss="one-step"`` is the usual teacher-forced baseline.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -30,12 +28,15 @@ class WMTrainConfig:
     loss: str = "rollout"  # 'rollout' | 'one-step'
     seed: int = 0
     eval_every: int = 1000
-    device: str = "auto"
+    device: str = "cpu"  # a torch device name
     time_limit_s: float | None = None  # stop (and save) after this much wall time
 
     def __post_init__(self):
         if self.loss not in ("rollout", "one-step"):
             raise ValueError(f"loss must be 'rollout' or 'one-step', got {self.loss!r}")
+        if self.steps < 1 or self.batch_size < 1 or not self.lr > 0:
+            raise ValueError(f"steps and batch size must be at least 1 and lr positive, got steps={self.steps}, "
+                             f"batch_size={self.batch_size}, lr={self.lr}")
 
 
 def state_windows(states: list[np.ndarray], actions: list[np.ndarray], horizon: int):
@@ -66,18 +67,14 @@ def rollout_loss(wm: WorldModel, S: torch.Tensor, A: torch.Tensor, mode: str) ->
     return wm.normalized_error(pred, S[:, 1:]).mean()
 
 
-def pick_device(name: str) -> torch.device:
-    """'auto' -> cuda when available, else cpu; any other name as given."""
-    return torch.device("cuda" if (name == "auto" and torch.cuda.is_available()) else ("cpu" if name == "auto" else name))
-
-
-def train_world_model(train_states, train_actions, valid_states, valid_actions, out, config: WorldModelConfig,
-                      tc: WMTrainConfig) -> dict:
-    """Train; write ``out`` and ``<out>.train.json`` with train and validation curves (valid
-    loss is always the multi-step rollout error, whichever loss is trained)."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    dev = pick_device(tc.device)
+def train_world_model(train_states, train_actions, valid_states, valid_actions, config: WorldModelConfig,
+                      tc: WMTrainConfig) -> tuple[WorldModel, dict, dict]:
+    """Train on per-episode arrays (states [T, D], actions [T, A]) -> (model on the CPU, report,
+    loss history). The validation loss is always the multi-step rollout error, whichever loss is
+    trained. Writes nothing: ``diffsim_guide.checkpoint.save_trained`` does."""
+    if config.horizon < 1:
+        raise ValueError(f"the world model's horizon must be at least 1 step, got {config.horizon}")
+    dev = torch.device(tc.device)
     torch.manual_seed(tc.seed)
     S, A = state_windows(train_states, train_actions, config.horizon)
     Sv, Av = state_windows(valid_states, valid_actions, config.horizon) if valid_states else (None, None)
@@ -89,7 +86,7 @@ def train_world_model(train_states, train_actions, valid_states, valid_actions, 
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: min(1.0, (s + 1) / tc.warmup_steps) * 0.5 * (1 + math.cos(math.pi * min(s, tc.steps) / tc.steps)))
     gen = torch.Generator(device=dev).manual_seed(tc.seed)
-    hist = {"step": [], "loss": [], "valid_step": [], "valid_rollout": []}
+    hist = {"step": [], "loss": [], "valid_step": [], "valid_loss": []}
     t0 = time.time()
     running = None
     step, stopped = 0, "steps"
@@ -113,36 +110,10 @@ def train_world_model(train_states, train_actions, valid_states, valid_actions, 
                 v = float(np.mean([rollout_loss(wm, Sv[i:i + 2048].to(dev), Av[i:i + 2048].to(dev), "rollout").item()
                                    for i in range(0, len(Sv), 2048)]))
             hist["valid_step"].append(step)
-            hist["valid_rollout"].append(v)
+            hist["valid_loss"].append(v)
     wm = wm.to("cpu").eval()
-    wm.save(out, extra={"train_config": asdict(tc)})
     report = {"loss": tc.loss, "steps": step, "stopped": stopped, "final_loss": hist["loss"][-1] if hist["loss"] else None,
-              "valid_rollout": hist["valid_rollout"][-1] if hist["valid_rollout"] else None,
+              "valid_rollout": hist["valid_loss"][-1] if hist["valid_loss"] else None,
               "wall_s": round(time.time() - t0, 1), "device": str(dev), "windows": len(S),
-              "params": sum(p.numel() for p in wm.net.parameters())}
-    out.with_suffix(".train.json").write_text(json.dumps({**report, "history": hist}, indent=1))
-    plot_history(hist, out.with_suffix(".loss.png"), f"world model ({tc.loss} loss)")
-    return report
-
-
-def plot_history(hist: dict, path, title: str) -> None:
-    """Training loss and validation 16-step rollout error against step (skipped without matplotlib)."""
-    try:
-        import matplotlib
-    except ImportError:
-        return
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(hist["step"], hist["loss"], label="train loss (smoothed)")
-    if hist["valid_rollout"]:
-        ax.plot(hist["valid_step"], hist["valid_rollout"], "o-", label="valid: rollout error")
-    ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.set_ylabel("normalized squared error")
-    ax.set_title(title)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+              "params": sum(p.numel() for p in wm.net.parameters()), "train_config": asdict(tc)}
+    return wm, report, hist

@@ -1,11 +1,5 @@
 """The action-only diffusion policy: denoisers, normalizer, sampling, training."""
 
-from diffsim_guide.policy.diffusion import (
-    ActionQueue,
-    DiffusionPolicy,
-    IncompatibleCheckpoint,
-    PolicyConfig,
-    StepInfo,
-)
+from diffsim_guide.policy.diffusion import DiffusionPolicy, PolicyConfig, StepInfo
 
-__all__ = ["ActionQueue", "DiffusionPolicy", "IncompatibleCheckpoint", "PolicyConfig", "StepInfo"]
+__all__ = ["DiffusionPolicy", "PolicyConfig", "StepInfo"]

@@ -1,8 +1,8 @@
-"""The action-only diffusion policy: configuration, reverse steps, sampling, checkpoints.
+"""The action-only diffusion policy: configuration, reverse steps, sampling.
 
 The policy is pi(a_{t:t+H} | o_{t-To+1:t}): it generates a chunk of H actions from the last
 To observations; it predicts no states. The normalizer and the configuration live inside
-the checkpoint, so a loaded checkpoint is self-contained.
+the checkpoint (``diffsim_guide.checkpoint``), so a loaded checkpoint is self-contained.
 
 Every reverse step is exposed as ``(mean, std)`` with ``a^{k-1} = mean + std * noise`` so a
 guidance term can be added between the mean and the noise (``sample(..., guide=...)``);
@@ -12,9 +12,7 @@ DDPMScheduler / DDIMScheduler and are checked against their ``step()`` in the te
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Callable
 
 import torch
@@ -23,14 +21,11 @@ from torch import nn
 from diffsim_guide.policy.networks import ConditionalUnet1D, MLPDenoiser
 from diffsim_guide.policy.normalizer import MinMaxNormalizer
 
-ROBOMIMIC_OBS_KEYS = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")
-
-
 @dataclass
 class PolicyConfig:
-    obs_keys: tuple = ROBOMIMIC_OBS_KEYS
-    obs_dim: int = 23
-    action_dim: int = 7
+    obs_keys: tuple = ()  # the task's observation keys, concatenated in this order
+    obs_dim: int = 0  # their total size
+    action_dim: int = 0
     obs_horizon: int = 2  # To
     horizon: int = 16  # H, the prediction horizon
     n_action_steps: int = 8  # executed per chunk
@@ -55,6 +50,8 @@ class PolicyConfig:
             raise ValueError(f"denoiser must be 'unet' or 'mlp', got {self.denoiser!r}")
         if self.sampler not in ("ddpm", "ddim"):
             raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {self.sampler!r}")
+        if self.obs_dim < 1 or self.action_dim < 1:
+            raise ValueError(f"obs_dim and action_dim must be positive, got {self.obs_dim} and {self.action_dim}")
         if not 0 < self.n_action_steps <= self.horizon:
             raise ValueError("n_action_steps must be in [1, horizon]")
 
@@ -62,14 +59,6 @@ class PolicyConfig:
     ARCH_FIELDS = ("obs_keys", "obs_dim", "action_dim", "obs_horizon", "horizon", "denoiser", "down_dims",
                    "kernel_size", "n_groups", "step_embed_dim", "mlp_hidden", "mlp_layers", "num_train_timesteps",
                    "beta_schedule", "prediction_type")
-
-
-class IncompatibleCheckpoint(ValueError):
-    """A checkpoint whose configuration differs from the one asked for."""
-
-
-def config_diff(a, b, fields) -> dict:
-    return {f: (getattr(a, f), getattr(b, f)) for f in fields if getattr(a, f) != getattr(b, f)}
 
 
 @dataclass
@@ -158,28 +147,6 @@ class DiffusionPolicy(nn.Module):
             yield info
             x = info.next_sample
 
-    # -- checkpoints ---------------------------------------------------------------------------
-    def save(self, path, extra: dict | None = None):
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        torch.save({"kind": "diffusion_policy", "config": dataclasses.asdict(self.config), "state_dict": self.state_dict(),
-                    **(extra or {})}, path)
-
-    @classmethod
-    def load(cls, path, expect: PolicyConfig | None = None, **overrides) -> "DiffusionPolicy":
-        """Load a checkpoint; refuse one whose architecture differs from ``expect``."""
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-        if ckpt.get("kind") != "diffusion_policy":
-            raise IncompatibleCheckpoint(f"{path} is not a diffusion policy checkpoint (kind={ckpt.get('kind')!r})")
-        cfg = PolicyConfig(**{**ckpt["config"], **overrides})
-        if expect is not None:
-            diff = config_diff(expect, cfg, PolicyConfig.ARCH_FIELDS)
-            if diff:
-                lines = ", ".join(f"{k}: expected {a!r}, checkpoint has {b!r}" for k, (a, b) in diff.items())
-                raise IncompatibleCheckpoint(f"{path} was trained with another configuration: {lines}")
-        policy = cls(cfg)
-        policy.load_state_dict(ckpt["state_dict"])
-        return policy.eval()
-
 
 def make_scheduler(c: PolicyConfig, kind: str, num_inference_steps: int | None = None):
     from diffusers import DDIMScheduler, DDPMScheduler
@@ -220,24 +187,3 @@ def step_mean_std(sched, eps: torch.Tensor, k: int, x: torch.Tensor, clip: bool 
     mean = (a_prev.sqrt() * beta / (1 - a_t)) * x0 + ((1 - beta).sqrt() * (1 - a_prev) / (1 - a_t)) * x
     var = ((1 - a_prev) / (1 - a_t) * beta).clamp(min=1e-20)
     return mean, (float(var.sqrt()) if k > 0 else 0.0), x0
-
-
-class ActionQueue:
-    """Receding-horizon execution: ask for a new chunk only when the queue is empty."""
-
-    def __init__(self, n_action_steps: int):
-        self.n = n_action_steps
-        self.queue: list = []
-
-    def __len__(self):
-        return len(self.queue)
-
-    def push_chunk(self, chunk):
-        """chunk: [H, A]; keeps the first n actions."""
-        self.queue = list(chunk[: self.n])
-
-    def pop(self):
-        return self.queue.pop(0)
-
-    def clear(self):
-        self.queue = []

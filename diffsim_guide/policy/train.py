@@ -7,11 +7,10 @@ history; ``resume=True`` continues from it. The EMA weights are what ``<out>`` s
 from __future__ import annotations
 
 import copy
-import json
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +18,8 @@ import torch
 from tqdm import tqdm
 
 from diffsim_guide.policy.diffusion import DiffusionPolicy, PolicyConfig
-from learned_wm.train import pick_device
+from diffsim_guide.checkpoint import save_trained
+from diffsim_guide.device import pick_device
 
 log = logging.getLogger(__name__)
 
@@ -151,13 +151,12 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
     if stopped == "time_limit":
         _save_last(last, policy, ema, opt, sched, step, history)
     final = ema.model.to("cpu")
-    final.save(out, extra={"train_config": tc.__dict__, "steps": step})
     report = {"steps": step, "stopped": stopped, "final_loss": history["loss"][-1] if history["loss"] else None,
               "valid_loss": history["valid_loss"][-1] if history["valid_loss"] else None,
               "wall_s": round(time.time() - t0, 1), "device": str(dev),
               "params": sum(p.numel() for p in final.model.parameters()), "windows": len(O)}
-    out.with_suffix(".train.json").write_text(json.dumps({**report, "history": history}, indent=1))
-    plot_loss(history, out.with_suffix(".loss.png"), "policy: epsilon MSE")
+    save_trained(out, "diffusion_policy", final, report, history, "policy: epsilon MSE",
+                 extra={"train_config": asdict(tc), "steps": step})
     return report
 
 
@@ -172,27 +171,3 @@ def _valid_loss(policy, O, A, seed: int, n: int = 4096) -> float:
     g = torch.Generator(device=O.device).manual_seed(seed)
     idx = torch.randint(0, len(O), (min(n, len(O)),), device=O.device, generator=g)
     return float(policy.loss(O[idx], A[idx], generator=g))
-
-
-def plot_loss(history: dict, path, title: str):
-    try:
-        import matplotlib
-    except ImportError:  # e.g. on a bare GPU machine: the history is in the .train.json
-        log.warning("matplotlib missing: no plot %s", path)
-        return
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot(history["step"], history["loss"], label="train (smoothed)")
-    if history.get("valid_loss"):
-        ax.plot(history["valid_step"], history["valid_loss"], "o-", label="valid")
-    ax.set_yscale("log")
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss")
-    ax.set_title(title)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)

@@ -161,7 +161,7 @@ def gripper_step(p: ControllerParams, current_action, grip_action):
 def gripper_commands(p: ControllerParams, start_actions, grip_actions, t0):
     """``gripper_step`` over whole chunks, which it can be since the gripper controller does not
     depend on the physics. start_actions: N of them, each world's accumulated action at its
-    first step t0[i] (as a SimStart holds it: 2 entries, or 1 for both fingers); grip_actions
+    first step t0[i] (as a SimState holds it: 2 entries, or 1 for both fingers); grip_actions
     [N, H] -> (ctrl [N, H, 2], accumulated action after each step [N, H, 2]); rows before
     t0[i] are meaningless."""
     N, H = grip_actions.shape

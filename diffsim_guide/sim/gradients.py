@@ -19,10 +19,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from diffsim_guide.sim.mujoco_engine import MujocoEngine, SimStart
+from diffsim_guide.types import Engine, SimState
 
 
-def jacobian_fd(engine: MujocoEngine, start: SimStart, actions: np.ndarray, step: float = 1e-2, frozen=(6,)):
+def jacobian_fd(engine: Engine, start: SimState, actions: np.ndarray, step: float = 1e-2, frozen=()):
     """actions [H, A] -> (states [H, D], jacobian [H, D, H, A]) by central differences.
 
     An engine with ``one_batch`` (the Warp engine: a batch of worlds costs about what one does)
@@ -35,7 +35,7 @@ def jacobian_fd(engine: MujocoEngine, start: SimStart, actions: np.ndarray, step
     for n, (k, j) in enumerate(entries):
         acts[2 * n, k, j] += step
         acts[2 * n + 1, k, j] -= step
-    if getattr(engine, "one_batch", False):
+    if engine.one_batch:
         out = engine.rollout(start, np.concatenate([actions[None], acts]))
         nominal, out = out[0], out[1:]
     else:
@@ -49,8 +49,8 @@ def jacobian_fd(engine: MujocoEngine, start: SimStart, actions: np.ndarray, step
     return nominal, jac
 
 
-def jacobian_smooth(engine: MujocoEngine, start: SimStart, actions: np.ndarray, sigma: float = 1e-2, samples: int = 32,
-                    frozen=(6,), seed: int = 0):
+def jacobian_smooth(engine: Engine, start: SimState, actions: np.ndarray, sigma: float = 1e-2, samples: int = 32,
+                    frozen=(), seed: int = 0):
     """actions [H, A] -> (states [H, D], jacobian [H, D, H, A]), antithetic Gaussian smoothing."""
     H, A = actions.shape
     rng = np.random.default_rng(seed)

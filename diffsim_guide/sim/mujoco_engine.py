@@ -18,8 +18,6 @@ from __future__ import annotations
 import copy
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
-from typing import Callable
 
 import mujoco
 import numpy as np
@@ -32,30 +30,7 @@ from diffsim_guide.sim.controller import (
     gripper_step,
     osc_torques,
 )
-
-
-@dataclass
-class Scene:
-    """What the simulator backends need, handed over by the task as data."""
-
-    model: mujoco.MjModel
-    controller: ControllerParams
-    substeps: int  # physics steps per action
-    observe: Callable[[mujoco.MjModel, mujoco.MjData], np.ndarray]  # fresh kinematics -> state vector [D]
-    state_dim: int
-    action_dim: int = 7
-    # bodies that the task keeps out of play (PickPlaceCan's milk, bread and cereal, resting on
-    # the floor far from the table): the engines may switch them off (``physics_model``)
-    parked_bodies: tuple = ()
-
-
-@dataclass
-class SimStart:
-    """A live episode's state: a whole MjData (stale kinematics included) and the gripper's
-    accumulated action."""
-
-    data: mujoco.MjData
-    gripper_action: np.ndarray
+from diffsim_guide.types import DirectControl, Scene, SimState
 
 
 def fresh_state(scene: Scene, scratch: mujoco.MjData, qpos, qvel) -> np.ndarray:
@@ -92,6 +67,10 @@ def copy_data(m: mujoco.MjModel, d: mujoco.MjData) -> mujoco.MjData:
 
 
 class MujocoEngine:
+    """The ``Engine`` of MuJoCo's C library (see ``diffsim_guide.types.Engine``)."""
+
+    one_batch = False  # worlds cost their count: finite differences re-simulate from each step
+
     def __init__(self, scene: Scene, threads: int | None = None, compiled: bool | None = None,
                  prune_parked: bool = True):
         """``compiled``: the numba controller (True), the numpy one (False), or the numba one
@@ -123,7 +102,7 @@ class MujocoEngine:
         if scene.model is not self.scene.model:
             raise ValueError("set_scene keeps the model: build a new engine for another model")
         self.scene = scene
-        if self.use_compiled:
+        if self.use_compiled and isinstance(scene.controller, ControllerParams):
             from diffsim_guide.sim.compiled import (
                 CompiledController,  # numba, imported only when used
             )
@@ -139,16 +118,18 @@ class MujocoEngine:
     def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False):
         """Roll N worlds: actions [N, H, A] -> states [N, H, D] after each action.
 
-        ``starts``: one SimStart for all worlds, or one per world. World i begins at step
+        ``starts``: one SimState for all worlds, or one per world. World i begins at step
         ``t0[i]`` (default 0) from its start, so a perturbation at step k re-simulates only
         steps k..H-1; entries before ``t0[i]`` are NaN. With ``snapshots``, also returns world
-        0's SimStart before every step (to start perturbed worlds from).
+        0's SimState before every step (to start perturbed worlds from).
         """
         N, H, _ = actions.shape
-        starts = [starts] * N if isinstance(starts, SimStart) else list(starts)
+        starts = [starts] * N if isinstance(starts, SimState) else list(starts)
         t0 = np.zeros(N, int) if t0 is None else np.asarray(t0, int)
         self._ensure(N)
         p = self.scene.controller
+        if isinstance(p, DirectControl):
+            return self._rollout_direct(starts, actions, t0, snapshots)
         # the goal's deltas depend on the actions alone: the whole batch at once
         d_pos, rot = goal_deltas(p, actions[..., :6].reshape(-1, 6))
         goal = d_pos.reshape(N, H, 3), rot.reshape(N, H, 3, 3)
@@ -160,10 +141,10 @@ class MujocoEngine:
         for t in range(int(t0.min()), H):
             for i in np.nonzero(t0 == t)[0]:
                 mujoco.mj_copyData(self.worlds[i], self.m, starts[i].data)
-                grip[i] = starts[i].gripper_action
+                grip[i] = starts[i].controller_state
             act = np.nonzero(t0 <= t)[0]
             if snapshots:
-                snaps.append(SimStart(copy_data(self.m, self.worlds[0]), grip[0].copy()))
+                snaps.append(SimState(copy_data(self.m, self.worlds[0]), grip[0].copy()))
             worlds = [self.worlds[i] for i in act]
             grip[act], grip_ctrl = gripper_step(p, grip[act], actions[act, t, 6])
             action_step = self._compiled_step if self.compiled is not None else self._numpy_step
@@ -179,7 +160,7 @@ class MujocoEngine:
         first."""
         N, H, _ = actions.shape
         cc, n_sub = self.compiled, self.scene.substeps
-        grip_ctrl, _ = gripper_commands(self.scene.controller, [s.gripper_action for s in starts],
+        grip_ctrl, _ = gripper_commands(self.scene.controller, [s.controller_state for s in starts],
                                         actions[..., 6], t0)
         d_pos, rot = goal
         hist = [None] * N
@@ -200,6 +181,26 @@ class MujocoEngine:
             for t in range(t0[i], H):
                 out[i, t] = fresh_state(self.scene, self.scratch, qpos[t], qvel[t])
         return out
+
+    def _rollout_direct(self, starts, actions, t0, snapshots):
+        """``rollout`` for a scene whose actions drive its actuators directly (``DirectControl``)."""
+        N, H, _ = actions.shape
+        p, m = self.scene.controller, self.m
+        lo, hi = p.ctrl_range[:, 0], p.ctrl_range[:, 1]
+        ctrl = lo + (np.clip(actions, -1.0, 1.0) + 1.0) / 2.0 * (hi - lo)  # [N, H, A]
+        out = np.full((N, H, self.scene.state_dim), np.nan)
+        snaps = []
+        for t in range(int(t0.min()), H):
+            for i in np.nonzero(t0 == t)[0]:
+                mujoco.mj_copyData(self.worlds[i], m, starts[i].data)
+            if snapshots:
+                snaps.append(SimState(copy_data(m, self.worlds[0]), np.zeros(0)))
+            for i in np.nonzero(t0 <= t)[0]:
+                d = self.worlds[i]
+                d.ctrl[p.actuators] = ctrl[i, t]
+                mujoco.mj_step(m, d, self.scene.substeps)
+                out[i, t] = self._observe(d)
+        return (out, snaps) if snapshots else out
 
     def _read(self, worlds):
         p, m = self.scene.controller, self.m

@@ -26,8 +26,9 @@ import copy
 import mujoco
 import numpy as np
 
-from diffsim_guide.sim.controller import goal_deltas, gripper_commands
-from diffsim_guide.sim.mujoco_engine import Scene, SimStart, copy_data, fresh_state, physics_model
+from diffsim_guide.sim.controller import ControllerParams, goal_deltas, gripper_commands
+from diffsim_guide.sim.mujoco_engine import copy_data, fresh_state, physics_model
+from diffsim_guide.types import Scene, SimState
 
 try:  # optional: the engine is built only when asked for
     import mujoco_warp as mjw
@@ -235,6 +236,9 @@ class WarpEngine:
             raise RuntimeError(f"the warp engine needs warp-lang and mujoco-warp ({_IMPORT_ERROR}); "
                                "pip install 'diffsim-guide[warp]'")
         del threads  # the C engine's option; Warp parallelizes over worlds itself
+        if not isinstance(scene.controller, ControllerParams):
+            raise ValueError("the warp engine runs robosuite's OSC_POSE and gripper controllers as Warp kernels; "
+                             f"this scene's controller is a {type(scene.controller).__name__}: use the mujoco engine")
         wp.init()
         self.scene, self.m = scene, scene.model
         self.device = wp.get_device(device)
@@ -283,7 +287,7 @@ class WarpEngine:
         self.scene, self.p = scene, scene.controller
 
     # -- worlds ---------------------------------------------------------------------------------------
-    def _ensure(self, n: int, start: SimStart):
+    def _ensure(self, n: int, start: SimState):
         """(Re)allocate n worlds when the batch size changes, and capture their action step."""
         if n == self.n:
             return
@@ -324,7 +328,7 @@ class WarpEngine:
         else:
             self._substeps()
 
-    def _load(self, worlds: np.ndarray, starts: list[SimStart]):
+    def _load(self, worlds: np.ndarray, starts: list[SimState]):
         qpos = np.stack([s.data.qpos for s in starts]).astype(np.float32)
         qvel = np.stack([s.data.qvel for s in starts]).astype(np.float32)
         qacc = np.stack([s.data.qacc_warmstart for s in starts]).astype(np.float32)
@@ -338,7 +342,7 @@ class WarpEngine:
         """Roll N worlds: actions [N, H, A] -> states [N, H, D] after each action (see
         ``MujocoEngine.rollout``; entries before ``t0[i]`` are NaN)."""
         N, H, _ = actions.shape
-        starts = [starts] * N if isinstance(starts, SimStart) else list(starts)
+        starts = [starts] * N if isinstance(starts, SimState) else list(starts)
         t0 = np.zeros(N, int) if t0 is None else np.asarray(t0, int)
         self._ensure(N, starts[0])
         p = self.p
@@ -348,7 +352,7 @@ class WarpEngine:
         dpos = (d_pos @ Ro.T).reshape(N, H, 3)
         drot = (Ro @ rot @ Ro.T).reshape(N, H, 3, 3)
         # the gripper controller's output and its accumulated action after each step
-        grip_ctrl, grip_cur = gripper_commands(p, [s.gripper_action for s in starts], actions[..., 6], t0)
+        grip_ctrl, grip_cur = gripper_commands(p, [s.controller_state for s in starts], actions[..., 6], t0)
         grip_ctrl = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
         nq, nv = self.m.nq, self.m.nv
         T0 = int(t0.min())
@@ -379,11 +383,11 @@ class WarpEngine:
         snaps = [starts[0] if t == t0[0] else self._snapshot(starts[0], hist, grip_cur, t - 1) for t in range(t0[0], H)]
         return out, [None] * int(t0[0]) + snaps
 
-    def _snapshot(self, like: SimStart, hist, grip_cur, t: int) -> SimStart:
-        """World 0's state after step t as a SimStart (a copy of ``like`` with its physics state)."""
+    def _snapshot(self, like: SimState, hist, grip_cur, t: int) -> SimState:
+        """World 0's state after step t as a SimState (a copy of ``like`` with its physics state)."""
         d = copy_data(self.m, like.data)
         d.qpos[:] = hist["qpos"][t, 0]
         d.qvel[:] = hist["qvel"][t, 0]
         d.qacc_warmstart[:] = hist["qacc"][t, 0]
-        return SimStart(d, grip_cur[0, t].copy())
+        return SimState(d, grip_cur[0, t].copy())
 

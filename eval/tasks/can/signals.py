@@ -1,20 +1,10 @@
-"""The one shared function from a low-dim state vector to named signals.
+"""The Can task's state layout, signal table and signal function.
 
 Every dynamics backend (learned model, MuJoCo C, MuJoCo Warp) returns states in the layout
 ``STATE_LAYOUT`` below and passes them through ``can_signals``, so the STL module sees the
 same dictionary from each of them. Works on numpy arrays and torch tensors of shape [..., D],
-differentiably for torch.
-
-Signals (units in the name where they matter):
-
-| name            | definition                                                         |
-|-----------------|--------------------------------------------------------------------|
-| can_x/y/z       | can body position in the world frame, m                             |
-| can_rzz         | R_zz of the can's rotation = 1 - 2 (qx^2 + qy^2) = cos(tilt)        |
-| can_tilt_deg    | angle between the can's axis and the world z axis, degrees         |
-| eef_x/y/z       | end-effector (grip site) position, m                                |
-| gripper_width   | distance between the two finger joints, qpos[0] - qpos[1], m        |
-| can_eef_dist    | distance between can and end effector, m                            |
+differentiably for torch. ``SIGNAL_TABLE`` gives each signal its unit, a typical scale and
+its definition (``diffsim-guide signals`` prints it).
 """
 
 from __future__ import annotations
@@ -23,6 +13,9 @@ import math
 
 import numpy as np
 import torch
+
+from diffsim_guide.types import SignalSpec
+from eval.robomimic import state_from_obs as layout_vector
 
 # (key, size) in the order they are concatenated into the state vector. The first four are
 # robomimic's low-dim Can observation; quaternions are (x, y, z, w) as robosuite gives them.
@@ -55,10 +48,20 @@ WM_MODELED = tuple(
                       ("robot0_joint_pos", None), ("robot0_joint_vel", None))
     for i in range(STATE_DIM)[SLICES[key]][part or slice(None)]
 )
-SIGNALS = (
-    "can_x", "can_y", "can_z", "can_rzz", "can_tilt_deg",
-    "eef_x", "eef_y", "eef_z", "gripper_width", "can_eef_dist",
+SIGNAL_TABLE = (
+    SignalSpec("can_x", "m", 0.05, "can body position in the world frame, x"),
+    SignalSpec("can_y", "m", 0.05, "can body position in the world frame, y"),
+    SignalSpec("can_z", "m", 0.05, "can body position in the world frame, z (the table top is at 0.82)"),
+    SignalSpec("can_rzz", "1", 1.0 - math.cos(math.radians(5.0)),
+               "R_zz of the can's rotation = 1 - 2 (qx^2 + qy^2) = cos(tilt); scale: 1 - cos(5 deg)"),
+    SignalSpec("can_tilt_deg", "deg", 5.0, "angle between the can's axis and the world z axis"),
+    SignalSpec("eef_x", "m", 0.05, "end-effector (grip site) position, x"),
+    SignalSpec("eef_y", "m", 0.05, "end-effector (grip site) position, y"),
+    SignalSpec("eef_z", "m", 0.05, "end-effector (grip site) position, z"),
+    SignalSpec("gripper_width", "m", 0.01, "distance between the two finger joints, qpos[0] - qpos[1]"),
+    SignalSpec("can_eef_dist", "m", 0.05, "distance between the can and the end effector"),
 )
+SIGNALS = tuple(s.name for s in SIGNAL_TABLE)
 
 
 def tilt_deg_from_quat(q):
@@ -100,10 +103,4 @@ def can_signals(state) -> dict:
 
 def state_from_obs(obs: dict) -> np.ndarray:
     """Concatenate a robosuite/robomimic observation dict into the state vector."""
-    parts = []
-    for key, n in STATE_LAYOUT:
-        v = np.asarray(obs[key], dtype=np.float64)
-        if v.shape[-1] != n:
-            raise ValueError(f"observation {key!r} has {v.shape[-1]} entries, expected {n}")
-        parts.append(v)
-    return np.concatenate(parts, -1)
+    return layout_vector(obs, STATE_LAYOUT)

@@ -2,19 +2,20 @@
 
 Panda, the default OSC_POSE composite controller, 20 Hz, horizon 500 (robomimic's Can mh),
 ``ignore_done``, no rendering. Observations are robomimic's low-dim keys plus joint
-positions and velocities, concatenated by ``eval.signals.state_from_obs`` into the state
-vector every dynamics backend uses.
+positions and velocities, concatenated by ``signals.state_from_obs`` into the state vector
+every dynamics backend uses. ``CanEnv`` is the task's ``TaskEnv``
+(``diffsim_guide.types``).
 """
 
 from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass
-
+from contextlib import contextmanager
 import numpy as np
 
-from eval.signals import can_signals, state_from_obs
+from diffsim_guide.types import Scene, SimState
+from eval.tasks.can.signals import state_from_obs
 
 log = logging.getLogger(__name__)
 
@@ -45,21 +46,6 @@ def _quiet_robosuite():
             h.setLevel(logging.WARNING)
 
 
-@dataclass
-class EnvState:
-    """Everything needed to continue a live episode exactly (see DESIGN.md).
-
-    ``data`` is a whole copy of MjData: besides qpos/qvel/act it holds ``qacc_warmstart`` and
-    the kinematics that robosuite's lite-physics controller reads one substep stale, so a
-    restored episode continues bit-for-bit as the live one would have.
-    """
-
-    data: object  # mujoco.MjData copy
-    gripper_action: np.ndarray  # the gripper model's current_action
-    timestep: int
-    obs: dict  # the observation of that step (re-reading sensors would disturb the kinematics)
-
-
 class CanEnv:
     """One PickPlaceCan environment. ``reset(seed)`` is deterministic in the seed."""
 
@@ -71,6 +57,9 @@ class CanEnv:
         self.env = robosuite.make(ENV_NAME, **ENV_KWARGS)
         self.env.rng = np.random.default_rng(0)
         self._obs = None
+        self.can_z0 = float("nan")
+        self.in_bin: list[bool] = []  # per state of the episode so far: the can in the target bin
+        self._lifted = False
 
     # -- episode ---------------------------------------------------------------------------
     def reset(self, seed: int) -> np.ndarray:
@@ -78,7 +67,14 @@ class CanEnv:
         self.env.rng = np.random.default_rng(seed)  # hard reset rebuilds the samplers from it
         self._obs = self.env.reset()
         self.can_z0 = float(self._obs["Can_pos"][2])
+        self.in_bin, self._lifted = [], False
+        self._track()
         return self.state()
+
+    def _track(self):
+        can = self._obs["Can_pos"]
+        self.in_bin.append(self.in_target_bin(can))
+        self._lifted = self._lifted or bool(can[2] >= self.can_z0 + LIFT_M)
 
     def step(self, action) -> tuple[np.ndarray, bool]:
         """Apply one 20 Hz action in [-1, 1]^7; returns (state, success)."""
@@ -86,7 +82,14 @@ class CanEnv:
         if action.shape != (ACTION_DIM,) or not np.all(np.isfinite(action)):
             raise ValueError(f"action must be 7 finite numbers, got {action!r}")
         self._obs, _, _, _ = self.env.step(np.clip(action, -1.0, 1.0))
+        self._track()
         return self.state(), self.success()
+
+    def in_phase(self, phase: str) -> bool:
+        """'transport': the can has been lifted ``LIFT_M`` above its start at some step so far."""
+        if phase != "transport":
+            raise ValueError(f"the Can task's phases are ('transport',), got {phase!r}")
+        return self._lifted
 
     def obs(self) -> dict:
         """robomimic's low-dim observation dict (robosuite's ``object-state`` as ``object``)."""
@@ -106,14 +109,14 @@ class CanEnv:
         return not self.env.not_in_bin(np.asarray(can_pos), self.env.object_id)
 
     # -- exact save / restore --------------------------------------------------------------
-    def get_state(self) -> EnvState:
+    def get_state(self) -> SimState:
         import copy
 
         grip = self.env.robots[0].gripper["right"]
-        return EnvState(copy.copy(self.env.sim.data._data), np.array(grip.current_action, copy=True), int(self.env.timestep),
-                        {k: np.array(v, copy=True) for k, v in self._obs.items()})
+        return SimState(copy.copy(self.env.sim.data._data), np.array(grip.current_action, dtype=float, copy=True),
+                        int(self.env.timestep), {k: np.array(v, copy=True) for k, v in self._obs.items()})
 
-    def set_state(self, s: EnvState) -> np.ndarray:
+    def set_state(self, s: SimState) -> np.ndarray:
         """Restore ``s``. The physics continues exactly; the first observation's can-to-eef
         entries may lag one step (robosuite's sensor cache), about 2e-4 here. Nothing here may
         call ``sim.forward()``: it would refresh the one-substep-stale kinematics that
@@ -121,12 +124,38 @@ class CanEnv:
         import mujoco
 
         mujoco.mj_copyData(self.env.sim.data._data, self.env.sim.model._model, s.data)
-        self.env.robots[0].gripper["right"].current_action = np.array(s.gripper_action, copy=True)
+        self.env.robots[0].gripper["right"].current_action = np.array(s.controller_state, copy=True)
         self.env.timestep = s.timestep
         for c in self.env.robots[0].composite_controller.part_controllers.values():
             c.new_update = True  # the controller re-reads its state from the restored data
         self._obs = {k: np.array(v, copy=True) for k, v in s.obs.items()}
         return self.state()
+
+    def scene(self) -> Scene:
+        """The current episode's scene for the simulator engines."""
+        from eval.tasks.can.scene import export_scene
+
+        return export_scene(self)
+
+    @contextmanager
+    def controls_one_ulp_up(self):
+        """robosuite's env.step with the arm torques its controller writes moved up by one ulp
+        at every substep: the difference any other code for the same controller makes (the
+        fidelity check's second floor)."""
+        e = self.env
+        pre_action = e._pre_action
+        arm = np.array(e.robots[0]._ref_actuators_indexes_dict["right"])
+
+        def nudged(action, policy_step=False):
+            pre_action(action, policy_step)
+            ctrl = e.sim.data._data.ctrl
+            ctrl[arm] = np.nextafter(ctrl[arm], np.inf)
+
+        e._pre_action = nudged
+        try:
+            yield
+        finally:
+            e._pre_action = pre_action
 
     def flat_sim_state(self) -> np.ndarray:
         """robomimic's ``states`` entry: robosuite's flattened MjSim state (time, qpos, qvel)."""
@@ -141,38 +170,3 @@ class CanEnv:
 
     def close(self):
         self.env.close()
-
-
-def transport_window(can_z, in_bin, can_z0: float) -> tuple[int, int]:
-    """[start, end) of the transport window of one episode.
-
-    Opens at the first step the can is ``LIFT_M`` above its initial height ``can_z0``, closes
-    when it first enters the target bin region after that (or at the episode's end).
-    Returns (0, 0) when the can was never lifted.
-    """
-    can_z = np.asarray(can_z)
-    in_bin = np.asarray(in_bin, dtype=bool)
-    lifted = np.nonzero(can_z >= can_z0 + LIFT_M)[0]
-    if len(lifted) == 0:
-        return 0, 0
-    start = int(lifted[0])
-    entered = np.nonzero(in_bin[start:])[0]
-    end = start + int(entered[0]) if len(entered) else len(can_z)
-    return start, end
-
-
-def episode_tilt_stats(states: np.ndarray, in_bin, can_z0: float, limit_deg: float = 5.0) -> dict:
-    """Per-episode tilt metrics from its states ``[T, D]``: window, violations, max and mean tilt."""
-    sig = can_signals(np.asarray(states))
-    tilt = sig["can_tilt_deg"]
-    start, end = transport_window(sig["can_z"], in_bin, can_z0)
-    win = tilt[start:end]
-    return {
-        "window": [start, end],
-        "violation": bool(len(win) and win.max() > limit_deg),
-        "violation_episode": bool(tilt.max() > limit_deg),
-        "max_tilt_deg": float(win.max()) if len(win) else float("nan"),
-        "tilt_deg_mean": float(win.mean()) if len(win) else float("nan"),
-        "max_tilt_deg_episode": float(tilt.max()),
-    }
-

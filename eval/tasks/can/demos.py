@@ -12,16 +12,16 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from eval.can_env import HORIZON, CanEnv, episode_tilt_stats
-from eval.dataset import Episode, write_dataset
-from eval.demonstrator import DEFAULT_MIXTURE, ScriptedExpert, params_dict, sample_params
-from eval.signals import STATE_LAYOUT
+from eval.robomimic import Episode, write_dataset
+from eval.tasks.can.demonstrator import DEFAULT_MIXTURE, ScriptedExpert, params_dict, sample_params
+from eval.tasks.can.env import HORIZON, CanEnv
+from eval.tasks.can.metrics import LIMIT_DEG, episode_tilt_stats
+from eval.tasks.can.signals import STATE_LAYOUT
+from eval.tasks.can.task import TASK
 
 log = logging.getLogger(__name__)
 
-DEMO_SEED_STRIDE = 1_000_000  # attempt j of --seed s uses episode seed s * STRIDE + j
-EVAL_SEED_BASE = 10_000_000_000  # evaluation seeds start here: disjoint from every demo seed
-STEPS_AFTER_SUCCESS = 10
+DEMO_SEED_STRIDE = 1_000_000  # attempt j of --seed s uses episode seed s * STRIDE + j (below TASK.eval_seed_base)
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,7 @@ def record_demo(env: CanEnv, seed: int, mixture: dict | None = None,
     env.reset(seed)
     obs_keys = [k for k, _ in STATE_LAYOUT]
     obs = {k: [] for k in obs_keys}
-    actions, labels, sim_states, rewards, states, in_bin = [], [], [], [], [env.state()], [env.in_target_bin(env.obs()["Can_pos"])]
+    actions, labels, sim_states, rewards, states = [], [], [], [], [env.state()]
     success_at = None
     for t in range(HORIZON):
         o = env.obs()
@@ -99,12 +99,12 @@ def record_demo(env: CanEnv, seed: int, mixture: dict | None = None,
         labels.append(a)
         rewards.append(float(ok))
         states.append(state)
-        in_bin.append(env.in_target_bin(env.obs()["Can_pos"]))
         if ok and success_at is None:
             success_at = t
-        if success_at is not None and t >= success_at + STEPS_AFTER_SUCCESS:
+        if success_at is not None and t >= success_at + TASK.steps_after_success:
             break
-    stats = episode_tilt_stats(np.array(states), in_bin, env.can_z0)
+    stats = episode_tilt_stats(np.array(states), env.in_bin, env.can_z0)
+    del stats["tilt_deg"]
     info = {"seed": seed, "mode": params.mode, "success": success_at is not None, "steps": len(actions), **stats}
     if success_at is None:
         return None, info
@@ -183,7 +183,7 @@ def generate(num: int, out, seed: int = 0, mixture: dict | None = None, workers:
         "mixture": mixture,
         "noise": asdict(noise),
         "per_mode": {m: sum(k["mode"] == m for k in kept) for m in sorted({k["mode"] for k in kept})},
-        "violating_fraction": float(np.mean(tilts > 5.0)),
+        "violating_fraction": float(np.mean(tilts > LIMIT_DEG)),
         "max_tilt_deg": {"min": float(tilts.min()), "median": float(np.median(tilts)), "max": float(tilts.max())},
         "steps_mean": float(np.mean([e.num_samples for e in episodes])),
         "failed_attempts": [{k: i[k] for k in ("seed", "mode", "steps", "max_tilt_deg_episode")} for i in infos if not i["success"]],
@@ -205,7 +205,7 @@ def _tilt_histogram(tilts, modes, path):
     bins = np.linspace(0, max(35.0, float(np.max(tilts)) + 1), 36)
     for m in sorted(set(modes)):
         ax.hist([t for t, mm in zip(tilts, modes) if mm == m], bins=bins, alpha=0.7, label=m)
-    ax.axvline(5.0, color="k", ls="--", lw=1, label="5 deg limit")
+    ax.axvline(LIMIT_DEG, color="k", ls="--", lw=1, label=f"{LIMIT_DEG:g} deg limit")
     ax.set_xlabel("max tilt in transport window (deg)")
     ax.set_ylabel("demonstrations")
     ax.legend()

@@ -10,11 +10,11 @@ import mujoco
 import numpy as np
 
 from diffsim_guide.sim.controller import ControllerParams
-from diffsim_guide.sim.mujoco_engine import Scene, SimStart, copy_data
-from eval.signals import SLICES, STATE_DIM
+from diffsim_guide.types import Scene
+from eval.tasks.can.signals import SLICES, STATE_DIM
 
 if TYPE_CHECKING:  # robosuite is imported only where an environment is built
-    from eval.can_env import CanEnv
+    from eval.tasks.can.env import CanEnv
 
 
 def _quat_xyzw(wxyz):
@@ -81,10 +81,4 @@ def export_scene(env: CanEnv) -> Scene:
     # from the table onto the floor and rest there
     parked = tuple(int(e.obj_body_id[name]) for name in e.obj_names if name != "Can")
     return Scene(model=m, controller=params, substeps=int(round(e.control_timestep / e.model_timestep)), observe=observe,
-                 state_dim=STATE_DIM, parked_bodies=parked)
-
-
-def sim_start(env: CanEnv) -> SimStart:
-    """The live episode's start for the simulator: a copy of its MjData and gripper action."""
-    e = env.env
-    return SimStart(copy_data(e.sim.model._model, e.sim.data._data), np.array(e.robots[0].gripper["right"].current_action, float))
+                 state_dim=STATE_DIM, action_dim=7, parked_bodies=parked)

@@ -11,7 +11,8 @@
         obs/<key> [T, ...]    low-dim observations before each action
     mask/train, mask/valid    demo names (bytes)
 
-The reader takes a real robomimic Can low-dim file as well as ours.
+The reader takes a real robomimic low-dim file as well as ours. Everything here is told the
+task's state layout (``((observation key, size), ...)``, concatenated into the state vector).
 """
 
 from __future__ import annotations
@@ -22,7 +23,17 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.signals import STATE_LAYOUT, state_from_obs
+
+
+def state_from_obs(obs: dict, layout) -> np.ndarray:
+    """Concatenate an observation dict (entries [..., n]) into state vectors by ``layout``."""
+    parts = []
+    for key, n in layout:
+        v = np.asarray(obs[key], dtype=np.float64)
+        if v.shape[-1] != n:
+            raise ValueError(f"observation {key!r} has {v.shape[-1]} entries, expected {n}")
+        parts.append(v)
+    return np.concatenate(parts, -1)
 
 
 @dataclass
@@ -47,9 +58,9 @@ class Episode:
         """The actions a policy should learn: the expert's where they differ from the executed."""
         return self.actions if self.expert_actions is None else self.expert_actions
 
-    def state_vectors(self) -> np.ndarray:
-        """``[T, STATE_DIM]`` in the layout every dynamics backend uses."""
-        return state_from_obs(self.obs)
+    def state_vectors(self, layout) -> np.ndarray:
+        """``[T, D]`` state vectors in the task's ``layout``, the one every dynamics backend uses."""
+        return state_from_obs(self.obs, layout)
 
 
 def write_dataset(path, episodes: list[Episode], env_args: dict, valid_fraction: float = 0.1, seed: int = 0) -> None:
@@ -96,7 +107,7 @@ def _demo_key(name: str) -> int:
     return int(name.split("_")[-1])
 
 
-def read_dataset(path, split: str | None = None, keys=None) -> tuple[list[Episode], dict]:
+def read_dataset(path, layout, split: str | None = None, keys=None) -> tuple[list[Episode], dict]:
     """Read demonstrations (ours or robomimic's). ``split``: None (all), 'train' or 'valid'.
 
     Returns (episodes, env_args). Missing observation keys of the state layout raise a
@@ -107,8 +118,12 @@ def read_dataset(path, split: str | None = None, keys=None) -> tuple[list[Episod
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no dataset at {path}")
-    keys = list(keys or [k for k, _ in STATE_LAYOUT])
-    with h5py.File(path, "r") as f:
+    keys = list(keys or [k for k, _ in layout])
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise ValueError(f"{path} is not an HDF5 file ({e}); give a robomimic dataset or an exported .npz") from None
+    with f:
         if "data" not in f:
             raise ValueError(f"{path} is not a robomimic dataset: no 'data' group")
         data = f["data"]
@@ -158,21 +173,21 @@ def _obs_arrays(episodes: list[Episode], obs_keys) -> list[np.ndarray]:
             for e in episodes]
 
 
-def episode_arrays(episodes: list[Episode], obs_keys) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+def episode_arrays(episodes: list[Episode], obs_keys, layout) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
     """Per episode: policy observations [T, Do] (``obs_keys`` concatenated), executed actions
-    [T, A] and state vectors [T, STATE_DIM]."""
+    [T, A] and state vectors [T, D] (``layout``)."""
     return (_obs_arrays(episodes, obs_keys), [np.asarray(e.actions, np.float64) for e in episodes],
-            [e.state_vectors() for e in episodes])
+            [e.state_vectors(layout) for e in episodes])
 
 
-def export_arrays(path, out, obs_keys) -> None:
+def export_arrays(path, out, obs_keys, layout) -> None:
     """The training arrays of a dataset as one .npz (no h5py or robosuite needed to read it):
     ``{split}_{obs|actions|expert_actions|states}`` concatenated over episodes, with
     ``{split}_lengths``."""
     arrays = {}
     for split in ("train", "valid"):
-        eps, _ = read_dataset(path, split=split)
-        obs, act, states = episode_arrays(eps, obs_keys)
+        eps, _ = read_dataset(path, layout, split=split)
+        obs, act, states = episode_arrays(eps, obs_keys, layout)
         labels = [e.labels for e in eps]
         arrays[f"{split}_lengths"] = np.array([len(a) for a in act], dtype=np.int64)
         for name, parts in (("obs", obs), ("actions", act), ("expert_actions", labels), ("states", states)):
@@ -183,8 +198,15 @@ def export_arrays(path, out, obs_keys) -> None:
 def _split_arrays(path, split: str, names) -> list[list[np.ndarray]]:
     """Per-episode lists of the .npz arrays ``{split}_{name}``, decompressing only those;
     ``expert_actions`` falls back to ``actions`` in a file without labels."""
-    z = np.load(path)
-    lengths = z[f"{split}_lengths"]
+    if not Path(path).exists():
+        raise FileNotFoundError(f"no dataset at {path}")
+    try:
+        z = np.load(path)
+        if f"{split}_lengths" not in z:
+            raise ValueError(f"it has no {split}_lengths array (it has {sorted(z.files)[:8]})")
+        lengths = z[f"{split}_lengths"]
+    except (ValueError, OSError) as e:
+        raise ValueError(f"{path} is not a training-arrays file of 'diffsim-guide arrays' or 'rollouts': {e}") from None
     if len(lengths) == 0:
         return [[] for _ in names]
     cuts = np.cumsum(lengths)[:-1]
@@ -200,13 +222,13 @@ def load_arrays(path, split: str, actions: str = "executed") -> tuple[list[np.nd
     return tuple(_split_arrays(path, split, ("obs", "actions" if actions == "executed" else "expert_actions", "states")))
 
 
-def policy_arrays(path, obs_keys, split: str) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+def policy_arrays(path, obs_keys, layout, split: str) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
     """What a policy trains on, per episode of one dataset (HDF5 or .npz, read once):
     observations, the expert's labels, and each step's clean flag (the executed action was the
     label: every step of a noise-free demonstration)."""
     if str(path).endswith(".npz"):
         obs, executed, labels = _split_arrays(path, split, ("obs", "actions", "expert_actions"))
     else:
-        eps, _ = read_dataset(path, split=split)
+        eps, _ = read_dataset(path, layout, split=split)
         obs, executed, labels = _obs_arrays(eps, obs_keys), [e.actions for e in eps], [e.labels for e in eps]
     return obs, labels, [np.all(x == y, axis=1) for x, y in zip(executed, labels)]

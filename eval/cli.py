@@ -1,11 +1,14 @@
 """The ``diffsim-guide`` command line: a thin layer over library functions.
 
     diffsim-guide demos --num 200 --out data/can_multimodal.hdf5 --seed 0
-    diffsim-guide train-policy --data data/can_multimodal.hdf5 --out checkpoints/policy.pt
-    diffsim-guide train-wm --data data/can_multimodal.hdf5 --out checkpoints/wm.pt
+    diffsim-guide train-policy --data data/can_arrays.npz --out checkpoints/policy.pt
+    diffsim-guide train-wm --data data/can_arrays.npz --out checkpoints/wm.pt
     diffsim-guide eval --episodes 50 --workers 2 --out runs/eval
+    diffsim-guide signals                     # the task's signals, units and scales
 
-Run ``diffsim-guide COMMAND --help`` for each command's options.
+Every command takes --task (default: can; see eval/tasks/). Run ``diffsim-guide COMMAND
+--help`` for each command's options. Exit codes: 0 done, 1 some episode failed or is missing,
+2 a bad input (nothing was run or written), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -22,12 +25,7 @@ import logging  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
-
-DEFAULT_DATA = "data/can_multimodal.hdf5"
-DEFAULT_POLICY = "checkpoints/policy.pt"
-DEFAULT_WM = "checkpoints/wm.pt"
-DEFAULT_SPEC = "G(can_tilt_deg < 5)"
-GRIPPER_DIM = 6
+from types import SimpleNamespace  # noqa: E402
 
 
 def _positive_float(text: str) -> float:
@@ -51,33 +49,65 @@ def _parse_mixture(text: str) -> dict:
     return out
 
 
+def _task(args):
+    from eval.tasks import get_task
+
+    return get_task(args.task)
+
+
+def _at_least(name: str, value: int, low: int = 1) -> None:
+    if value < low:
+        raise ValueError(f"{name} must be at least {low}, got {value}")
+
+
+def _commit() -> str | None:
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
+                             cwd=Path(__file__).resolve().parent)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
+
+
+def _provenance(*paths) -> dict:
+    """What a run's setup.json records beside its configuration: the commit and the checkpoints' sha256."""
+    from diffsim_guide.checkpoint import sha256
+
+    return {"commit": _commit(), "sha256": {str(p): sha256(p) for p in paths if p and Path(p).is_file()}}
+
+
 def cmd_demos(args) -> int:
-    from eval.demos import DemoNoise, generate
+    if args.task != "can":
+        raise ValueError(f"the scripted demonstrator belongs to the can task; {args.task!r} has its own data")
+    from eval.tasks.can.demos import DemoNoise, generate
 
     noise = DemoNoise(pos=args.noise_pos, rot=args.noise_rot, hold=args.noise_hold, gap=args.noise_gap)
-    summary = generate(args.num, args.out, seed=args.seed, mixture=args.mixture, workers=args.workers, noise=noise)
+    summary = generate(args.num, args.out or _task(args).default_data, seed=args.seed, mixture=args.mixture,
+                       workers=args.workers, noise=noise)
     print(json.dumps(summary, indent=2))
     print(f"wrote {args.out}, its .summary.json and .tilt_hist.png")
     return 0
 
 
 def cmd_arrays(args) -> int:
-    from diffsim_guide.policy.diffusion import ROBOMIMIC_OBS_KEYS
-    from eval.dataset import export_arrays
+    from eval.robomimic import export_arrays
 
-    export_arrays(args.data, args.out, ROBOMIMIC_OBS_KEYS)
+    task = _task(args)
+    export_arrays(args.data or task.default_data, args.out, task.obs_keys, task.state_layout)
     print(f"wrote {args.out}")
     return 0
 
 
-def _training_arrays(path, obs_keys, split):
+def _training_arrays(path, task, split):
     """(obs, executed actions, states) per episode from a robomimic HDF5 or an exported .npz."""
-    from eval.dataset import episode_arrays, load_arrays, read_dataset
+    from eval.robomimic import episode_arrays, load_arrays, read_dataset
 
     if str(path).endswith(".npz"):
         return load_arrays(path, split)
-    eps, _ = read_dataset(path, split=split)
-    return episode_arrays(eps, obs_keys)
+    eps, _ = read_dataset(path, task.state_layout, split=split)
+    return episode_arrays(eps, task.obs_keys, task.state_layout)
 
 
 def _joined(paths, load) -> tuple[list, ...]:
@@ -87,148 +117,207 @@ def _joined(paths, load) -> tuple[list, ...]:
 
 
 def cmd_train_policy(args) -> int:
+    from diffsim_guide.device import pick_device
     from diffsim_guide.policy import PolicyConfig
     from diffsim_guide.policy.train import TrainConfig, train_policy
-    from eval.dataset import policy_arrays
+    from eval.robomimic import policy_arrays
 
-    cfg = PolicyConfig(denoiser=args.denoiser, down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden,
-                       mlp_layers=args.mlp_layers, sampler=args.sampler, num_inference_steps=args.inference_steps)
-    o, a, clean = _joined(args.data, lambda path: policy_arrays(path, cfg.obs_keys, "train"))
-    ov, av, clean_v = _joined(args.data, lambda path: policy_arrays(path, cfg.obs_keys, "valid"))
-    tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed, device=args.device,
-                     time_limit_s=args.time_limit)
+    task = _task(args)
+    tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                     device=str(pick_device(args.device)), time_limit_s=args.time_limit)
+    data = args.data or [task.default_data]
+    o, a, clean = _joined(data, lambda path: policy_arrays(path, task.obs_keys, task.state_layout, "train"))
+    ov, av, clean_v = _joined(data, lambda path: policy_arrays(path, task.obs_keys, task.state_layout, "valid"))
+    if not o:
+        raise ValueError(f"{', '.join(map(str, data))}: no training episodes")
+    cfg = PolicyConfig(obs_keys=task.obs_keys, obs_dim=o[0].shape[1], action_dim=task.action_dim, denoiser=args.denoiser,
+                       down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden, mlp_layers=args.mlp_layers,
+                       sampler=args.sampler, num_inference_steps=args.inference_steps)
     report = train_policy(o, a, ov, av, args.out, cfg, tc, resume=args.resume, train_clean=clean, valid_clean=clean_v)
     print(json.dumps(report, indent=2))
     return 0
 
 
-def _wm_config(horizon=16, hidden=512, layers=4):
-    from eval.can_env import ACTION_DIM
-    from eval.signals import STATE_DIM, WM_MODELED
-    from learned_wm import WorldModelConfig
-
-    return WorldModelConfig(state_dim=STATE_DIM, action_dim=ACTION_DIM, modeled=WM_MODELED, hidden=hidden, layers=layers, horizon=horizon)
-
-
-def _joined_arrays(paths, split):
+def _joined_arrays(paths, task, split):
     """(executed actions, states) per episode, the episodes of every path in turn."""
-    return _joined(paths, lambda path: _training_arrays(path, (), split)[1:])
+    return _joined(paths, lambda path: _training_arrays(path, task, split)[1:])
 
 
 def cmd_train_wm(args) -> int:
-    from learned_wm import WMTrainConfig, train_world_model
+    from diffsim_guide.checkpoint import save_trained
+    from diffsim_guide.device import pick_device
+    from learned_wm import WMTrainConfig, WorldModelConfig, train_world_model
 
-    a, s = _joined_arrays(args.data, "train")
-    av, sv = _joined_arrays(args.data, "valid")
-    cfg = _wm_config(args.horizon, args.hidden, args.layers)
+    task = _task(args)
     tc = WMTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, loss=args.loss, seed=args.seed,
-                       device=args.device, time_limit_s=args.time_limit)
-    print(json.dumps(train_world_model(s, a, sv, av, args.out, cfg, tc), indent=2))
+                       device=str(pick_device(args.device)), time_limit_s=args.time_limit)
+    _at_least("--horizon", args.horizon)
+    data = args.data or [task.default_data]
+    a, s = _joined_arrays(data, task, "train")
+    av, sv = _joined_arrays(data, task, "valid")
+    cfg = WorldModelConfig(state_dim=task.state_dim, action_dim=task.action_dim, modeled=task.wm_modeled,
+                           hidden=args.hidden, layers=args.layers, horizon=args.horizon)
+    wm, report, history = train_world_model(s, a, sv, av, cfg, tc)
+    save_trained(args.out, "world_model", wm, report, history, f"world model ({tc.loss} loss)",
+                 extra={"train_config": report["train_config"]})
+    print(json.dumps({k: v for k, v in report.items() if k != "train_config"}, indent=2))
     return 0
 
 
 def cmd_eval_wm(args) -> int:
-    from eval.signals import can_signals
-    from learned_wm import WorldModel
+    from diffsim_guide.checkpoint import load_world_model
     from learned_wm.evaluate import plot_errors, prediction_errors
 
-    a, s = _joined_arrays(args.data, args.split)
+    task = _task(args)
+    a, s = _joined_arrays(args.data or [task.default_data], task, args.split)
+    signals = tuple(args.signals or [sig.name for sig in task.signal_table])
+    units = {sig.name: sig.unit for sig in task.signal_table}
+    unknown = sorted(set(signals) - set(units))
+    if unknown:
+        raise ValueError(f"unknown signal(s) {unknown}; the {task.name} task has {sorted(units)}")
     reports = {}
-    for path in args.wm:
-        wm = WorldModel.load(path)
-        reports[path] = prediction_errors(wm, s, a, can_signals)
+    for path in args.wm or [task.default_wm]:
+        wm = load_world_model(path, state_dim=task.state_dim, action_dim=task.action_dim)
+        reports[path] = prediction_errors(wm, s, a, task.signals, signals)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(reports, indent=1))
     if args.plot:
-        plot_errors(reports, args.plot)
+        plot_errors(reports, args.plot, tuple((k, units[k], 1.0) for k in signals[:4]))
     for path, r in reports.items():
-        t, p = r["can_tilt_deg"], r["position"]
-        print(f"{path}: {r['windows']} windows of {r['horizon']} steps; tilt error median {t['median_all']:.2f} deg, "
-              f"p90 {t['p90_all']:.2f} deg (all steps), at step {r['horizon']}: median {t['median_at_H']:.2f}, p90 {t['p90_at_H']:.2f}; "
-              f"eef position error at step {r['horizon']}: median {100 * p['median_at_H']:.2f} cm")
+        print(f"{path}: {r['windows']} windows of {r['horizon']} steps; median (p90) error at step {r['horizon']}:")
+        for k in signals:
+            print(f"  {k:>16}: {r[k]['median_at_H']:.4g} ({r[k]['p90_at_H']:.4g}) {units[k]}")
     return 0
 
 
-def _eval_setup(args, **extra):
-    """The EvalSetup of the options shared by ``eval`` and ``rollouts``."""
-    from eval.runner import EvalSetup
+def _eval_config(args, task, **extra):
+    """The EvalConfig of the options shared by ``eval`` and ``rollouts``: every value checked here."""
+    from diffsim_guide.types import EvalConfig, GuidanceConfig, SimConfig
 
     if args.last_k < 0:
         raise ValueError(f"--last-k must be 0 (every step) or a positive count, got {args.last_k}")
-    guidance = {"scale": args.scale, "final_steps": args.final_steps, "final_lr": args.final_lr, "semantics": args.semantics,
-                "temperature": args.temperature, "rank_samples": args.rank_samples, "target": args.target,
-                "last_k": args.last_k or None, "truncate": args.truncate, "margin": args.margin,
-                # robosuite's gripper action goes through sign(): its true gradient is zero, and a
-                # guidance step across zero would drop the can. Guidance leaves it alone.
-                "frozen_dims": (GRIPPER_DIM,)}
-    sim = {"estimator": args.sim_estimator, "step": args.sim_step, "samples": args.sim_samples, "threads": args.sim_threads}
-    return EvalSetup(policy_path=args.policy, wm_path=args.wm, spec=args.spec, guidance=guidance, sampler=args.sampler,
-                     sim_options=sim, guide_during=args.guide_during, **extra)
+    guidance = GuidanceConfig(scale=args.scale, final_steps=args.final_steps, final_lr=args.final_lr, semantics=args.semantics,
+                              temperature=args.temperature, rank_samples=args.rank_samples, target=args.target,
+                              last_k=args.last_k or None, truncate=args.truncate, margin=args.margin,
+                              frozen_dims=task.frozen_action_dims)
+    sim = SimConfig(estimator=args.sim_estimator, step=args.sim_step, samples=args.sim_samples, threads=args.sim_threads,
+                    device=args.sim_device)
+    return EvalConfig(task=task.name, policy=args.policy or task.default_policy, wm=args.wm or task.default_wm,
+                      spec=args.spec or task.default_spec, guidance=guidance, sim=sim, sampler=args.sampler,
+                      guide_during=args.guide_during, **extra)
+
+
+def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> None:
+    """Everything a run needs, checked before any episode and before anything is written:
+    methods and their backends, the checkpoints, the formula against the backends' signals."""
+    import stl
+    from diffsim_guide.checkpoint import load_policy, load_world_model
+    from diffsim_guide.dynamics import available, check_available
+    from diffsim_guide.guidance import check_formula
+    from eval.runner import parse_method
+
+    if len(set(methods)) != len(methods):
+        raise ValueError(f"methods repeat: {' '.join(methods)}")
+    dyns = sorted({d for m in methods for d in [parse_method(m)[1]] if d})
+    for d in dyns:
+        if d not in available():
+            raise ValueError(f"unknown dynamics {d!r} in the methods; available: {', '.join(available())}")
+        check_available(d)
+    if config.guide_during != "always" and config.guide_during not in task.phases:
+        raise ValueError(f"--guide-during must be 'always' or one of {task.phases}")
+    policy = load_policy(config.policy, expect={"action_dim": task.action_dim}, **({"sampler": config.sampler} if config.sampler else {}))
+    missing = sorted(set(policy.config.obs_keys) - {k for k, _ in task.state_layout} - set(task.obs_keys))
+    if missing:
+        raise ValueError(f"{config.policy} observes {missing}, which the {task.name} task does not give")
+    horizon = policy.config.horizon
+    if "learned" in dyns:
+        horizon = min(horizon, load_world_model(config.wm, state_dim=task.state_dim, action_dim=task.action_dim).config.horizon)
+    signals = SimpleNamespace(signals=tuple(s.name for s in task.signal_table), horizon=horizon)
+    # a malformed formula, an unknown signal or too long a horizon fails here, before any episode
+    check_formula(stl.parse(config.spec), signals, min(config.guidance.horizon or horizon, horizon), config.guidance.truncate)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder")
+    if (out / "episodes.jsonl").exists() and not resume:
+        raise FileExistsError(f"{out / 'episodes.jsonl'} exists: pass --resume to continue it, or choose another --out")
+
+
+def _seeds(args, task) -> list[int]:
+    _at_least("--episodes", args.episodes)
+    first = task.eval_seed_base if args.first_seed is None else args.first_seed
+    return [first + i for i in range(args.episodes)]
 
 
 def cmd_eval(args) -> int:
-    from types import SimpleNamespace
-
-    import stl
-    from diffsim_guide.guidance import check_formula
-    from eval.demos import EVAL_SEED_BASE
     from eval.report import markdown_table, write_report
-    from eval.runner import run_evaluation
-    from eval.signals import SIGNALS
+    from eval.runner import failed_jobs, run_evaluation
 
-    # a malformed formula, an unknown signal or too long a horizon fails here, before any episode
-    check_formula(stl.parse(args.spec), SimpleNamespace(signals=SIGNALS, horizon=16), 16, args.truncate)
-    methods = args.methods or ["base", "rank-learned", "guided-learned"]
+    task = _task(args)
+    methods = list(args.methods or ["base", "rank-learned", "guided-learned"])
     for d in args.dynamics or []:
-        if d != "learned":
-            methods += [f"guided-{d}"]
-    setup = _eval_setup(args)
-    seeds = [EVAL_SEED_BASE + i for i in range(args.episodes)]
+        if f"guided-{d}" not in methods:
+            methods.append(f"guided-{d}")
+    config = _eval_config(args, task)
+    seeds = _seeds(args, task)
+    _at_least("--workers", args.workers)
+    out = Path(args.out)
+    _check_run(task, config, methods, out, args.resume)
     t0 = time.time()
-    episodes = run_evaluation(setup, methods, seeds, args.out, workers=args.workers, resume=args.resume,
-                              ray_address=args.ray, time_limit=args.time_limit)
-    summary = write_report([e for e in episodes if e["method"] in methods and e["seed"] in seeds], args.out)
-    print(markdown_table(summary))
-    print(f"\nwall time {time.time() - t0:.0f} s; results in {args.out}/ (summary.json, table.md, episodes.jsonl, plots)")
+    episodes = run_evaluation(task, config, methods, seeds, out, workers=args.workers, resume=args.resume,
+                              ray_address=args.ray, time_limit=args.time_limit, setup=_provenance(config.policy, config.wm))
+    mine = [e for e in episodes if e["method"] in methods and e["seed"] in seeds]
+    summary = write_report(mine, task, out) if mine else {}
+    print(markdown_table(summary, task) if summary else "no episode finished")
+    print(f"\nwall time {time.time() - t0:.0f} s; results in {out}/ (summary.json, table.md, episodes.jsonl, plots)")
+    failed = {k: v for k, v in failed_jobs(out / "episodes.jsonl").items() if k[0] in methods and k[1] in seeds}
+    if failed:
+        print(f"{len(failed)} episodes failed: " + "; ".join(f"{m} seed {s}: {err}" for (m, s), err in list(failed.items())[:5])
+              + (" ..." if len(failed) > 5 else "") + f" (tracebacks in the log; --resume reruns them)", file=sys.stderr)
+        return 1
     return 0
 
 
 def cmd_rollouts(args) -> int:
     from eval.rollouts import collect
 
-    setup = _eval_setup(args, action_noise=args.action_noise)
-    summary = collect(setup, args.methods, args.episodes, args.out, workers=args.workers, resume=args.resume,
-                      successful_only=args.successful_only, first=args.first_seed)
+    task = _task(args)
+    _at_least("--episodes", args.episodes)
+    _at_least("--workers", args.workers)
+    config = _eval_config(args, task, action_noise=args.action_noise)
+    out = Path(args.out)
+    _check_run(task, config, list(args.methods), out, args.resume)
+    summary = collect(task, config, args.methods, args.episodes, out, workers=args.workers, resume=args.resume,
+                      successful_only=args.successful_only, first=args.first_seed, setup=_provenance(config.policy, config.wm))
     print(json.dumps(summary, indent=2))
     print(f"wrote {summary['path']}: train a world model on it with "
           f"'diffsim-guide train-wm --data data/can_arrays.npz {summary['path']}'")
-    return 0
+    return 0 if summary["episodes"] == len(args.methods) * args.episodes or args.successful_only else 1
 
 
 def cmd_check_sim(args) -> int:
-    from eval.fidelity import (
-        compare_cases,
-        demo_starts,
-        load_cases,
-        record_cases,
-        save_cases,
-    )
+    from diffsim_guide.dynamics import check_available
+    from eval.fidelity import compare_cases, demo_starts, load_cases, record_cases, save_cases
 
+    task = _task(args)
+    _at_least("--states", args.states)
+    if not args.no_engine:
+        check_available(args.engine)  # before minutes of recording
     if args.cases:  # recorded elsewhere: no robosuite needed here
         cases = load_cases(args.cases)
     else:
-        from eval.dataset import read_dataset
+        from eval.robomimic import read_dataset
 
-        eps, _ = read_dataset(args.data, split="valid")
-        cases = record_cases(demo_starts(eps, args.states, args.seed), seed=args.seed)
+        eps, _ = read_dataset(args.data or task.default_data, task.state_layout, split="valid")
+        if not eps:
+            raise ValueError(f"{args.data or task.default_data} has no validation demonstrations to start from")
+        cases = record_cases(task, demo_starts(eps, args.states, args.seed), seed=args.seed)
     if args.save_cases:
         save_cases(args.save_cases, cases)
         print(f"wrote {len(cases)} cases to {args.save_cases}")
         if args.no_engine:
             return 0
     options = {"device": args.device} if args.engine == "warp" and args.device else {}
-    report = compare_cases(cases, engine=args.engine, threads=args.threads, engine_options=options)
+    report = compare_cases(task, cases, engine=args.engine, threads=args.threads, engine_options=options)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(report, indent=1))
@@ -239,24 +328,41 @@ def cmd_check_sim(args) -> int:
 
 
 def cmd_compare_gradients(args) -> int:
-    from diffsim_guide.policy import DiffusionPolicy
+    from diffsim_guide.checkpoint import load_policy
+    from diffsim_guide.types import EvalConfig, SimConfig
     from eval.compare_gradients import compare, write_report
-    from eval.dataset import read_dataset
+    from eval.robomimic import read_dataset
 
-    eps, _ = read_dataset(args.data, split="valid")
-    policy = DiffusionPolicy.load(args.policy)
-    report = compare(policy, args.wm, eps, args.spec, args.states, args.full, steps=tuple(args.steps), seed=args.seed, threads=args.threads)
+    task = _task(args)
+    _at_least("--states", args.states)
+    eps, _ = read_dataset(args.data or task.default_data, task.state_layout, split="valid")
+    if not eps:
+        raise ValueError(f"{args.data or task.default_data} has no validation demonstrations to start from")
+    config = EvalConfig(task=task.name, policy=args.policy or task.default_policy, wm=args.wm or task.default_wm,
+                        spec=args.spec or task.default_spec, sim=SimConfig(threads=args.threads))
+    policy = load_policy(config.policy, expect={"action_dim": task.action_dim})
+    report = compare(task, policy, config, eps, args.states, args.full, steps=tuple(args.steps), seed=args.seed)
     write_report(report, args.out)
     print((Path(args.out) / "gradients.md").read_text())
     return 0
 
 
+def cmd_signals(args) -> int:
+    task = _task(args)
+    print(f"| signal | unit | typical scale | definition |\n|---|---|---|---|")
+    for s in task.signal_table:
+        print(f"| {s.name} | {s.unit} | {s.scale:.4g} | {s.definition} |")
+    print(f"\ndefault formula of the {task.name} task: {task.default_spec}")
+    return 0
+
+
 def _add_run_options(v) -> None:
     """Checkpoints, formula, guidance and simulator options of ``eval`` and ``rollouts``."""
-    v.add_argument("--policy", default=DEFAULT_POLICY)
-    v.add_argument("--wm", default=DEFAULT_WM)
-    v.add_argument("--spec", default=DEFAULT_SPEC, help=f"STL formula over the Can signals (default {DEFAULT_SPEC!r})")
-    v.add_argument("--scale", type=float, default=0.5, help="guidance scale lambda (normalized action units)")
+    v.add_argument("--policy", help="policy checkpoint (default: the task's shipped one)")
+    v.add_argument("--wm", help="world model checkpoint of the learned dynamics (default: the task's shipped one)")
+    v.add_argument("--spec", help="STL formula over the task's signals (default: the task's, for can "
+                   "'G(can_tilt_deg < 5)'; 'diffsim-guide signals' lists them)")
+    v.add_argument("--scale", type=float, default=0.5, help="guidance scale lambda (normalized action units; >= 0)")
     v.add_argument("--final-steps", type=int, default=5)
     v.add_argument("--final-lr", type=float, default=0.5)
     v.add_argument("--semantics", choices=["exact", "smooth"], default="smooth")
@@ -271,24 +377,30 @@ def _add_run_options(v) -> None:
     v.add_argument("--rank-samples", type=int, default=16)
     v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
     v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")
-    v.add_argument("--guide-during", choices=["always", "transport"], default="always",
-                   help="guide from the first step (default), or only once the can is lifted (the window the formula is about)")
+    v.add_argument("--guide-during", default="always",
+                   help="guide from the first step (default), or only in a phase of the task's (can: 'transport', "
+                   "once the can is lifted)")
     v.add_argument("--sim-estimator", choices=["fd", "smooth"], default="fd", help="simulator gradient: central differences or smoothing")
     v.add_argument("--sim-step", type=float, default=1e-2, help="finite-difference step / smoothing sigma, action units")
     v.add_argument("--sim-samples", type=int, default=32, help="antithetic pairs of the smoothing estimator")
     v.add_argument("--sim-threads", type=int, default=2, help="threads stepping the simulator's worlds")
+    v.add_argument("--sim-device", help="Warp device of the warp dynamics (cuda:0, cpu; default Warp's)")
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="diffsim-guide", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     sub = p.add_subparsers(dest="command", required=True)
+    from eval.tasks import DEFAULT, names
+
+    def task_option(q):
+        q.add_argument("--task", default=DEFAULT, choices=names(), help=f"the task (default {DEFAULT}; see eval/tasks/)")
 
     d = sub.add_parser("demos", help="generate scripted multimodal Can demonstrations (robomimic HDF5)",
                        description="Record scripted pick-and-place demonstrations with behaviour modes "
                        "(upright carry, tilted carry); failed attempts are discarded and counted.")
     d.add_argument("--num", type=int, default=200, help="successful demonstrations to keep (default 200)")
-    d.add_argument("--out", default=DEFAULT_DATA, help=f"output HDF5 (default {DEFAULT_DATA})")
+    d.add_argument("--out", help="output HDF5 (default: the task's, data/can_multimodal.hdf5)")
     d.add_argument("--seed", type=int, default=0, help="seed of the attempt sequence (default 0)")
     d.add_argument("--mixture", type=_parse_mixture, default=None, help="mode weights, e.g. 'upright=0.25,tilt=0.75' (the default)")
     d.add_argument("--workers", type=int, default=1, help="parallel processes (the result does not depend on it)")
@@ -302,21 +414,23 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--noise-gap", type=int, default=24,
                    help="clean steps after each held draw, the expert's recovery (default 24; train-policy learns "
                    "from the windows whose 16 steps are all clean)")
+    task_option(d)
     d.set_defaults(func=cmd_demos)
 
     x = sub.add_parser("arrays", help="export a dataset's training arrays as .npz (trains without h5py or robosuite)")
-    x.add_argument("--data", default=DEFAULT_DATA)
+    x.add_argument("--data", help="robomimic HDF5 (default: the task's)")
     x.add_argument("--out", default="data/can_arrays.npz")
+    task_option(x)
     x.set_defaults(func=cmd_arrays)
 
     t = sub.add_parser("train-policy", help="train the action-only diffusion policy",
                        description="Train the diffusion policy (obs horizon 2, prediction horizon 16, DDPM-100, EMA, AdamW, "
                        "cosine schedule). Writes OUT (EMA weights with config and normalizer), OUT.last.pt (resume), "
                        "OUT.loss.png and OUT.train.json.")
-    t.add_argument("--data", nargs="+", default=[DEFAULT_DATA],
+    t.add_argument("--data", nargs="+",
                    help="robomimic HDF5 or exported .npz, one or more (joined); windows whose executed steps "
                    "were perturbed (demos --noise-pos) are left out")
-    t.add_argument("--out", default=DEFAULT_POLICY)
+    t.add_argument("--out", required=True, help="the checkpoint to write (beside it: .last.pt, .loss.png, .train.json)")
     t.add_argument("--steps", type=int, default=20000)
     t.add_argument("--batch-size", type=int, default=256)
     t.add_argument("--lr", type=float, default=1e-4)
@@ -332,13 +446,14 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue from OUT.last.pt")
     t.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="stop after this much wall time and save what was trained (the cosine schedule still spans --steps)")
+    task_option(t)
     t.set_defaults(func=cmd_train_policy)
 
     w = sub.add_parser("train-wm", help="train the MLP world model (multi-step rollout loss)",
                        description="Train s_{t+1} = f(s_t, a_t) with a 16-step rollout loss (or --loss one-step, the baseline).")
-    w.add_argument("--data", nargs="+", default=[DEFAULT_DATA],
+    w.add_argument("--data", nargs="+",
                    help="one or more datasets (HDF5 or .npz), joined: demonstrations and rollouts of the policy")
-    w.add_argument("--out", default=DEFAULT_WM)
+    w.add_argument("--out", required=True, help="the checkpoint to write (beside it: .loss.png, .train.json)")
     w.add_argument("--loss", choices=["rollout", "one-step"], default="rollout")
     w.add_argument("--horizon", type=int, default=16)
     w.add_argument("--hidden", type=int, default=512)
@@ -350,22 +465,25 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="stop after this much wall time and save what was trained (the cosine schedule still spans --steps)")
     w.add_argument("--seed", type=int, default=0)
+    task_option(w)
     w.set_defaults(func=cmd_train_wm)
 
     e = sub.add_parser("eval-wm", help="open-loop prediction errors of world models on held-out demonstrations")
-    e.add_argument("--data", nargs="+", default=[DEFAULT_DATA], help="one or more datasets, joined")
-    e.add_argument("--wm", nargs="+", default=[DEFAULT_WM], help="one or more checkpoints, compared side by side")
+    e.add_argument("--data", nargs="+", help="one or more datasets, joined (default: the task's)")
+    e.add_argument("--wm", nargs="+", help="one or more checkpoints, compared side by side (default: the task's shipped one)")
+    e.add_argument("--signals", nargs="+", help="signals whose errors to report (default: all of the task's)")
     e.add_argument("--split", default="valid", choices=["train", "valid"])
     e.add_argument("--json", help="write the errors per step here")
     e.add_argument("--plot", help="write error-against-step plot here (PNG)")
+    task_option(e)
     e.set_defaults(func=cmd_eval_wm)
 
     c = sub.add_parser("check-sim", help="fidelity of the simulator backend against robosuite's env.step",
                        description="From recorded demonstration states, apply random 16-step chunks with robosuite and "
                        "with the engine; report the largest position and rotation deviations per step.")
-    c.add_argument("--engine", default="mujoco", choices=["mujoco", "warp"])
+    c.add_argument("--engine", default="mujoco", help="a simulator backend: mujoco (default) or warp")
     c.add_argument("--states", type=int, default=100)
-    c.add_argument("--data", default=DEFAULT_DATA, help="robomimic HDF5 of the demonstrations (for their seeds and actions)")
+    c.add_argument("--data", help="robomimic HDF5 of the demonstrations, for their seeds and actions (default: the task's)")
     c.add_argument("--json")
     c.add_argument("--threads", type=int, default=1, help="threads of the mujoco engine")
     c.add_argument("--device", help="Warp device of the warp engine (cuda:0, cpu; default Warp's)")
@@ -373,6 +491,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--no-engine", action="store_true", help="with --save-cases: record only, roll no engine")
     c.add_argument("--cases", metavar="FILE", help="check against cases saved with --save-cases (robosuite not needed)")
     c.add_argument("--seed", type=int, default=0)
+    task_option(c)
     c.set_defaults(func=cmd_check_sim)
 
     g = sub.add_parser("compare-gradients", help="learned against simulated guidance gradients, state by state",
@@ -382,13 +501,14 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--states", type=int, default=100, help="states for the cheap directional check")
     g.add_argument("--full", type=int, default=20, help="of which this many get full simulator gradients")
     g.add_argument("--steps", type=float, nargs="+", default=[1e-3, 1e-2, 5e-2], help="finite-difference steps (action units)")
-    g.add_argument("--spec", default=DEFAULT_SPEC)
-    g.add_argument("--data", default=DEFAULT_DATA)
-    g.add_argument("--policy", default=DEFAULT_POLICY)
-    g.add_argument("--wm", default=DEFAULT_WM)
+    g.add_argument("--spec", help="the formula (default: the task's)")
+    g.add_argument("--data", help="robomimic HDF5 of the demonstrations (default: the task's)")
+    g.add_argument("--policy", help="default: the task's shipped policy")
+    g.add_argument("--wm", help="default: the task's shipped world model")
     g.add_argument("--threads", type=int, default=2)
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--out", default="results/gradients")
+    task_option(g)
     g.set_defaults(func=cmd_compare_gradients)
 
     v = sub.add_parser("eval", help="the main job: base, sample-and-rank and guidance over evaluation episodes",
@@ -398,6 +518,9 @@ def build_parser() -> argparse.ArgumentParser:
                        "  diffsim-guide eval --spec 'G(can_rzz > cos(5deg))' --methods base guided-learned",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     v.add_argument("--episodes", type=int, default=50)
+    v.add_argument("--first-seed", type=int, metavar="S",
+                   help="episodes use seeds S, S+1, ... (default: the task's fixed evaluation seeds; tune on one set, "
+                   "report on another)")
     v.add_argument("--methods", nargs="+", help="base, rank-<dynamics>, guided-<dynamics> (default: base rank-learned guided-learned)")
     v.add_argument("--dynamics", nargs="+", help="add a guided row per simulator backend (mujoco, warp)")
     _add_run_options(v)
@@ -411,6 +534,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
                    help="start no episode after SECONDS (those running finish); the table covers the finished "
                    "episodes, and --resume continues. Episodes start in seed order, method by method")
+    task_option(v)
     v.set_defaults(func=cmd_eval)
 
     r = sub.add_parser("rollouts", help="record the policy's own episodes as world-model training data",
@@ -432,7 +556,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", type=int, default=1)
     r.add_argument("--out", default="data/rollouts")
     r.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")
+    task_option(r)
     r.set_defaults(func=cmd_rollouts)
+    n = sub.add_parser("signals", help="the task's signals: unit, typical scale, definition")
+    task_option(n)
+    n.set_defaults(func=cmd_signals)
     return p
 
 
@@ -442,7 +570,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
         return args.func(args)
-    except (ValueError, FileNotFoundError, FileExistsError, RuntimeError, KeyError) as e:
+    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, PermissionError, RuntimeError, KeyError) as e:
         print(f"diffsim-guide {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

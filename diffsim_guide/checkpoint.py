@@ -1,0 +1,112 @@
+"""Checkpoints of the policy and the world model: one format, one loader, one refusal.
+
+A checkpoint is ``torch.save`` of ``{"kind", "config", "state_dict", ...extra}``: the model's
+configuration dataclass travels with its weights (and its normalizers, which are buffers),
+so a loaded checkpoint is self-contained. ``load`` refuses, with one clear line, a file that
+is not a checkpoint, a checkpoint of another kind, and one whose configuration differs from
+what the caller expects (naming the fields that differ).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pickle
+import zipfile
+from pathlib import Path
+
+import torch
+
+from diffsim_guide.plots import training_curves
+
+
+class IncompatibleCheckpoint(ValueError):
+    """A file that is not the checkpoint asked for, or one with another configuration."""
+
+
+def config_diff(expected, actual, fields=None) -> dict:
+    """{field: (expected, actual)} for the ``fields`` (default: all) of two config dataclasses
+    that differ; a field of ``expected`` that is None is not compared."""
+    names = fields or [f.name for f in dataclasses.fields(actual)]
+    return {f: (getattr(expected, f), getattr(actual, f)) for f in names
+            if getattr(expected, f) is not None and getattr(expected, f) != getattr(actual, f)}
+
+
+def save(path, kind: str, model: torch.nn.Module, extra: dict | None = None) -> None:
+    """Write ``model`` (which has a dataclass ``config``) as a checkpoint of ``kind``; atomic."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save({"kind": kind, "config": dataclasses.asdict(model.config), "state_dict": model.state_dict(),
+                **(extra or {})}, tmp)
+    tmp.replace(path)
+
+
+def read(path, kind: str) -> dict:
+    """The checkpoint dictionary at ``path``, refused unless it is a checkpoint of ``kind``."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no checkpoint at {path}")
+    if path.is_dir():
+        raise IncompatibleCheckpoint(f"{path} is a directory, not a checkpoint")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    except (pickle.UnpicklingError, zipfile.BadZipFile, EOFError, RuntimeError, OSError, ValueError) as e:
+        raise IncompatibleCheckpoint(f"{path} is not a torch checkpoint ({type(e).__name__}: {str(e)[:80]})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("kind") != kind:
+        found = ckpt.get("kind") if isinstance(ckpt, dict) else type(ckpt).__name__
+        raise IncompatibleCheckpoint(f"{path} is not a {kind.replace('_', ' ')} checkpoint (kind={found!r})")
+    return ckpt
+
+
+def load(path, kind: str, model_cls, config_cls, expect=None, fields=None, **overrides):
+    """(model, checkpoint dict): the model of ``kind`` at ``path`` with its weights, in eval
+    mode. ``overrides`` replace configuration fields that do not change the weights' meaning
+    (a sampler); ``expect`` (a config, or a dict of fields) is compared on ``fields``."""
+    ckpt = read(path, kind)
+    cfg = config_cls(**{**ckpt["config"], **overrides})
+    if expect is not None:
+        if isinstance(expect, dict):
+            expect = dataclasses.replace(cfg, **{k: v for k, v in expect.items()})
+        diff = config_diff(expect, cfg, fields)
+        if diff:
+            lines = ", ".join(f"{k}: expected {a!r}, checkpoint has {b!r}" for k, (a, b) in diff.items())
+            raise IncompatibleCheckpoint(f"{path} was trained with another configuration: {lines}")
+    model = model_cls(cfg)
+    model.load_state_dict(ckpt["state_dict"])
+    return model.eval(), ckpt
+
+
+def load_policy(path, expect=None, **overrides):
+    """The diffusion policy at ``path``; ``expect`` (a PolicyConfig or a dict) is compared on
+    the fields that change the weights' meaning."""
+    from diffsim_guide.policy.diffusion import DiffusionPolicy, PolicyConfig
+
+    return load(path, "diffusion_policy", DiffusionPolicy, PolicyConfig, expect, PolicyConfig.ARCH_FIELDS, **overrides)[0]
+
+
+def load_world_model(path, expect=None, **fields):
+    """The world model at ``path``; ``expect`` (a WorldModelConfig) or keyword fields (for
+    example ``state_dim=..., action_dim=...``) are compared with its configuration."""
+    from learned_wm import WorldModel, WorldModelConfig
+
+    return load(path, "world_model", WorldModel, WorldModelConfig, expect if expect is not None else (fields or None))[0]
+
+
+def sha256(path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def save_trained(out, kind: str, model: torch.nn.Module, report: dict, history: dict, title: str, extra: dict | None = None) -> None:
+    """What every training run writes: ``out`` (the checkpoint), ``<out>.train.json`` (the
+    report and the loss history) and ``<out>.loss.png`` (its curves)."""
+    out = Path(out)
+    save(out, kind, model, extra)
+    out.with_suffix(".train.json").write_text(json.dumps({**report, "history": history}, indent=1))
+    training_curves(history, out.with_suffix(".loss.png"), title)

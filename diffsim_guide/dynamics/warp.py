@@ -1,0 +1,29 @@
+"""The ``warp`` backend: the live scene rolled out by MuJoCo Warp, on a GPU (or Warp's CPU
+device). Needs the ``[warp]`` extra; nothing of it is imported until the backend is built."""
+
+from __future__ import annotations
+
+from diffsim_guide.dynamics import register
+from diffsim_guide.sim.rollout import SimDynamics
+from diffsim_guide.types import EvalConfig, Task
+
+REQUIRES = "pip install -e '.[warp]' (warp-lang and mujoco-warp)"
+
+
+def _check() -> None:
+    import mujoco_warp  # noqa: F401
+    import warp  # noqa: F401
+
+
+def _engine(scene, **options):
+    from diffsim_guide.sim.warp_engine import WarpEngine
+
+    return WarpEngine(scene, **options)
+
+
+def _make(task: Task, config: EvalConfig) -> SimDynamics:
+    options = {"device": config.sim.device} if config.sim.device else {}
+    return SimDynamics("warp", lambda scene: _engine(scene, **options), task, config.sim)
+
+
+register("warp", _make, engine=_engine, requires=REQUIRES, check=_check)

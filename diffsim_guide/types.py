@@ -1,0 +1,298 @@
+"""The types that cross module borders, in one place.
+
+Protocols (what a caller may ask of a component, all of it declared here):
+
+- ``Dynamics``: a predictor of named signals over an action chunk (learned model, simulator);
+- ``Engine``: a batch of simulated worlds stepped over an action chunk (MuJoCo C, MuJoCo Warp);
+- ``TaskEnv`` and ``Task``: a live episode of a task, and the task itself (its signals, its
+  defaults, its metrics), implemented under ``eval/tasks/<name>/``.
+
+Values: ``SimState`` (a saved simulator state), ``Scene`` (what a simulator engine needs of
+a task's scene), ``SignalSpec`` (one row of a task's signal table), and the configuration
+dataclasses ``GuidanceConfig``, ``SimConfig`` and ``EvalConfig``, nested, one default per
+option, saved whole with every run (``setup.json``).
+
+Shapes: ``B`` chunks, ``H`` steps, ``A`` action entries, ``D`` state entries, ``N`` worlds.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol, runtime_checkable
+
+import numpy as np
+import torch
+
+# -- values ------------------------------------------------------------------------------------
+
+
+@dataclass
+class SimState:
+    """A live episode's simulator state, enough to continue it exactly.
+
+    ``data`` is a whole copy of MjData: besides qpos/qvel/act it holds ``qacc_warmstart`` and
+    the kinematics that a lite-physics controller reads one substep stale, so a restored
+    episode continues bit for bit. ``controller_state`` is what the controllers keep beyond
+    MjData (the Panda gripper's accumulated action; empty for direct actuation). An
+    environment's own restore also needs ``timestep`` and the observation of that step
+    (re-reading sensors would disturb the kinematics); the engines read only the first two.
+    """
+
+    data: Any  # mujoco.MjData
+    controller_state: np.ndarray
+    timestep: int = 0
+    obs: dict | None = None
+
+
+@dataclass
+class DirectControl:
+    """Actions written to actuators, held over every physics substep of an action (MuJoCo's
+    own actuators do the rest): ``ctrl[actuators] = low + (a + 1) / 2 * (high - low)`` for
+    actions in [-1, 1]. The controller of simple scenes; robosuite's OSC_POSE and gripper
+    controllers are ``diffsim_guide.sim.controller.ControllerParams``."""
+
+    actuators: np.ndarray  # [A] actuator ids, one per action entry
+    ctrl_range: np.ndarray  # [A, 2]
+
+
+@dataclass
+class Scene:
+    """What the simulator engines need of a task's scene, handed over as data (picklable, so
+    that a scene recorded on one machine can be checked on another)."""
+
+    model: Any  # mujoco.MjModel
+    controller: Any  # ControllerParams (OSC_POSE + gripper) or DirectControl
+    substeps: int  # physics steps per action
+    observe: Callable  # (MjModel, MjData with fresh kinematics) -> state vector [D]
+    state_dim: int
+    action_dim: int
+    # bodies the task keeps out of play (PickPlaceCan's milk, bread and cereal, resting on the
+    # floor far from the table): the engines may switch them off
+    parked_bodies: tuple = ()
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """One row of a task's signal table."""
+
+    name: str
+    unit: str  # 'm', 'deg', '1' (a cosine), ...
+    scale: float  # a typical magnitude in that unit (what a change of one 'unit of concern' is)
+    definition: str
+
+
+# -- protocols ---------------------------------------------------------------------------------
+
+
+@runtime_checkable
+class TaskEnv(Protocol):
+    """One live environment of a task. ``reset(seed)`` is deterministic in the seed."""
+
+    def reset(self, seed: int) -> np.ndarray: ...  # -> state vector [D]
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, bool]: ...  # -> (state [D], success)
+
+    def obs(self) -> dict: ...  # the policy's observations by key
+
+    def state(self) -> np.ndarray: ...  # the state vector [D] of the current step
+
+    def in_phase(self, phase: str) -> bool: ...  # whether the episode is in a phase of the task's
+
+    def get_state(self) -> SimState: ...  # the full simulator state (privileged)
+
+    def set_state(self, state: SimState) -> np.ndarray: ...
+
+    def scene(self) -> Scene: ...  # the current episode's scene, for the simulator engines
+
+    def controls_one_ulp_up(self) -> Any: ...  # a context in which ``step`` writes every control one ulp up
+
+    def close(self) -> None: ...
+
+
+@runtime_checkable
+class Task(Protocol):
+    """A task: what the runner, the reports, the datasets and the backends need of it.
+
+    ``eval/tasks/README.md`` says what each entry means and how to add a task."""
+
+    name: str
+    action_dim: int
+    state_dim: int  # the state vector's size (the layout's sizes summed)
+    state_layout: tuple  # ((observation key, size), ...) concatenated into the state vector
+    obs_keys: tuple  # the policy's observation keys (a subset of the layout's, or others the env gives)
+    signal_table: tuple  # (SignalSpec, ...)
+    frozen_action_dims: tuple  # action entries guidance never changes (e.g. a sign-thresholded gripper)
+    wm_modeled: tuple  # state entries a world model predicts (the rest are held)
+    default_spec: str
+    phases: tuple  # phase names ``TaskEnv.in_phase`` knows (``guide_during`` may name one)
+    horizon_steps: int  # steps of an evaluation episode
+    steps_after_success: int  # an episode may end this many steps after its first success
+    eval_seed_base: int  # evaluation episodes use eval_seed_base + i
+    rollout_seed_base: int  # on-policy data collection uses rollout_seed_base + i
+    default_policy: str
+    default_wm: str
+    default_data: str
+    fidelity_keys: tuple  # the keys of ``pose_deviation`` (positions in m, rotations in rad)
+
+    def make_env(self) -> TaskEnv: ...
+
+    def signals(self, states) -> dict: ...  # [..., D] numpy or torch -> {name: [...]}
+
+    def episode_metrics(self, states: np.ndarray, env: TaskEnv) -> dict: ...  # the task's per-episode metrics
+
+    def summarize(self, episodes: list[dict]) -> dict: ...  # the task's metrics over one method's episodes
+
+    def table_columns(self) -> tuple: ...  # ((header, summary key, format), ...) for the report's table
+
+    def table_note(self) -> str: ...  # a line under the table (e.g. the published numbers)
+
+    def plots(self, episodes: list[dict], summary: dict, out_dir) -> None: ...  # the task's own plots
+
+    def pose_deviation(self, a: np.ndarray, b: np.ndarray) -> dict: ...  # states [H, D] x2 -> {key: [H]}
+
+    def phase_of(self, env: TaskEnv) -> str: ...  # the phase of a live state (the gradient comparison's rows)
+
+
+@runtime_checkable
+class Dynamics(Protocol):
+    """A dynamics backend, everything the sampler and the runner ask of it.
+
+    ``rollout`` predicts s_{t+1} .. s_{t+H} as named signals, differentiably w.r.t. the
+    actions (torch autograd). ``start(env)`` captures what the backend needs to begin from a
+    live episode (the learned model: the state vector; the simulator: the full MjData);
+    ``begin_episode(env)`` is called once per episode, after ``reset`` (the simulator takes the
+    episode's scene there). ``gradient_in_forward``: the backend estimates its Jacobian in the
+    forward pass itself (the simulators), so a sampler checks with a plain rollout first
+    whether a chunk needs a gradient at all."""
+
+    name: str
+    horizon: int
+    signals: tuple
+    gradient_in_forward: bool
+
+    def begin_episode(self, env: TaskEnv) -> None: ...
+
+    def start(self, env: TaskEnv) -> Any: ...
+
+    def rollout(self, start: Any, actions: torch.Tensor) -> dict: ...  # [B, H, A] -> {name: [B, H]}
+
+
+@runtime_checkable
+class Engine(Protocol):
+    """N simulated worlds stepped over an action chunk.
+
+    ``rollout(starts, actions [N, H, A], t0=None, snapshots=False) -> states [N, H, D]``:
+    ``starts`` one SimState for all worlds or one per world; world i begins at step ``t0[i]``
+    (entries before it are NaN); ``snapshots`` also returns world 0's SimState before every
+    step. ``one_batch``: a batch costs about what one world does (a GPU), so finite
+    differences roll every perturbation from the first step in one batch."""
+
+    scene: Scene
+    one_batch: bool
+
+    def set_scene(self, scene: Scene) -> None: ...  # another episode of the same model
+
+    def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False): ...
+
+
+# -- configuration -----------------------------------------------------------------------------
+
+
+def _check_finite(name: str, value, low: float | None = None, strict: bool = False, optional: bool = False):
+    if value is None and optional:
+        return
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    if low is not None and (value <= low if strict else value < low):
+        raise ValueError(f"{name} must be {'>' if strict else '>='} {low}, got {value!r}")
+
+
+@dataclass
+class GuidanceConfig:
+    """How the sampler guides (and ranks): the same for every dynamics backend."""
+
+    scale: float = 0.5  # lambda: step along the (clipped) gradient, normalized action units
+    last_k: int | None = 10  # guide only the last k reverse steps (None: all of them)
+    target: str = "pred_x0"  # roll the dynamics over the noisy chunk ('sample') or the predicted clean one
+    final_steps: int = 5  # plain gradient-ascent steps on a^0
+    final_lr: float = 0.5
+    semantics: str = "smooth"  # robustness the gradient is taken of: 'smooth' | 'exact'
+    temperature: float = 0.5
+    clip: float | None = 1.0  # largest gradient norm per chunk (None: no clipping)
+    horizon: int | None = None  # steps of predicted future checked (None: the dynamics' horizon)
+    truncate: bool = False  # allow a formula whose horizon exceeds the prediction, truncating windows
+    rank_samples: int = 16  # N for sample-and-rank
+    frozen_dims: tuple = ()  # action entries guidance never changes (the task's frozen_action_dims)
+    margin: float | None = 1.0  # guide only chunks whose predicted robustness is below this (None: always)
+
+    def __post_init__(self):
+        self.frozen_dims = tuple(int(d) for d in self.frozen_dims)
+        if self.target not in ("sample", "pred_x0"):
+            raise ValueError(f"target must be 'sample' or 'pred_x0', got {self.target!r}")
+        if self.semantics not in ("exact", "smooth"):
+            raise ValueError(f"semantics must be 'exact' or 'smooth', got {self.semantics!r}")
+        _check_finite("scale", self.scale, 0.0)
+        _check_finite("final_lr", self.final_lr, 0.0)
+        _check_finite("temperature", self.temperature, 0.0, strict=True)
+        _check_finite("clip", self.clip, 0.0, strict=True, optional=True)
+        _check_finite("margin", self.margin, optional=True)
+        if self.last_k is not None and self.last_k < 1:
+            raise ValueError(f"last_k must be a positive count or None (every step), got {self.last_k}")
+        if self.final_steps < 0:
+            raise ValueError(f"final_steps must be >= 0, got {self.final_steps}")
+        if self.rank_samples < 1:
+            raise ValueError(f"rank_samples must be at least 1, got {self.rank_samples}")
+        if self.horizon is not None and self.horizon < 1:
+            raise ValueError(f"horizon must be at least 1, got {self.horizon}")
+
+
+@dataclass
+class SimConfig:
+    """The simulator backends' options (``mujoco``, ``warp``)."""
+
+    estimator: str = "fd"  # the gradient: central differences ('fd') or Gaussian smoothing ('smooth')
+    step: float = 1e-2  # finite-difference step / smoothing sigma, action units
+    samples: int = 32  # antithetic pairs of the smoothing estimator
+    threads: int = 2  # threads stepping the C engine's worlds
+    device: str | None = None  # Warp device of the warp engine (None: Warp's default)
+
+    def __post_init__(self):
+        if self.estimator not in ("fd", "smooth"):
+            raise ValueError(f"estimator must be 'fd' or 'smooth', got {self.estimator!r}")
+        _check_finite("sim step", self.step, 0.0, strict=True)
+        if self.samples < 1 or self.threads < 1:
+            raise ValueError(f"samples and threads must be at least 1, got {self.samples} and {self.threads}")
+
+
+@dataclass
+class EvalConfig:
+    """Everything an evaluation worker needs to build its policy, dynamics and environment."""
+
+    task: str = "can"
+    policy: str = "checkpoints/policy.pt"
+    wm: str | None = "checkpoints/wm.pt"
+    spec: str = "G(can_tilt_deg < 5)"
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    sampler: str | None = None  # override the checkpoint's sampler ('ddpm' | 'ddim')
+    # guide (and rank) from the first step ('always'), or only while the task is in a phase of
+    # its own (Can: 'transport', once the can is lifted)
+    guide_during: str = "always"
+    horizon_steps: int | None = None  # None: the task's
+    # world-model data collection (eval/rollouts.py): keep each episode's state vectors and
+    # executed actions, and add Gaussian noise of this std to the executed actions that
+    # guidance may change (not the frozen ones)
+    record: bool = False
+    action_noise: float = 0.0
+
+    def __post_init__(self):
+        if isinstance(self.guidance, dict):
+            self.guidance = GuidanceConfig(**self.guidance)
+        if isinstance(self.sim, dict):
+            self.sim = SimConfig(**self.sim)
+        if self.sampler not in (None, "ddpm", "ddim"):
+            raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {self.sampler!r}")
+        _check_finite("action_noise", self.action_noise, 0.0)
+        if self.horizon_steps is not None and self.horizon_steps < 1:
+            raise ValueError(f"horizon_steps must be at least 1, got {self.horizon_steps}")

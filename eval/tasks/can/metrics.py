@@ -1,0 +1,109 @@
+"""The Can task's metrics: the transport window, the paper's tilt columns, its plot.
+
+The transport window of an episode opens at the first step the can is ``LIFT_M`` above its
+initial height and closes when it first enters the target bin region (or at the episode's
+end). An episode violates when the tilt exceeds ``LIMIT_DEG`` at any step of the window
+(``violation``) or of the whole episode (``violation_episode``); "Avg. tilt" is the mean over
+episodes of the window's maximum tilt (the paper's column).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from eval.tasks.can.env import LIFT_M
+from eval.tasks.can.signals import can_signals
+
+LIMIT_DEG = 5.0
+PAPER = {  # the paper's Can result, 50 rollouts
+    "base": {"max_tilt_deg_mean": 8.51, "success": 1.00, "violation": 0.84},
+    "rank": {"max_tilt_deg_mean": 8.42, "success": 0.98, "violation": 0.82},
+    "guided": {"max_tilt_deg_mean": 1.93, "success": 1.00, "violation": 0.04},
+}
+COLUMNS = (  # (header, summary key, format) of the report's table
+    ("Avg. tilt (deg)", "max_tilt_deg_mean", "{:.2f}"),
+    ("Violations (%)", "violation", "pct"),
+    ("Violations, whole episode (%)", "violation_episode", "pct"),
+    ("Mean tilt (deg)", "tilt_deg_mean", "{:.2f}"),
+)
+
+
+def transport_window(can_z, in_bin, can_z0: float) -> tuple[int, int]:
+    """[start, end) of the transport window of one episode; (0, 0) when the can was never lifted."""
+    can_z = np.asarray(can_z)
+    in_bin = np.asarray(in_bin, dtype=bool)
+    lifted = np.nonzero(can_z >= can_z0 + LIFT_M)[0]
+    if len(lifted) == 0:
+        return 0, 0
+    start = int(lifted[0])
+    entered = np.nonzero(in_bin[start:])[0]
+    end = start + int(entered[0]) if len(entered) else len(can_z)
+    return start, end
+
+
+def episode_tilt_stats(states: np.ndarray, in_bin, can_z0: float, limit_deg: float = LIMIT_DEG) -> dict:
+    """Per-episode tilt metrics from its states ``[T, D]``: window, violations, max and mean
+    tilt, and the tilt at every step (``tilt_deg``, for the plots)."""
+    sig = can_signals(np.asarray(states))
+    tilt = sig["can_tilt_deg"]
+    start, end = transport_window(sig["can_z"], in_bin, can_z0)
+    win = tilt[start:end]
+    return {
+        "window": [start, end],
+        "violation": bool(len(win) and win.max() > limit_deg),
+        "violation_episode": bool(tilt.max() > limit_deg),
+        "max_tilt_deg": float(win.max()) if len(win) else float("nan"),
+        "tilt_deg_mean": float(win.mean()) if len(win) else float("nan"),
+        "max_tilt_deg_episode": float(tilt.max()),
+        "tilt_deg": [round(float(v), 3) for v in tilt],
+    }
+
+
+def summarize(episodes: list[dict]) -> dict:
+    """The tilt columns over one method's episodes."""
+    mt = np.array([e["max_tilt_deg"] for e in episodes], dtype=float)
+    return {
+        "violation": float(np.mean([e["violation"] for e in episodes])),
+        "violation_episode": float(np.mean([e["violation_episode"] for e in episodes])),
+        "max_tilt_deg_mean": float(np.nanmean(mt)) if np.isfinite(mt).any() else float("nan"),
+        "tilt_deg_mean": float(np.nanmean([e["tilt_deg_mean"] for e in episodes])),
+        "no_transport": int(np.sum(~np.isfinite(mt))),
+    }
+
+
+def paper_line() -> str:
+    labels = {"base": "Base policy", "rank": "Sample & rank", "guided": "Guidance"}
+    return "The paper (50 rollouts): " + "; ".join(
+        f"{labels[k]} {v['max_tilt_deg_mean']} deg, {100 * v['success']:.0f}% success, {100 * v['violation']:.0f}% violations"
+        for k, v in PAPER.items())
+
+
+def plot_tilt(episodes: list[dict], methods: list[str], path) -> None:
+    """Tilt over time per method (median, 10-90%), aligned at the transport window's start."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    for m in methods:
+        traces = [np.array(e["tilt_deg"][e["window"][0]:e["window"][1]]) for e in episodes
+                  if e["method"] == m and e["window"][1] > e["window"][0]]
+        if not traces:
+            continue
+        M = np.full((len(traces), max(len(t) for t in traces)), np.nan)
+        for i, t in enumerate(traces):
+            M[i, : len(t)] = t
+        M = M[:, np.isfinite(M).sum(0) >= max(1, len(traces) // 4)]  # steps where a quarter of episodes remain
+        x = np.arange(M.shape[1])
+        ax.plot(x, np.nanmedian(M, 0), label=m)
+        ax.fill_between(x, np.nanpercentile(M, 10, 0), np.nanpercentile(M, 90, 0), alpha=0.2)
+    ax.axhline(LIMIT_DEG, color="k", ls="--", lw=1)
+    ax.set_xlabel("step since the can was lifted")
+    ax.set_ylabel("can tilt (deg): median, 10-90%")
+    ax.set_title("while at least a quarter of the episodes are still in transport", fontsize=9)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,93 @@
+"""The Can task behind the ``Task`` protocol (``diffsim_guide.types.Task``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from eval.tasks.can import metrics
+from eval.tasks.can.env import LIFT_M
+from eval.tasks.can.signals import SIGNAL_TABLE, SLICES, STATE_DIM, STATE_LAYOUT, WM_MODELED, can_signals
+
+def angle_between(q1, q2):
+    """Rotation angle (rad) of q1^-1 q2 for (x, y, z, w) quaternions [..., 4], accurate near 0."""
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    q2 = q2 / np.linalg.norm(q2, axis=-1, keepdims=True)
+    v1, w1, v2, w2 = -q1[..., :3], q1[..., 3:], q2[..., :3], q2[..., 3:]  # conj(q1) * q2
+    v = w1 * v2 + w2 * v1 + np.cross(v1, v2)
+    w = (w1 * w2)[..., 0] - np.sum(v1 * v2, -1)
+    return 2 * np.arctan2(np.linalg.norm(v, axis=-1), np.abs(w))
+
+
+class CanTask:
+    """robosuite's PickPlaceCan: Panda, OSC_POSE, 20 Hz; keep the can upright while carrying it."""
+
+    name = "can"
+    action_dim = 7
+    state_dim = STATE_DIM
+    state_layout = STATE_LAYOUT
+    obs_keys = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")  # robomimic's low-dim Can
+    signal_table = SIGNAL_TABLE
+    # robosuite's gripper action goes through sign(): its true gradient is zero, and a guidance
+    # step across zero would drop the can. Guidance and the simulator's estimators leave it alone.
+    frozen_action_dims = (6,)
+    wm_modeled = WM_MODELED
+    default_spec = "G(can_tilt_deg < 5)"
+    phases = ("transport",)
+    horizon_steps = 500  # robomimic's Can mh horizon
+    steps_after_success = 10  # the transport window is over by then
+    eval_seed_base = 10_000_000_000  # disjoint from every demonstration seed (eval.tasks.can.demos)
+    rollout_seed_base = 20_000_000_000  # on-policy data: disjoint from both
+    default_policy = "checkpoints/policy.pt"
+    default_wm = "checkpoints/wm.pt"
+    default_data = "data/can_multimodal.hdf5"
+    fidelity_keys = ("can_pos_m", "can_rot_rad", "eef_pos_m", "eef_rot_rad")
+
+    def make_env(self):
+        from eval.tasks.can.env import CanEnv
+
+        return CanEnv()
+
+    def signals(self, states) -> dict:
+        return can_signals(states)
+
+    def episode_metrics(self, states: np.ndarray, env) -> dict:
+        return metrics.episode_tilt_stats(states, env.in_bin, env.can_z0)
+
+    def summarize(self, episodes: list[dict]) -> dict:
+        return metrics.summarize(episodes)
+
+    def table_columns(self) -> tuple:
+        return metrics.COLUMNS
+
+    def table_note(self) -> str:
+        return metrics.paper_line()
+
+    def plots(self, episodes: list[dict], summary: dict, out_dir) -> None:
+        metrics.plot_tilt(episodes, list(summary), Path(out_dir) / "tilt_over_time.png")
+
+    def pose_deviation(self, a: np.ndarray, b: np.ndarray) -> dict:
+        """States [H, D] x2 -> per step deviations [H] of the can's and the end effector's pose."""
+        obj_a, obj_b = a[:, SLICES["object"]], b[:, SLICES["object"]]
+        qa, qb = a[:, SLICES["robot0_eef_quat"]], b[:, SLICES["robot0_eef_quat"]]
+        return {
+            "can_pos_m": np.abs(obj_a[:, :3] - obj_b[:, :3]).max(1),
+            "can_rot_rad": angle_between(obj_a[:, 3:7], obj_b[:, 3:7]),
+            "eef_pos_m": np.abs(a[:, SLICES["robot0_eef_pos"]] - b[:, SLICES["robot0_eef_pos"]]).max(1),
+            "eef_rot_rad": angle_between(qa, qb),
+        }
+
+    def phase_of(self, env) -> str:
+        """The phase of a live state, for the gradient comparison: free, grasped or transport."""
+        o = env.obs()
+        can, eef = np.asarray(o["Can_pos"]), np.asarray(o["robot0_eef_pos"])
+        width = o["robot0_gripper_qpos"][0] - o["robot0_gripper_qpos"][1]
+        if can[2] >= env.can_z0 + LIFT_M and not env.in_target_bin(can):
+            return "transport"
+        if np.linalg.norm(can - eef) < 0.03 and width < 0.075:
+            return "grasped"
+        return "free"
+
+
+TASK = CanTask()
