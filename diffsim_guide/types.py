@@ -151,6 +151,8 @@ class Task(Protocol):
 
     def pose_deviation(self, a: np.ndarray, b: np.ndarray) -> dict: ...  # states [H, D] x2 -> {key: [H]}
 
+    def generate_demos(self, num: int, out, seed: int = 0, workers: int = 1, **options) -> dict: ...  # robomimic HDF5
+
     def phase_of(self, env: TaskEnv) -> str: ...  # the phase of a live state (the gradient comparison's rows)
 
 

@@ -79,15 +79,18 @@ def _provenance(*paths) -> dict:
 
 
 def cmd_demos(args) -> int:
-    if args.task != "can":
-        raise ValueError(f"the scripted demonstrator belongs to the can task; {args.task!r} has its own data")
-    from eval.tasks.can.demos import DemoNoise, generate
+    task = _task(args)
+    out = args.out or task.default_data
+    options = {}
+    if args.mixture is not None:
+        options["mixture"] = args.mixture
+    if (args.noise_pos, args.noise_rot) != (0.0, 0.0):
+        from eval.tasks.can.demos import DemoNoise
 
-    noise = DemoNoise(pos=args.noise_pos, rot=args.noise_rot, hold=args.noise_hold, gap=args.noise_gap)
-    summary = generate(args.num, args.out or _task(args).default_data, seed=args.seed, mixture=args.mixture,
-                       workers=args.workers, noise=noise)
+        options["noise"] = DemoNoise(pos=args.noise_pos, rot=args.noise_rot, hold=args.noise_hold, gap=args.noise_gap)
+    summary = task.generate_demos(args.num, out, seed=args.seed, workers=args.workers, **options)
     print(json.dumps(summary, indent=2))
-    print(f"wrote {args.out}, its .summary.json and .tilt_hist.png")
+    print(f"wrote {out}")
     return 0
 
 

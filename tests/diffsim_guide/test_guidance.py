@@ -5,19 +5,30 @@ import pytest
 import torch
 
 import stl
-from diffsim_guide.dynamics import LearnedDynamics, available, make_dynamics
-from diffsim_guide.guidance import GuidanceConfig, Objective, Sampler
+from diffsim_guide.dynamics import available, make_dynamics
+from diffsim_guide.dynamics.learned import LearnedDynamics
+from diffsim_guide.guidance import Objective, Sampler
 from diffsim_guide.policy import DiffusionPolicy, PolicyConfig
+from diffsim_guide.types import Dynamics, EvalConfig, GuidanceConfig
+from eval.tasks.toy import TASK as TOY
 
 
 class Integrator:
     """x_{t+1} = x_t + 0.1 * a_t[0]: robustness is a known smooth function of the actions."""
 
+    name = "integrator"
     horizon = 16
     signals = ("x", "y")
+    gradient_in_forward = False
 
     def __init__(self, poison=False):
         self.poison = poison
+
+    def begin_episode(self, env):
+        pass
+
+    def start(self, env):
+        return 0.0
 
     def rollout(self, start, actions):
         x = float(start) + 0.1 * torch.cumsum(actions[..., 0], -1)
@@ -60,7 +71,7 @@ def test_guidance_raises_robustness(policy):
 
 def test_last_k_and_pred_x0_options(policy):
     phi = stl.parse("F[0,15](x > 0.3)")
-    for cfg in (GuidanceConfig(last_k=3), GuidanceConfig(target="pred_x0", semantics="exact")):
+    for cfg in (GuidanceConfig(last_k=3), GuidanceConfig(last_k=None, target="pred_x0", semantics="exact")):
         s = Sampler(policy, "guided", Objective(policy, Integrator(), phi, cfg), cfg)
         _, rec = s.sample(OBS, 0.0, torch.Generator().manual_seed(0))
         assert rec.guided_steps == (3 if cfg.last_k else 8)
@@ -112,24 +123,30 @@ def test_formula_checks(policy):
         Sampler(policy, "guided")
 
 
-def test_registry():
-    assert "learned" in available()
+def test_registry_finds_every_backend_and_refuses_unknown_ones(tmp_path):
+    assert {"learned", "mujoco", "warp"} <= set(available())
+    assert isinstance(Integrator(), Dynamics)
     with pytest.raises(ValueError, match="unknown dynamics 'nope'; available: .*learned"):
-        make_dynamics("nope")
-    with pytest.raises(ValueError, match="checkpoint"):
-        make_dynamics("learned", signal_fn=lambda s: {})
+        make_dynamics("nope", TOY, EvalConfig(task="toy"))
+    with pytest.raises(FileNotFoundError, match="no checkpoint at"):
+        make_dynamics("learned", TOY, EvalConfig(task="toy", wm=str(tmp_path / "none.pt")))
+    with pytest.raises(ValueError, match="needs a world model checkpoint"):
+        make_dynamics("learned", TOY, EvalConfig(task="toy", wm=None))
 
 
-def test_learned_backend_returns_named_signals():
+def test_learned_backend_returns_named_signals_with_gradients():
     from learned_wm import WorldModel, WorldModelConfig
 
-    wm = WorldModel(WorldModelConfig(state_dim=3, action_dim=2, hidden=16, layers=1, horizon=16))
-    d = LearnedDynamics(wm, lambda s: {"x": s[..., 0], "y": s[..., 1]}, ("x", "y"))
+    torch.manual_seed(0)
+    wm = WorldModel(WorldModelConfig(state_dim=4, action_dim=2, hidden=16, layers=1, horizon=16))
+    torch.nn.init.normal_(wm.net[-1].weight, std=0.1)  # the last layer starts at zero: give it a response
+    d = LearnedDynamics(wm, TOY)
+    assert isinstance(d, Dynamics) and d.signals == tuple(s.name for s in TOY.signal_table)
     a = torch.randn(4, 16, 2, requires_grad=True)
-    sig = d.rollout(torch.zeros(3), a)
-    assert sig["x"].shape == (4, 16)
-    sig["x"].sum().backward()
-    assert a.grad is not None
+    sig = d.rollout(torch.zeros(4), a)
+    assert sig["hand_x"].shape == (4, 16)
+    sig["hand_x"].sum().backward()
+    assert a.grad.abs().sum() > 0 and torch.isfinite(a.grad).all()
 
 
 def test_frozen_dims_and_margin(policy):

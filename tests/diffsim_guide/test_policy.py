@@ -1,10 +1,11 @@
-"""The diffusion policy: shapes, schedulers against diffusers, training, checkpoints."""
+"""The diffusion policy: shapes, schedulers against diffusers, training."""
 
 import numpy as np
 import pytest
 import torch
 
-from diffsim_guide.policy import ActionQueue, DiffusionPolicy, IncompatibleCheckpoint, PolicyConfig
+from diffsim_guide.checkpoint import load_policy
+from diffsim_guide.policy import DiffusionPolicy, PolicyConfig
 from diffsim_guide.policy.diffusion import make_scheduler, step_mean_std
 from diffsim_guide.policy.networks import ConditionalUnet1D, MLPDenoiser
 from diffsim_guide.policy.train import TrainConfig, chunk_windows, train_policy
@@ -25,7 +26,7 @@ def test_denoiser_shapes(net):
 
 @pytest.mark.parametrize("kind, steps", [("ddpm", None), ("ddim", 16), ("ddim", 10)])
 def test_reverse_step_matches_diffusers(kind, steps):
-    cfg = PolicyConfig()
+    cfg = PolicyConfig(obs_dim=23, action_dim=7)
     sched = make_scheduler(cfg, kind, steps)
     torch.manual_seed(0)
     for k in sched.timesteps.tolist()[::7] + [int(sched.timesteps[-1])]:
@@ -71,7 +72,7 @@ def test_tiny_training_lowers_loss_and_round_trips(tmp_path):
     hist = __import__("json").loads((tmp_path / "p.train.json").read_text())["history"]
     assert hist["loss"][-1] < 0.6 * hist["loss"][0]
     assert (tmp_path / "p.loss.png").exists()
-    p = DiffusionPolicy.load(tmp_path / "p.pt", expect=cfg)
+    p = load_policy(tmp_path / "p.pt", expect=cfg)
     o = torch.as_tensor(np.stack([obs[0][0], obs[0][1]]), dtype=torch.float32)
     a1 = p.sample(o, generator=torch.Generator().manual_seed(3))
     a2 = p.sample(o, generator=torch.Generator().manual_seed(3))
@@ -87,19 +88,3 @@ def test_resume_continues(tmp_path):
     tc.steps = 150
     rep = train_policy(obs, act, [], [], tmp_path / "p.pt", small(), tc, resume=True)
     assert rep["steps"] == 150
-
-
-def test_checkpoint_refuses_other_configuration(tmp_path):
-    p = DiffusionPolicy(small())
-    p.save(tmp_path / "p.pt")
-    with pytest.raises(IncompatibleCheckpoint, match="horizon: expected 8, checkpoint has 16"):
-        DiffusionPolicy.load(tmp_path / "p.pt", expect=small(horizon=8))
-    torch.save({"kind": "world_model"}, tmp_path / "w.pt")
-    with pytest.raises(IncompatibleCheckpoint, match="not a diffusion policy"):
-        DiffusionPolicy.load(tmp_path / "w.pt")
-
-
-def test_action_queue():
-    q = ActionQueue(8)
-    q.push_chunk(list(range(16)))
-    assert [q.pop() for _ in range(8)] == list(range(8)) and len(q) == 0

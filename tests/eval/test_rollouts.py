@@ -4,7 +4,7 @@ import numpy as np
 
 import eval.rollouts as rollouts
 import eval.runner as runner
-from eval.dataset import load_arrays
+from eval.robomimic import load_arrays
 
 
 class RecordingRunner:

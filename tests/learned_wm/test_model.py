@@ -1,10 +1,10 @@
-"""The learned world model: shapes, normalization, training, gradients, checkpoints."""
+"""The learned world model: shapes, normalization, training, gradients, prediction errors."""
 
 import numpy as np
 import pytest
 import torch
 
-from learned_wm import IncompatibleWorldModel, WMTrainConfig, WorldModel, WorldModelConfig, state_windows, train_world_model
+from learned_wm import WMTrainConfig, WorldModel, WorldModelConfig, state_windows, train_world_model
 from learned_wm.evaluate import prediction_errors
 from learned_wm.train import rollout_loss
 
@@ -52,9 +52,9 @@ def test_normalizer_round_trip():
 @pytest.mark.parametrize("loss", ["rollout", "one-step"])
 def test_tiny_training_lowers_the_loss(tmp_path, loss):
     S, A = _toy_data()
-    train_world_model(S[:6], A[:6], S[6:], A[6:], tmp_path / "w.pt", cfg(),
-                            WMTrainConfig(steps=400, batch_size=64, lr=3e-3, loss=loss, eval_every=100, device="cpu"))
-    wm = WorldModel.load(tmp_path / "w.pt", expect=cfg())
+    wm, report, history = train_world_model(S[:6], A[:6], S[6:], A[6:], cfg(),
+                                            WMTrainConfig(steps=400, batch_size=64, lr=3e-3, loss=loss, eval_every=100))
+    assert report["steps"] == 400 and history["valid_loss"][-1] == report["valid_rollout"]
     Sv, Av = state_windows(S[6:], A[6:], 8)
     untrained = WorldModel(cfg())  # zero-initialized output layer: predicts "nothing moves"
     untrained.fit_normalizer(Sv[:, 0], Sv[:, 1])
@@ -119,19 +119,19 @@ def test_rollout_and_both_backwards_match_step_by_step(layers):
     assert torch.autograd.gradcheck(lambda s, x: wm.rollout(s, x), (start[:1], a[:1, :4]))
 
 
-def test_checkpoint_refuses_another_configuration(tmp_path):
-    WorldModel(cfg()).save(tmp_path / "w.pt")
-    with pytest.raises(IncompatibleWorldModel, match="horizon: expected 16, checkpoint has 8"):
-        WorldModel.load(tmp_path / "w.pt", expect=WorldModelConfig(5, 2, (0, 1, 2, 3), 64, 2, 16))
-    torch.save({"kind": "diffusion_policy"}, tmp_path / "p.pt")
-    with pytest.raises(IncompatibleWorldModel, match="not a world model"):
-        WorldModel.load(tmp_path / "p.pt")
+@pytest.mark.parametrize("bad", [{"steps": 0}, {"steps": -5}, {"batch_size": 0}, {"lr": 0.0}])
+def test_training_refuses_an_empty_schedule(bad):
+    with pytest.raises(ValueError, match="steps and batch size must be at least 1"):
+        WMTrainConfig(**bad)
 
 
 def test_prediction_errors_report():
     S, A = _toy_data()
     wm = WorldModel(cfg())
-    sig = lambda s: {"can_tilt_deg": s[..., 0], "eef_x": s[..., 1], "eef_y": s[..., 2], "eef_z": s[..., 3]}  # noqa: E731
-    r = prediction_errors(wm, S, A, sig)
-    assert r["windows"] == 8 * (60 - 8) and len(r["can_tilt_deg"]["median_per_step"]) == 8
-    assert r["position"]["median_at_H"] > 0
+    sig = lambda s: {"a": s[..., 0], "px": s[..., 1], "py": s[..., 2], "pz": s[..., 3]}  # noqa: E731
+    r = prediction_errors(wm, S, A, sig, ("a",), {"position": ("px", "py", "pz")})
+    assert r["windows"] == 8 * (60 - 8) and len(r["a"]["median_per_step"]) == 8 and "px" not in r
+    # the untrained model holds every state: its error is the true change over the window
+    Sw, _ = state_windows(S, A, 8)
+    true = np.linalg.norm((Sw[:, -1, 1:4] - Sw[:, 0, 1:4]).numpy(), axis=1)
+    assert r["position"]["median_at_H"] == pytest.approx(float(np.median(true)), rel=1e-5)

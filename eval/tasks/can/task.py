@@ -78,6 +78,12 @@ class CanTask:
             "eef_rot_rad": angle_between(qa, qb),
         }
 
+    def generate_demos(self, num: int, out, seed: int = 0, workers: int = 1, **options) -> dict:
+        """The scripted multimodal demonstrations (options: ``mixture``, ``noise``; see ``demos.py``)."""
+        from eval.tasks.can.demos import generate
+
+        return generate(num, out, seed=seed, workers=workers, **options)
+
     def phase_of(self, env) -> str:
         """The phase of a live state, for the gradient comparison: free, grasped or transport."""
         o = env.obs()

@@ -2,7 +2,7 @@
 
 import pytest
 
-from diffsim_guide.cli import main
+from eval.cli import main
 
 
 def test_help_lists_the_commands(capsys):

@@ -7,8 +7,8 @@ import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from eval.can_env import episode_tilt_stats, transport_window
-from eval.signals import SIGNALS, SLICES, STATE_DIM, WM_MODELED, can_signals, tilt_deg_from_quat
+from eval.tasks.can.metrics import episode_tilt_stats, transport_window
+from eval.tasks.can.signals import SIGNALS, SLICES, STATE_DIM, WM_MODELED, can_signals, tilt_deg_from_quat
 
 
 def _state_with_can(quat_xyzw, pos=(0.1, 0.2, 0.9), eef=(0.1, 0.2, 1.0), grip=(0.02, -0.02)):

@@ -6,9 +6,10 @@ import pytest
 from diffsim_guide.sim.controller import axisangle_to_mat, goal_deltas
 from diffsim_guide.sim.gradients import jacobian_fd, jacobian_smooth
 from diffsim_guide.sim.mujoco_engine import MujocoEngine
-from eval.can_env import CanEnv
-from eval.fidelity import check_fidelity
-from eval.scene import export_scene, sim_start
+from eval.fidelity import compare_cases, record_cases
+from eval.tasks.can import TASK
+from eval.tasks.can.env import CanEnv
+from eval.tasks.can.scene import export_scene
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +45,7 @@ def test_axis_angle_is_robosuites_to_the_bit():
 def test_engine_matches_robosuite_env_step(env):
     rng = np.random.default_rng(1)
     starts = [(3, rng.uniform(-1, 1, (k, 7))) for k in (0, 20, 45)]
-    rep = check_fidelity(starts, env=env)
+    rep = compare_cases(TASK, record_cases(TASK, starts, env=env))
     assert "_pre_action" not in vars(env.env) or vars(env.env)["_pre_action"] == type(env.env)._pre_action.__get__(env.env)
     assert all("floor_ulp_can_pos_m" in r for r in rep["per_state"]) and rep["beyond_floors"] == []
     assert rep["max"]["can_pos_m"] < 1e-4 and rep["max"]["eef_pos_m"] < 1e-4
@@ -54,7 +55,7 @@ def test_engine_matches_robosuite_env_step(env):
 def test_batched_worlds_equal_single_worlds(env):
     env.reset(4)
     scene = export_scene(env)
-    start = sim_start(env)
+    start = env.get_state()
     acts = np.random.default_rng(2).uniform(-1, 1, (3, 4, 7))
     batched = MujocoEngine(scene, threads=2).rollout(start, acts)
     for i in range(3):
@@ -69,7 +70,7 @@ def test_compiled_controller_equals_numpy_reference(env):
     rng = np.random.default_rng(4)
     for _ in range(30):
         env.step(rng.uniform(-1, 1, 7))
-    scene, start = export_scene(env), sim_start(env)
+    scene, start = export_scene(env), env.get_state()
     acts = rng.uniform(-1, 1, (5, 8, 7))
     t0 = np.array([0, 0, 1, 3, 7])
     ref = MujocoEngine(scene, threads=1, compiled=False).rollout(start, acts, t0=t0)
@@ -103,7 +104,7 @@ def test_native_substep_loop_equals_the_python_loop(env):
     if compiled._LIB is None:
         pytest.skip("libmujoco not found beside the mujoco package")
     env.reset(13)
-    scene, start = export_scene(env), sim_start(env)
+    scene, start = export_scene(env), env.get_state()
     acts = np.random.default_rng(9).uniform(-1, 1, (6, 6))
     out = []
     for native in (True, False):
@@ -127,7 +128,7 @@ def test_whole_chunk_native_path_equals_the_step_by_step_one(env):
     env.reset(21)
     for a in np.random.default_rng(2).uniform(-1, 1, (30, 7)):
         env.step(a)
-    scene, start = export_scene(env), sim_start(env)
+    scene, start = export_scene(env), env.get_state()
     acts = np.random.default_rng(3).uniform(-1, 1, (5, 6, 7))
     t0 = np.array([0, 2, 5, 0, 1])
     eng = MujocoEngine(scene, threads=2)
@@ -140,7 +141,7 @@ def test_partial_rollout_from_snapshot_equals_full(env):
     env.reset(5)
     scene = export_scene(env)
     eng = MujocoEngine(scene, threads=1)
-    start = sim_start(env)
+    start = env.get_state()
     acts = np.random.default_rng(3).uniform(-1, 1, (1, 5, 7))
     full, snaps = eng.rollout(start, acts, snapshots=True)
     part = eng.rollout([snaps[2]], acts, t0=[2])
@@ -152,15 +153,15 @@ def test_free_space_gradients_agree_across_step_sizes(env):
     env.reset(6)
     scene = export_scene(env)
     eng = MujocoEngine(scene, threads=2)
-    start = sim_start(env)
+    start = env.get_state()
     a = np.random.default_rng(4).uniform(-0.3, 0.3, (4, 7))
-    _, j1 = jacobian_fd(eng, start, a, step=1e-2)
-    _, j2 = jacobian_fd(eng, start, a, step=1e-3)
+    _, j1 = jacobian_fd(eng, start, a, step=1e-2, frozen=TASK.frozen_action_dims)
+    _, j2 = jacobian_fd(eng, start, a, step=1e-3, frozen=TASK.frozen_action_dims)
     cos = float(np.dot(j1.ravel(), j2.ravel()) / np.linalg.norm(j1) / np.linalg.norm(j2))
     assert cos > 0.99
     assert np.all(j1[..., 6] == 0)  # the gripper dimension is never perturbed
     assert np.all(j1[0, :, 1:, :] == 0)  # causality: step 0 does not depend on later actions
-    _, js = jacobian_smooth(eng, start, a, sigma=1e-2, samples=64)
+    _, js = jacobian_smooth(eng, start, a, sigma=1e-2, samples=64, frozen=TASK.frozen_action_dims)
     cs = float(np.dot(j1.ravel(), js.ravel()) / np.linalg.norm(j1) / np.linalg.norm(js))
     assert cs > 0.5  # an unbiased but noisy estimate of the same Jacobian
 
@@ -169,25 +170,25 @@ def test_fd_in_one_batch_equals_staggered_restarts(env):
     """The Warp engine's way (nominal and every perturbation rolled together from the first
     step) gives the C engine's Jacobian (perturbations restarted from snapshots)."""
     env.reset(7)
-    scene, start = export_scene(env), sim_start(env)
+    scene, start = export_scene(env), env.get_state()
     a = np.random.default_rng(5).uniform(-0.5, 0.5, (3, 7))
     eng = MujocoEngine(scene, threads=2)
-    s1, j1 = jacobian_fd(eng, start, a)
+    s1, j1 = jacobian_fd(eng, start, a, frozen=TASK.frozen_action_dims)
     eng.one_batch = True
-    s2, j2 = jacobian_fd(eng, start, a)
+    s2, j2 = jacobian_fd(eng, start, a, frozen=TASK.frozen_action_dims)
     np.testing.assert_allclose(s2, s1, atol=1e-12)
     np.testing.assert_allclose(j2, j1, atol=1e-7)
 
 
 def test_saved_cases_check_the_same_without_robosuite(env, tmp_path):
     """check-sim --save-cases / --cases: the C engine on reloaded cases reports what it did live."""
-    from eval.fidelity import compare_cases, load_cases, record_cases, save_cases
+    from eval.fidelity import load_cases, save_cases
 
     rng = np.random.default_rng(6)
-    cases = record_cases([(8, rng.uniform(-1, 1, (10, 7))), (9, np.zeros((0, 7)))], horizon=4, env=env)
-    live = compare_cases(cases, "mujoco")
+    cases = record_cases(TASK, [(8, rng.uniform(-1, 1, (10, 7))), (9, np.zeros((0, 7)))], horizon=4, env=env)
+    live = compare_cases(TASK, cases, "mujoco")
     save_cases(tmp_path / "c.pkl.xz", cases)
-    again = compare_cases(load_cases(tmp_path / "c.pkl.xz"), "mujoco")
+    again = compare_cases(TASK, load_cases(tmp_path / "c.pkl.xz"), "mujoco")
     assert again["max"] == live["max"]
     assert live["max"]["eef_pos_m"] < 1e-4
 
@@ -196,11 +197,13 @@ def test_engine_keeps_model_refuses_another(env):
     env.reset(10)
     scene = export_scene(env)
     eng = MujocoEngine(scene, threads=1)
-    env.reset(11)  # robosuite's hard reset builds a new model
-    other = export_scene(env)
-    if other.model is not scene.model:
-        with pytest.raises(ValueError, match="new engine"):
-            eng.set_scene(other)
+    import copy
+    import dataclasses
+
+    eng.set_scene(export_scene(env))  # the same model, another episode's controller: kept
+    other = dataclasses.replace(scene, model=copy.copy(scene.model))  # as robosuite's hard reset builds one
+    with pytest.raises(ValueError, match="new engine"):
+        eng.set_scene(other)
 
 
 def test_warp_engine_without_warp_is_a_clear_error(env):
@@ -209,7 +212,7 @@ def test_warp_engine_without_warp_is_a_clear_error(env):
 
     if importlib.util.find_spec("warp") is not None:
         pytest.skip("warp is installed here")
-    from diffsim_guide.sim.backend import make_engine
+    from diffsim_guide.dynamics import make_engine
 
     env.reset(3)
     with pytest.raises(RuntimeError, match="warp-lang and mujoco-warp"):
@@ -223,7 +226,8 @@ def test_warp_engine_matches_robosuite_within_float32(env):
     pytest.importorskip("warp")
     pytest.importorskip("mujoco_warp")
     rng = np.random.default_rng(7)
-    rep = check_fidelity([(3, rng.uniform(-1, 1, (20, 7)))], env=env, engine="warp", engine_options={"device": "cpu"})
+    cases = record_cases(TASK, [(3, rng.uniform(-1, 1, (20, 7)))], env=env)
+    rep = compare_cases(TASK, cases, engine="warp", engine_options={"device": "cpu"})
     assert rep["max"]["eef_pos_m"] < 1e-4 and rep["max"]["eef_rot_rad"] < 1e-3
     assert rep["max"]["can_pos_m"] < 1e-3 and rep["max"]["can_rot_rad"] < 1e-2
 
@@ -233,10 +237,10 @@ def test_warp_staggered_restarts_continue_the_nominal_rollout(env):
     """The Warp engine keeps every step's state on the device and loads late-starting worlds
     mid-rollout: a world restarted at step 3 from world 0's own snapshot continues it."""
     pytest.importorskip("mujoco_warp")
-    from diffsim_guide.sim.backend import make_engine
+    from diffsim_guide.dynamics import make_engine
 
     env.reset(12)
-    scene, start = export_scene(env), sim_start(env)
+    scene, start = export_scene(env), env.get_state()
     eng = make_engine("warp", scene, device="cpu")
     a = np.random.default_rng(8).uniform(-0.5, 0.5, (1, 6, 7))
     nominal, snaps = eng.rollout(start, a, snapshots=True)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from eval.can_env import CanEnv
+from eval.tasks.can.env import CanEnv
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +32,7 @@ def test_restore_continues_exactly(env):
     env.set_state(saved)
     second = np.array([env.step(a)[0] for a in actions])
     # the physics continues bit for bit; only robosuite's cached relative-pose sensor lags one step
-    from eval.signals import SLICES
+    from eval.tasks.can.signals import SLICES
 
     rel = list(range(37))[SLICES["object"]][7:14]
     keep = [i for i in range(37) if i not in rel]
