@@ -9,8 +9,11 @@ def test_help_lists_the_commands(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
     out = capsys.readouterr().out
-    for cmd in ("demos", "train-policy", "train-wm", "eval-wm", "eval", "check-sim", "compare-gradients"):
-        assert cmd in out
+    import re
+
+    for cmd in ("demos", "arrays", "train-policy", "train-wm", "eval-wm", "eval", "rollouts", "check-sim", "compare-gradients",
+                "signals"):
+        assert re.search(rf"^    {cmd} +\w", out, re.MULTILINE), cmd  # listed with its one-line help
 
 
 def test_malformed_formula_names_the_column(capsys, tmp_path):

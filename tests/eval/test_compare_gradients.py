@@ -25,4 +25,4 @@ def test_disagreeing_models():
     g1, g2 = _grad([[1.0], [0.5]]), _grad([[-1.0], [0.2]])
     r = agreement(g1, g2, dims=slice(0, 2))
     assert r["cos"] < 0 and r["sign_agree"] == 0.5
-    assert np.isnan(agreement(np.zeros((8, 2)), g2)["cos"])
+    assert np.isnan(agreement(np.zeros((8, 2)), g2, dims=slice(0, 2))["cos"])

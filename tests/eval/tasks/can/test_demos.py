@@ -39,7 +39,7 @@ def test_round_trip(tmp_path, env, demos):
         assert g.attrs["num_samples"] == demos[0].num_samples and "<mujoco" in g.attrs["model_file"]
         assert {"actions", "states", "rewards", "dones", "obs"} <= set(g)
         assert len(f["mask/train"]) == 1 and len(f["mask/valid"]) == 1
-    back, env_args = read_dataset(path)
+    back, env_args = read_dataset(path, STATE_LAYOUT)
     assert len(back) == 2
     for a, b in zip(demos, back):
         np.testing.assert_array_equal(a.actions, b.actions)
@@ -47,9 +47,9 @@ def test_round_trip(tmp_path, env, demos):
         for k, _ in STATE_LAYOUT:
             np.testing.assert_allclose(a.obs[k], b.obs[k], rtol=1e-6, atol=1e-6)  # obs stored as float32
         assert b.attrs["mode"] == a.attrs["mode"]
-    assert len(read_dataset(path, split="valid")[0]) == 1
+    assert len(read_dataset(path, STATE_LAYOUT, split="valid")[0]) == 1
     npz = tmp_path / "d.npz"
-    export_arrays(path, npz, ("object", "robot0_eef_pos"))
+    export_arrays(path, npz, ("object", "robot0_eef_pos"), STATE_LAYOUT)
     o, a, s = load_arrays(npz, "train")
     assert o[0].shape[1] == 17 and s[0].shape[1] == 37 and len(a[0]) == len(o[0])
 
@@ -71,9 +71,9 @@ def test_reads_a_robomimic_low_dim_file(tmp_path, demos):
             g.create_dataset(f"next_obs/{k}", data=v)
         g.create_dataset("obs/robot0_gripper_qvel", data=np.zeros((demos[0].num_samples, 2)))
         f.create_dataset("mask/train", data=np.array([b"demo_0"]))
-    eps, env_args = read_dataset(path, split="train")
+    eps, env_args = read_dataset(path, STATE_LAYOUT, split="train")
     assert env_args["env_name"] == "PickPlaceCan"
-    assert eps[0].state_vectors().shape == (demos[0].num_samples, 37)
+    assert eps[0].state_vectors(STATE_LAYOUT).shape == (demos[0].num_samples, 37)
 
 
 def test_missing_keys_are_named(tmp_path, demos):
@@ -84,9 +84,9 @@ def test_missing_keys_are_named(tmp_path, demos):
         g.create_dataset("states", data=np.zeros((3, 5)))
         g.create_dataset("obs/object", data=np.zeros((3, 14)))
     with pytest.raises(ValueError, match="lacks observation keys .*robot0_eef_pos"):
-        read_dataset(path)
+        read_dataset(path, STATE_LAYOUT)
     with pytest.raises(FileNotFoundError):
-        read_dataset(tmp_path / "nope.hdf5")
+        read_dataset(tmp_path / "nope.hdf5", STATE_LAYOUT)
 
 
 def test_replaying_actions_reproduces_the_recorded_states(env, demos):
@@ -95,7 +95,7 @@ def test_replaying_actions_reproduces_the_recorded_states(env, demos):
     ep = demos[0]
     env.reset(ep.attrs["seed"])
     np.testing.assert_allclose(env.flat_sim_state(), ep.states[0], atol=0)
-    recorded = ep.state_vectors()
+    recorded = ep.state_vectors(STATE_LAYOUT)
     worst = 0.0
     for t, a in enumerate(ep.actions[:-1]):
         s, _ = env.step(a)
@@ -136,10 +136,10 @@ def test_noisy_demo_keeps_the_expert_labels(tmp_path, env):
     np.testing.assert_array_equal(ep.actions[:, 6], ep.expert_actions[:, 6])
     path = tmp_path / "dart.hdf5"
     write_dataset(path, [ep, ep], env.env_args(), valid_fraction=0.5)
-    back = read_dataset(path)[0][0]
+    back = read_dataset(path, STATE_LAYOUT)[0][0]
     np.testing.assert_array_equal(back.expert_actions, ep.expert_actions)
     npz = tmp_path / "dart.npz"
-    export_arrays(path, npz, ("object",))
+    export_arrays(path, npz, ("object",), STATE_LAYOUT)
     _, executed, _ = load_arrays(npz, "train")
     _, labels, _ = load_arrays(npz, "train", actions="expert")
     np.testing.assert_allclose(executed[0], ep.actions, atol=1e-6)

@@ -1,0 +1,65 @@
+"""A second task through the whole harness: the toy task's demonstrations, training, and an
+evaluation with the real runner, the real sampler and the learned and mujoco backends."""
+
+import json
+
+import numpy as np
+
+from eval.cli import main
+
+
+def test_eval_runs_base_and_both_guided_methods(toy_run, tmp_path, capsys):
+    out = tmp_path / "eval"
+    rc = main(["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
+               "--methods", "base", "guided-learned", "guided-mujoco", "--episodes", "3", "--spec", "G(hand_y < 0)",
+               "--scale", "30", "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    table = capsys.readouterr().out
+    for row in ("| Base policy | 3 |", "| Guidance (learned) | 3 |", "| Guidance (mujoco) | 3 |"):
+        assert row in table
+    eps = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    by = {m: [e for e in eps if e["method"] == m] for m in ("base", "guided-learned", "guided-mujoco")}
+    assert all(len(v) == 3 for v in by.values())
+    assert all(e["success"] for e in by["base"])  # the tiny policy learned to reach the goal
+    # the simulator is the scene itself: its guidance keeps the mass lower (metres: a large scale, see RESULTS.md)
+    assert np.mean([e["max_y_m"] for e in by["guided-mujoco"]]) < np.mean([e["max_y_m"] for e in by["base"]])
+    # each backend's guidance raised the robustness it predicts, chunk by chunk
+    for m in ("guided-learned", "guided-mujoco"):
+        chunks = [c for e in by[m] for c in e["chunks"] if c["guided"]]
+        assert chunks and np.mean([c["rho_final"] - c["rho_first"] for c in chunks]) > 0
+    setup = json.loads((out / "setup.json").read_text())
+    assert setup["config"]["task"] == "toy" and setup["config"]["guidance"]["scale"] == 30.0
+    assert set(setup["sha256"]) == {str(toy_run / "policy.pt"), str(toy_run / "wm.pt")}
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary) == set(by) and summary["base"]["episodes"] == 3
+    for f in ("table.md", "table.csv", "table.png", "robustness_per_chunk.png"):
+        assert (out / f).stat().st_size > 0, f
+
+
+def test_fidelity_check_of_the_toy_scene_matches_to_rounding(toy_run):
+    from eval.fidelity import compare_cases, demo_starts, record_cases
+    from eval.robomimic import read_dataset
+    from eval.tasks.toy import TASK
+
+    eps, _ = read_dataset(toy_run / "toy.hdf5", TASK.state_layout)
+    cases = record_cases(TASK, demo_starts(eps, 3))
+    rep = compare_cases(TASK, cases, "mujoco")
+    assert rep["states"] == 3 and rep["max"]["hand_pos_m"] < 1e-12  # the same MuJoCo, the same steps
+    assert rep["floor_max"]["hand_pos_m"] > 0  # robosuite-free floors still measure something
+
+
+def test_gradient_comparison_over_the_toy_task(toy_run, tmp_path):
+    from diffsim_guide.checkpoint import load_policy
+    from diffsim_guide.types import EvalConfig
+    from eval.compare_gradients import compare, write_report
+    from eval.robomimic import read_dataset
+    from eval.tasks.toy import TASK
+
+    eps, _ = read_dataset(toy_run / "toy.hdf5", TASK.state_layout)
+    config = EvalConfig(task="toy", policy=str(toy_run / "policy.pt"), wm=str(toy_run / "wm.pt"), spec="G(hand_y < 0)")
+    report = compare(TASK, load_policy(config.policy), config, eps, n_states=3, full=2, steps=(1e-2,))
+    assert len(report["rows"]) == 3 and all("fd_0.01" in r for r in report["rows"][:2]) and "fd_0.01" not in report["rows"][2]
+    assert all(set(r["errors"]) == {"hand_y"} and len(r["errors"]["hand_y"]) == 16 for r in report["rows"])
+    summary = write_report(report, tmp_path)
+    assert summary["all"]["states"] == 3 and -1 <= summary["all"]["fd_0.01"]["cos"] <= 1
+    assert "| free | 3 |" in (tmp_path / "gradients.md").read_text()
