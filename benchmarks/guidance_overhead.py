@@ -12,10 +12,12 @@ import numpy as np
 import torch
 
 import stl
-from diffsim_guide.guidance import GuidanceConfig, Objective, Sampler
-from diffsim_guide.policy import DiffusionPolicy
-from eval.backends import make_can_dynamics
-from eval.dataset import load_arrays
+from diffsim_guide.checkpoint import load_policy
+from diffsim_guide.dynamics import make_dynamics
+from diffsim_guide.guidance import Objective, Sampler
+from diffsim_guide.types import EvalConfig, GuidanceConfig
+from eval.robomimic import load_arrays
+from eval.tasks.can import TASK
 
 
 def main():
@@ -27,15 +29,18 @@ def main():
     p.add_argument("--chunks", type=int, default=30)
     args = p.parse_args()
     torch.set_num_threads(1)
-    policy = DiffusionPolicy.load(args.policy)
-    dyn = make_can_dynamics("learned", args.wm)
+    policy = load_policy(args.policy)
+    dyn = make_dynamics("learned", TASK, EvalConfig(wm=args.wm))
     phi = stl.parse(args.spec)
     obs, _, states = load_arrays(args.data, "valid")
     rng = np.random.default_rng(0)
     picks = [(e, int(rng.integers(1, len(obs[e])))) for e in rng.integers(0, len(obs), args.chunks)]
-    configs = {"base": None, "guided (all steps)": GuidanceConfig(),
-               "guided (last 10, 5 final; default)": GuidanceConfig(last_k=10), "guided (last 4 steps, 2 final)": GuidanceConfig(last_k=4, final_steps=2),
-               "guided (last 1 step, 1 final)": GuidanceConfig(last_k=1, final_steps=1), "rank (N=16)": GuidanceConfig()}
+    frozen = TASK.frozen_action_dims
+    configs = {"base": None, "guided (all steps)": GuidanceConfig(last_k=None, frozen_dims=frozen),
+               "guided (last 10, 5 final; default)": GuidanceConfig(frozen_dims=frozen),
+               "guided (last 4 steps, 2 final)": GuidanceConfig(last_k=4, final_steps=2, frozen_dims=frozen),
+               "guided (last 1 step, 1 final)": GuidanceConfig(last_k=1, final_steps=1, frozen_dims=frozen),
+               "rank (N=16)": GuidanceConfig(frozen_dims=frozen)}
     samplers = {}
     for name, cfg in configs.items():
         kind = name.split(" ")[0]

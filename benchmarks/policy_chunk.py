@@ -8,7 +8,7 @@ import time
 
 import torch
 
-from diffsim_guide.policy import DiffusionPolicy
+from diffsim_guide.checkpoint import load_policy
 
 
 def chunk_ms(policy, sampler, steps, repeat):
@@ -27,7 +27,7 @@ def main():
     p.add_argument("--repeat", type=int, default=20)
     args = p.parse_args()
     torch.set_num_threads(1)
-    policy = DiffusionPolicy.load(args.policy)
+    policy = load_policy(args.policy)
     ddpm = chunk_ms(policy, "ddpm", None, max(3, args.repeat // 5))
     ddim = chunk_ms(policy, "ddim", 16, args.repeat)
     print(f"policy {args.policy}: denoiser {policy.config.denoiser}, one thread")

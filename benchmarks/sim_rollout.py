@@ -17,8 +17,7 @@ import numpy as np
 
 from diffsim_guide.sim.gradients import jacobian_fd, jacobian_smooth
 from diffsim_guide.sim.mujoco_engine import MujocoEngine
-from eval.can_env import CanEnv
-from eval.scene import export_scene, sim_start
+from eval.tasks.can import TASK
 
 
 def main():
@@ -26,12 +25,13 @@ def main():
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--repeats", type=int, default=9, help="interleaved repeats of the one-world timings")
     args = p.parse_args()
-    env = CanEnv()
+    env = TASK.make_env()
     env.reset(0)
     rng = np.random.default_rng(0)
     for _ in range(40):
         env.step(rng.uniform(-1, 1, 7))
-    scene, start, saved = export_scene(env), sim_start(env), env.get_state()
+    scene, start = env.scene(), env.get_state()
+    saved = start
     actions = rng.uniform(-1, 1, (16, 7))
     engines = {compiled: MujocoEngine(scene, threads=1, compiled=compiled) for compiled in (True, False)}
     for eng1 in engines.values():
@@ -72,10 +72,10 @@ def main():
         dt = time.perf_counter() - t
         print(f"{n:4d} worlds x 16 steps x {scene.substeps} substeps: {dt:6.2f} s, {n * 16 * scene.substeps / dt:9.0f} world-steps/s ({args.threads} threads)")
     t = time.perf_counter()
-    jacobian_fd(eng, start, actions)
+    jacobian_fd(eng, start, actions, frozen=TASK.frozen_action_dims)
     t_fd = time.perf_counter() - t
     t = time.perf_counter()
-    jacobian_smooth(eng, start, actions, samples=32)
+    jacobian_smooth(eng, start, actions, samples=32, frozen=TASK.frozen_action_dims)
     t_sm = time.perf_counter() - t
     print(f"central-difference gradient, 16x7 chunk (96 entries, re-simulating from each perturbed step): {t_fd:.2f} s (target: at most 3 s)")
     print(f"Gaussian-smoothing gradient, 32 antithetic pairs: {t_sm:.2f} s")

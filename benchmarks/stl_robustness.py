@@ -13,7 +13,6 @@ does.
 from __future__ import annotations
 
 import importlib
-import subprocess
 import sys
 import time
 
@@ -74,8 +73,7 @@ def main():
     try:
         sg = importlib.import_module("stlcgpp.formula")
     except ImportError:
-        subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "stlcgpp==0.0.2"], check=True)
-        sg = importlib.import_module("stlcgpp.formula")
+        sys.exit("the comparator is missing: pip install --no-deps stlcgpp==0.0.2 (a comparator only, never a dependency)")
     print(f"forward+backward, batch {B}, T={T}, one thread; ms per call")
     print(f"{'formula':34s} {'semantics':9s} {'output':7s} {'ours':>9s} {'stlcg++':>9s} {'ratio':>7s}")
     worst = {"time 0": float("inf"), "trace": float("inf")}

@@ -141,34 +141,30 @@ def _run(job):
         return {"method": method, "seed": seed, "error": f"{type(e).__name__}: {e}"}
 
 
-def done_jobs(path: Path) -> set:
-    """(method, seed) of every complete line in ``episodes.jsonl``; a torn last line is ignored."""
-    out = set()
+def _records(path: Path):
+    """Every complete line of ``episodes.jsonl`` as a dict, in order; a torn line is skipped."""
     if path.exists():
         for line in path.read_text().splitlines():
             try:
-                r = json.loads(line)
+                yield json.loads(line)
             except json.JSONDecodeError:
                 continue
-            if "error" not in r:
-                out.add((r["method"], r["seed"]))
-    return out
+
+
+def done_jobs(path: Path) -> set:
+    """(method, seed) of every finished episode in ``episodes.jsonl``."""
+    return {(r["method"], r["seed"]) for r in _records(path) if "error" not in r}
 
 
 def failed_jobs(path: Path) -> dict:
     """(method, seed) -> error of every episode in ``episodes.jsonl`` that failed and has not
     been run again since."""
     failed = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:
-                continue
-            if "error" in r:
-                failed[(r["method"], r["seed"])] = r["error"]
-            else:
-                failed.pop((r["method"], r["seed"]), None)
+    for r in _records(path):
+        if "error" in r:
+            failed[(r["method"], r["seed"])] = r["error"]
+        else:
+            failed.pop((r["method"], r["seed"]), None)
     return failed
 
 
@@ -182,15 +178,7 @@ def _drop_torn_line(path: Path) -> None:
 
 
 def read_episodes(path: Path) -> list[dict]:
-    out = []
-    for line in Path(path).read_text().splitlines():
-        try:
-            r = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if "error" not in r:
-            out.append(r)
-    return out
+    return [r for r in _records(Path(path)) if "error" not in r]
 
 
 def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: list[int], out_dir, workers: int = 1,

@@ -10,7 +10,7 @@ TL=${TIME_LIMIT:-450}
 PROBE=20
 mkdir -p "$OUT" ck/probe
 export PYTHONUNBUFFERED=1
-py="python3 -m diffsim_guide.cli"
+py="python3 -m eval.cli"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader
 # name | maximum steps | train-policy options
 JOBS=(
