@@ -67,7 +67,7 @@ def load(path, kind: str, model_cls, config_cls, expect=None, fields=None, **ove
     cfg = config_cls(**{**ckpt["config"], **overrides})
     if expect is not None:
         if isinstance(expect, dict):
-            expect = dataclasses.replace(cfg, **{k: v for k, v in expect.items()})
+            expect = dataclasses.replace(cfg, **expect)
         diff = config_diff(expect, cfg, fields)
         if diff:
             lines = ", ".join(f"{k}: expected {a!r}, checkpoint has {b!r}" for k, (a, b) in diff.items())

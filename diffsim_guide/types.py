@@ -99,7 +99,9 @@ class TaskEnv(Protocol):
 
     def in_phase(self, phase: str) -> bool: ...  # whether the episode is in a phase of the task's
 
-    def get_state(self) -> SimState: ...  # the full simulator state (privileged)
+    def get_state(self) -> SimState: ...  # the full simulator state (privileged), a copy
+
+    def physics_state(self) -> tuple[np.ndarray, np.ndarray]: ...  # the live (qpos, qvel), read only
 
     def set_state(self, state: SimState) -> np.ndarray: ...
 

@@ -98,8 +98,9 @@ def cmd_arrays(args) -> int:
     from eval.robomimic import export_arrays
 
     task = _task(args)
-    export_arrays(args.data or task.default_data, args.out, task.obs_keys, task.state_layout)
-    print(f"wrote {args.out}")
+    out = args.out or f"data/{task.name}_arrays.npz"
+    export_arrays(args.data or task.default_data, out, task.obs_keys, task.state_layout)
+    print(f"wrote {out}")
     return 0
 
 
@@ -245,6 +246,17 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
         raise FileExistsError(f"{out / 'episodes.jsonl'} exists: pass --resume to continue it, or choose another --out")
 
 
+def _valid_demos(args, task) -> list:
+    """The task's validation demonstrations, the starting states of check-sim and compare-gradients."""
+    from eval.robomimic import read_dataset
+
+    path = args.data or task.default_data
+    eps, _ = read_dataset(path, task.state_layout, split="valid")
+    if not eps:
+        raise ValueError(f"{path} has no validation demonstrations to start from")
+    return eps
+
+
 def _seeds(args, task) -> list[int]:
     _at_least("--episodes", args.episodes)
     first = task.eval_seed_base if args.first_seed is None else args.first_seed
@@ -275,7 +287,7 @@ def cmd_eval(args) -> int:
     failed = {k: v for k, v in failed_jobs(out / "episodes.jsonl").items() if k[0] in methods and k[1] in seeds}
     if failed:
         print(f"{len(failed)} episodes failed: " + "; ".join(f"{m} seed {s}: {err}" for (m, s), err in list(failed.items())[:5])
-              + (" ..." if len(failed) > 5 else "") + f" (tracebacks in the log; --resume reruns them)", file=sys.stderr)
+              + (" ..." if len(failed) > 5 else "") + " (tracebacks in the log; --resume reruns them)", file=sys.stderr)
         return 1
     return 0
 
@@ -308,12 +320,7 @@ def cmd_check_sim(args) -> int:
     if args.cases:  # recorded elsewhere: no robosuite needed here
         cases = load_cases(args.cases)
     else:
-        from eval.robomimic import read_dataset
-
-        eps, _ = read_dataset(args.data or task.default_data, task.state_layout, split="valid")
-        if not eps:
-            raise ValueError(f"{args.data or task.default_data} has no validation demonstrations to start from")
-        cases = record_cases(task, demo_starts(eps, args.states, args.seed), seed=args.seed)
+        cases = record_cases(task, demo_starts(_valid_demos(args, task), args.states, args.seed), seed=args.seed)
     if args.save_cases:
         save_cases(args.save_cases, cases)
         print(f"wrote {len(cases)} cases to {args.save_cases}")
@@ -334,13 +341,10 @@ def cmd_compare_gradients(args) -> int:
     from diffsim_guide.checkpoint import load_policy
     from diffsim_guide.types import EvalConfig, SimConfig
     from eval.compare_gradients import compare, write_report
-    from eval.robomimic import read_dataset
 
     task = _task(args)
     _at_least("--states", args.states)
-    eps, _ = read_dataset(args.data or task.default_data, task.state_layout, split="valid")
-    if not eps:
-        raise ValueError(f"{args.data or task.default_data} has no validation demonstrations to start from")
+    eps = _valid_demos(args, task)
     config = EvalConfig(task=task.name, policy=args.policy or task.default_policy, wm=args.wm or task.default_wm,
                         spec=args.spec or task.default_spec, sim=SimConfig(threads=args.threads))
     policy = load_policy(config.policy, expect={"action_dim": task.action_dim})
@@ -352,7 +356,7 @@ def cmd_compare_gradients(args) -> int:
 
 def cmd_signals(args) -> int:
     task = _task(args)
-    print(f"| signal | unit | typical scale | definition |\n|---|---|---|---|")
+    print("| signal | unit | typical scale | definition |\n|---|---|---|---|")
     for s in task.signal_table:
         print(f"| {s.name} | {s.unit} | {s.scale:.4g} | {s.definition} |")
     print(f"\ndefault formula of the {task.name} task: {task.default_spec}")
@@ -394,10 +398,6 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="diffsim-guide", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     sub = p.add_subparsers(dest="command", required=True)
-    from eval.tasks import DEFAULT, names
-
-    def task_option(q):
-        q.add_argument("--task", default=DEFAULT, choices=names(), help=f"the task (default {DEFAULT}; see eval/tasks/)")
 
     d = sub.add_parser("demos", help="generate scripted multimodal Can demonstrations (robomimic HDF5)",
                        description="Record scripted pick-and-place demonstrations with behaviour modes "
@@ -417,13 +417,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--noise-gap", type=int, default=24,
                    help="clean steps after each held draw, the expert's recovery (default 24; train-policy learns "
                    "from the windows whose 16 steps are all clean)")
-    task_option(d)
     d.set_defaults(func=cmd_demos)
 
     x = sub.add_parser("arrays", help="export a dataset's training arrays as .npz (trains without h5py or robosuite)")
     x.add_argument("--data", help="robomimic HDF5 (default: the task's)")
-    x.add_argument("--out", default="data/can_arrays.npz")
-    task_option(x)
+    x.add_argument("--out", help="the .npz to write (default: data/TASK_arrays.npz)")
     x.set_defaults(func=cmd_arrays)
 
     t = sub.add_parser("train-policy", help="train the action-only diffusion policy",
@@ -449,7 +447,6 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", action="store_true", help="continue from OUT.last.pt")
     t.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="stop after this much wall time and save what was trained (the cosine schedule still spans --steps)")
-    task_option(t)
     t.set_defaults(func=cmd_train_policy)
 
     w = sub.add_parser("train-wm", help="train the MLP world model (multi-step rollout loss)",
@@ -468,7 +465,6 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="stop after this much wall time and save what was trained (the cosine schedule still spans --steps)")
     w.add_argument("--seed", type=int, default=0)
-    task_option(w)
     w.set_defaults(func=cmd_train_wm)
 
     e = sub.add_parser("eval-wm", help="open-loop prediction errors of world models on held-out demonstrations")
@@ -478,7 +474,6 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--split", default="valid", choices=["train", "valid"])
     e.add_argument("--json", help="write the errors per step here")
     e.add_argument("--plot", help="write error-against-step plot here (PNG)")
-    task_option(e)
     e.set_defaults(func=cmd_eval_wm)
 
     c = sub.add_parser("check-sim", help="fidelity of the simulator backend against robosuite's env.step",
@@ -494,7 +489,6 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--no-engine", action="store_true", help="with --save-cases: record only, roll no engine")
     c.add_argument("--cases", metavar="FILE", help="check against cases saved with --save-cases (robosuite not needed)")
     c.add_argument("--seed", type=int, default=0)
-    task_option(c)
     c.set_defaults(func=cmd_check_sim)
 
     g = sub.add_parser("compare-gradients", help="learned against simulated guidance gradients, state by state",
@@ -511,7 +505,6 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--threads", type=int, default=2)
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--out", default="results/gradients")
-    task_option(g)
     g.set_defaults(func=cmd_compare_gradients)
 
     v = sub.add_parser("eval", help="the main job: base, sample-and-rank and guidance over evaluation episodes",
@@ -537,7 +530,6 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
                    help="start no episode after SECONDS (those running finish); the table covers the finished "
                    "episodes, and --resume continues. Episodes start in seed order, method by method")
-    task_option(v)
     v.set_defaults(func=cmd_eval)
 
     r = sub.add_parser("rollouts", help="record the policy's own episodes as world-model training data",
@@ -559,11 +551,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", type=int, default=1)
     r.add_argument("--out", default="data/rollouts")
     r.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")
-    task_option(r)
     r.set_defaults(func=cmd_rollouts)
     n = sub.add_parser("signals", help="the task's signals: unit, typical scale, definition")
-    task_option(n)
     n.set_defaults(func=cmd_signals)
+    from eval.tasks import DEFAULT, names
+
+    for q in sub.choices.values():  # every command runs on one task
+        q.add_argument("--task", default=DEFAULT, choices=names(), help=f"the task (default {DEFAULT}; see eval/tasks/)")
     return p
 
 

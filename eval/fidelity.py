@@ -51,26 +51,24 @@ def record_cases(task: Task, starts, horizon: int = 16, seed: int = 0, env=None)
         actions = rng.uniform(-1, 1, (horizon, task.action_dim))
         scratch = mujoco.MjData(scene.model)
 
-        def robosuite_chunk(nudge: float = 0.0):
-            env.set_state(saved)
-            d = env.get_state().data  # a copy: the environment's own data is nudged through set_state
-            d.qvel[0] += nudge
-            if nudge:
-                env.set_state(SimState(d, saved.controller_state, saved.timestep, saved.obs))
+        nudged = dataclasses.replace(saved, data=copy.copy(saved.data))
+        nudged.data.qvel[0] += 1e-12
+
+        def robosuite_chunk(state):
+            env.set_state(state)
             out = []
             for a in actions:
                 env.step(a)
-                d = env.get_state().data
-                out.append(fresh_state(scene, scratch, d.qpos, d.qvel))
+                out.append(fresh_state(scene, scratch, *env.physics_state()))
             return np.array(out)
 
         t = time.perf_counter()
-        ref = robosuite_chunk()
+        ref = robosuite_chunk(saved)
         t_rs = time.perf_counter() - t
         with env.controls_one_ulp_up():
-            ulp = robosuite_chunk()
+            ulp = robosuite_chunk(saved)
         cases.append({"seed": int(ep_seed), "t": len(prefix), "scene": scene, "start": start, "actions": actions,
-                      "robosuite": ref, "nudged": robosuite_chunk(1e-12), "nudged_ulp": ulp, "robosuite_s": t_rs})
+                      "robosuite": ref, "nudged": robosuite_chunk(nudged), "nudged_ulp": ulp, "robosuite_s": t_rs})
     return cases
 
 

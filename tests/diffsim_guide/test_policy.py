@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from diffsim_guide.checkpoint import load_policy
-from diffsim_guide.policy import DiffusionPolicy, PolicyConfig
+from diffsim_guide.policy import PolicyConfig
 from diffsim_guide.policy.diffusion import make_scheduler, step_mean_std
 from diffsim_guide.policy.networks import ConditionalUnet1D, MLPDenoiser
 from diffsim_guide.policy.train import TrainConfig, chunk_windows, train_policy

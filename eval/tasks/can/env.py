@@ -116,6 +116,11 @@ class CanEnv:
         return SimState(copy.copy(self.env.sim.data._data), np.array(grip.current_action, dtype=float, copy=True),
                         int(self.env.timestep), {k: np.array(v, copy=True) for k, v in self._obs.items()})
 
+    def physics_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """The live MjData's qpos and qvel (not copies: read them before the next step)."""
+        d = self.env.sim.data._data
+        return d.qpos, d.qvel
+
     def set_state(self, s: SimState) -> np.ndarray:
         """Restore ``s``. The physics continues exactly; the first observation's can-to-eef
         entries may lag one step (robosuite's sensor cache), about 2e-4 here. Nothing here may

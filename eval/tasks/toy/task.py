@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+import torch
 
 from diffsim_guide.types import DirectControl, Scene, SignalSpec, SimState
 
@@ -53,7 +54,7 @@ def toy_signals(state) -> dict:
     """state: [..., 4] (numpy or torch) -> {name: [...]}."""
     if state.shape[-1] != 4:
         raise ValueError(f"state has {state.shape[-1]} entries, the toy layout has 4")
-    lib = np if isinstance(state, np.ndarray) else __import__("torch")
+    lib = np if isinstance(state, np.ndarray) else torch
     x, y, vx, vy = state[..., 0], state[..., 1], state[..., 2], state[..., 3]
     return {"hand_x": x, "hand_y": y, "hand_speed": lib.sqrt(vx**2 + vy**2 + 1e-12),
             "goal_dist": lib.sqrt((x - GOAL[0]) ** 2 + (y - GOAL[1]) ** 2 + 1e-12)}
@@ -74,6 +75,7 @@ class ToyEnv:
         self.model = mujoco.MjModel.from_xml_string(XML)
         self.data = mujoco.MjData(self.model)
         self.timestep = 0
+        self._ulp_up = False
 
     def reset(self, seed: int) -> np.ndarray:
         rng = np.random.default_rng(seed)
@@ -88,7 +90,8 @@ class ToyEnv:
         if action.shape != (2,) or not np.all(np.isfinite(action)):
             raise ValueError(f"action must be 2 finite numbers, got {action!r}")
         lo, hi = self.model.actuator_ctrlrange[:, 0], self.model.actuator_ctrlrange[:, 1]
-        self.data.ctrl[:] = lo + (np.clip(action, -1.0, 1.0) + 1.0) / 2.0 * (hi - lo)
+        ctrl = lo + (np.clip(action, -1.0, 1.0) + 1.0) / 2.0 * (hi - lo)
+        self.data.ctrl[:] = np.nextafter(ctrl, np.inf) if self._ulp_up else ctrl
         mujoco.mj_step(self.model, self.data, SUBSTEPS)
         self.timestep += 1
         return self.state(), self.success()
@@ -108,6 +111,9 @@ class ToyEnv:
     def get_state(self) -> SimState:
         return SimState(copy.copy(self.data), np.zeros(0), self.timestep, self.obs())
 
+    def physics_state(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.data.qpos, self.data.qvel
+
     def set_state(self, s: SimState) -> np.ndarray:
         mujoco.mj_copyData(self.data, self.model, s.data)
         self.timestep = s.timestep
@@ -119,17 +125,11 @@ class ToyEnv:
 
     @contextmanager
     def controls_one_ulp_up(self):
-        step = self.step
-
-        def nudged(action):
-            action = np.nextafter(np.asarray(action, np.float64), np.inf)
-            return step(action)
-
-        self.step = nudged
+        self._ulp_up = True
         try:
             yield
         finally:
-            self.step = step
+            self._ulp_up = False
 
     def close(self) -> None:
         pass
