@@ -37,12 +37,14 @@ class SimState:
     MjData (the Panda gripper's accumulated action; empty for direct actuation). An
     environment's own restore also needs ``timestep`` and the observation of that step
     (re-reading sensors would disturb the kinematics); the engines read only the first two.
+    ``vector`` is the task's state vector at this state (the signals' ``prev``: speeds).
     """
 
     data: Any  # mujoco.MjData
     controller_state: np.ndarray
     timestep: int = 0
     obs: dict | None = None
+    vector: np.ndarray | None = None
 
 
 @dataclass
@@ -139,7 +141,9 @@ class Task(Protocol):
 
     def make_env(self) -> TaskEnv: ...
 
-    def signals(self, states) -> dict: ...  # [..., D] numpy or torch -> {name: [...]}
+    # a trace [..., T, D] (numpy or torch) -> {name: [..., T]}, differentiably for torch;
+    # ``prev`` [..., D]: the state before the trace's first (for rates such as speeds)
+    def signals(self, states, prev=None) -> dict: ...
 
     def episode_metrics(self, states: np.ndarray, env: TaskEnv) -> dict: ...  # the task's per-episode metrics
 
@@ -214,26 +218,43 @@ def _check_finite(name: str, value, low: float | None = None, strict: bool = Fal
 
 @dataclass
 class GuidanceConfig:
-    """How the sampler guides (and ranks): the same for every dynamics backend."""
+    """How the sampler guides (and ranks): the same for every dynamics backend.
 
-    scale: float = 0.5  # lambda: step along the (clipped) gradient, normalized action units
+    With ``normalize`` (the default) robustness is counted in the signals' typical scales (the
+    task's signal table): ``x < c`` has robustness ``(c - x) / scale(x)``. The temperature and
+    the margin are then in those scales too, and with ``unit_step`` every guidance step has the
+    norm ``clip`` whatever the gradient's size, so that the same wish written in degrees, in a
+    cosine or in metres is guided alike."""
+
+    scale: float = 0.5  # lambda: step along the gradient's direction, normalized action units
     last_k: int | None = 10  # guide only the last k reverse steps (None: all of them)
     target: str = "pred_x0"  # roll the dynamics over the noisy chunk ('sample') or the predicted clean one
     final_steps: int = 5  # plain gradient-ascent steps on a^0
     final_lr: float = 0.5
     semantics: str = "smooth"  # robustness the gradient is taken of: 'smooth' | 'exact'
-    temperature: float = 0.5
-    clip: float | None = 1.0  # largest gradient norm per chunk (None: no clipping)
+    temperature: float = 0.1  # of the smooth min/max, in signal scales (with normalize)
+    normalize: bool = True  # robustness in the signals' scales (False: in the formula's own units)
+    unit_step: bool = True  # every step has norm ``clip`` (False: the gradient, clipped to norm ``clip``)
+    clip: float | None = 1.0  # the step's norm per chunk (None: the raw gradient)
     horizon: int | None = None  # steps of predicted future checked (None: the dynamics' horizon)
     truncate: bool = False  # allow a formula whose horizon exceeds the prediction, truncating windows
     rank_samples: int = 16  # N for sample-and-rank
     frozen_dims: tuple = ()  # action entries guidance never changes (the task's frozen_action_dims)
-    margin: float | None = 1.0  # guide only chunks whose predicted robustness is below this (None: always)
+    margin: float | None = 0.2  # guide only chunks whose predicted robustness is below this (None: always)
+    # do no harm: execute the guided chunk only where its predicted robustness beats that of the
+    # chunk the policy samples from the same noise; elsewhere the policy's own chunk
+    decline: bool = True
+    # time 0 of the formula: the chunk's first predicted step ('chunk'), or the episode's first
+    # step ('episode': the trace is the executed states, then the prediction)
+    anchor: str = "chunk"
 
     def __post_init__(self):
         self.frozen_dims = tuple(int(d) for d in self.frozen_dims)
         if self.target not in ("sample", "pred_x0"):
             raise ValueError(f"target must be 'sample' or 'pred_x0', got {self.target!r}")
+        if self.anchor not in ("chunk", "episode"):
+            raise ValueError(f"anchor must be 'chunk' or 'episode', got {self.anchor!r}")
+
         if self.semantics not in ("exact", "smooth"):
             raise ValueError(f"semantics must be 'exact' or 'smooth', got {self.semantics!r}")
         _check_finite("scale", self.scale, 0.0)
@@ -289,12 +310,14 @@ class EvalConfig:
     # guidance may change (not the frozen ones)
     record: bool = False
     action_noise: float = 0.0
+    score: tuple = ()  # more formulas every episode is scored against, beside ``spec`` (a suite's)
 
     def __post_init__(self):
         if isinstance(self.guidance, dict):
             self.guidance = GuidanceConfig(**self.guidance)
         if isinstance(self.sim, dict):
             self.sim = SimConfig(**self.sim)
+        self.score = tuple(str(s) for s in self.score)
         if self.sampler not in (None, "ddpm", "ddim"):
             raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {self.sampler!r}")
         _check_finite("action_noise", self.action_noise, 0.0)

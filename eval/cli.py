@@ -204,7 +204,8 @@ def _eval_config(args, task, **extra):
     guidance = GuidanceConfig(scale=args.scale, final_steps=args.final_steps, final_lr=args.final_lr, semantics=args.semantics,
                               temperature=args.temperature, rank_samples=args.rank_samples, target=args.target,
                               last_k=args.last_k or None, truncate=args.truncate, margin=args.margin,
-                              frozen_dims=task.frozen_action_dims)
+                              normalize=args.normalize, unit_step=args.unit_step, decline=args.decline,
+                              anchor=args.anchor, frozen_dims=task.frozen_action_dims)
     sim = SimConfig(estimator=args.sim_estimator, step=args.sim_step, samples=args.sim_samples, threads=args.sim_threads,
                     device=args.sim_device)
     return EvalConfig(task=task.name, policy=args.policy or task.default_policy, wm=args.wm or task.default_wm,
@@ -239,7 +240,11 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
         horizon = min(horizon, load_world_model(config.wm, state_dim=task.state_dim, action_dim=task.action_dim).config.horizon)
     signals = SimpleNamespace(signals=tuple(s.name for s in task.signal_table), horizon=horizon)
     # a malformed formula, an unknown signal or too long a horizon fails here, before any episode
-    check_formula(stl.parse(config.spec), signals, min(config.guidance.horizon or horizon, horizon), config.guidance.truncate)
+    g = config.guidance
+    for text in (config.spec, *config.score):
+        own = text == config.spec  # the others are only scored, over windows cut at the span's end
+        check_formula(stl.parse(text), signals, min(g.horizon or horizon, horizon),
+                      g.truncate or g.anchor == "episode" or not own)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
     if (out / "episodes.jsonl").exists() and not resume:
@@ -281,7 +286,7 @@ def cmd_eval(args) -> int:
     episodes = run_evaluation(task, config, methods, seeds, out, workers=args.workers, resume=args.resume,
                               ray_address=args.ray, time_limit=args.time_limit, setup=_provenance(config.policy, config.wm))
     mine = [e for e in episodes if e["method"] in methods and e["seed"] in seeds]
-    summary = write_report(mine, task, out) if mine else {}
+    summary = write_report(mine, task, out, spec=config.spec) if mine else {}
     print(markdown_table(summary, task) if summary else "no episode finished")
     print(f"\nwall time {time.time() - t0:.0f} s; results in {out}/ (summary.json, table.md, episodes.jsonl, plots)")
     failed = {k: v for k, v in failed_jobs(out / "episodes.jsonl").items() if k[0] in methods and k[1] in seeds}
@@ -364,23 +369,41 @@ def cmd_signals(args) -> int:
 
 
 def _add_run_options(v) -> None:
-    """Checkpoints, formula, guidance and simulator options of ``eval`` and ``rollouts``."""
+    """Checkpoints, formula, guidance and simulator options of ``eval`` and ``rollouts``; the
+    defaults are ``GuidanceConfig``'s and ``SimConfig``'s."""
+    from diffsim_guide.types import GuidanceConfig
+
+    d = GuidanceConfig()
     v.add_argument("--policy", help="policy checkpoint (default: the task's shipped one)")
     v.add_argument("--wm", help="world model checkpoint of the learned dynamics (default: the task's shipped one)")
     v.add_argument("--spec", help="STL formula over the task's signals (default: the task's, for can "
                    "'G(can_tilt_deg < 5)'; 'diffsim-guide signals' lists them)")
-    v.add_argument("--scale", type=float, default=0.5, help="guidance scale lambda (normalized action units; >= 0)")
-    v.add_argument("--final-steps", type=int, default=5)
-    v.add_argument("--final-lr", type=float, default=0.5)
-    v.add_argument("--semantics", choices=["exact", "smooth"], default="smooth")
-    v.add_argument("--temperature", type=float, default=0.5)
-    v.add_argument("--target", choices=["sample", "pred_x0"], default="pred_x0",
+    v.add_argument("--anchor", choices=["chunk", "episode"], default=d.anchor,
+                   help="time 0 of the formula: the chunk's first predicted step (default), or the episode's first "
+                   "step, the trace being the executed states followed by the prediction (deadlines such as "
+                   "'F[0,300](can_bin_dist < 0)')")
+    v.add_argument("--scale", type=float, default=d.scale,
+                   help=f"guidance scale lambda: the norm of each guidance step, normalized action units (default {d.scale})")
+    v.add_argument("--final-steps", type=int, default=d.final_steps)
+    v.add_argument("--final-lr", type=float, default=d.final_lr)
+    v.add_argument("--semantics", choices=["exact", "smooth"], default=d.semantics)
+    v.add_argument("--temperature", type=float, default=d.temperature,
+                   help=f"of the smooth min/max, in signal scales (default {d.temperature})")
+    v.add_argument("--target", choices=["sample", "pred_x0"], default=d.target,
                    help="roll the dynamics over the noisy chunk or the predicted clean chunk (default)")
-    v.add_argument("--last-k", type=int, default=10,
+    v.add_argument("--last-k", type=int, default=d.last_k,
                    help="guide only the last k reverse steps (default 10: on 50 new seeds it matched guiding all 100 "
                    "at a third of the cost; 0 guides every step, as in the paper)")
-    v.add_argument("--margin", type=float, default=1.0, help="guide only chunks whose predicted robustness is below this (default 1.0)")
+    v.add_argument("--margin", type=float, default=d.margin,
+                   help=f"guide only chunks whose predicted robustness is below this, in signal scales (default {d.margin})")
     v.add_argument("--no-margin", dest="margin", action="store_const", const=None, help="guide every chunk")
+    v.add_argument("--no-normalize", dest="normalize", action="store_false",
+                   help="count robustness in the formula's own units instead of the signals' scales (and the "
+                   "temperature and margin with it)")
+    v.add_argument("--no-unit-step", dest="unit_step", action="store_false",
+                   help="step along the gradient clipped to norm 1 instead of its direction at norm 1")
+    v.add_argument("--no-decline", dest="decline", action="store_false",
+                   help="execute the guided chunk even where it predicts no better than the policy's own")
     v.add_argument("--rank-samples", type=int, default=16)
     v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
     v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")

@@ -45,11 +45,11 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
     ``config``: the world model, the formula and the simulator's threads."""
     env = task.make_env()
     spec = config.spec
-    phi = stl.parse(spec)
     cfg = GuidanceConfig(semantics="smooth", margin=None, clip=None, frozen_dims=task.frozen_action_dims)
     learned = make_dynamics("learned", task, config)
     sim = make_dynamics("mujoco", task, config)
-    obj_l = Objective(policy, learned, phi, cfg)
+    obj_l = Objective(policy, learned, stl.parse(spec), cfg, {s.name: s.scale for s in task.signal_table})
+    phi = obj_l.formula  # robustness in signal scales, as guidance takes it
     dims = [j for j in range(task.action_dim) if j not in task.frozen_action_dims]
     rng = np.random.default_rng(seed)
     rows = []
@@ -73,7 +73,7 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
 
         def J_sim(actions_raw):
             states = sim.engine.rollout(s_start, actions_raw[None])[0]
-            sig = task.signals(torch.as_tensor(states))
+            sig = task.signals(torch.as_tensor(states), prev=torch.as_tensor(s_start.vector))
             return float(phi.robustness({k: sig[k][None] for k in phi.signals}, semantics="smooth", temperature=cfg.temperature, bounds="weak"))
 
         J0 = J_sim(raw)
@@ -86,7 +86,7 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
         # signal of the formula
         with torch.no_grad():
             pl = learned.rollout(l_start, chunk[:, : obj_l.horizon])
-        ps = task.signals(torch.as_tensor(sim.engine.rollout(s_start, raw[None])[0]))
+        ps = task.signals(torch.as_tensor(sim.engine.rollout(s_start, raw[None])[0]), prev=torch.as_tensor(s_start.vector))
         row["errors"] = {k: (pl[k][0].double() - ps[k]).abs().tolist() for k in sorted(phi.signals)}
         if i < full:
             frozen = task.frozen_action_dims
@@ -96,7 +96,7 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
                 tt = time.time()
                 states, jac = est()
                 s_t = torch.tensor(states, requires_grad=True)
-                sig = task.signals(s_t)
+                sig = task.signals(s_t, prev=torch.as_tensor(s_start.vector))
                 J = phi.robustness({k: sig[k][None] for k in phi.signals}, semantics="smooth", temperature=cfg.temperature, bounds="weak")
                 (gs,) = torch.autograd.grad(J.sum(), s_t)
                 g_sim = np.einsum("hd,hdka->ka", gs.numpy(), jac) * scale  # w.r.t. normalized actions

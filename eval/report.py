@@ -13,26 +13,65 @@ from pathlib import Path
 import numpy as np
 
 from diffsim_guide.types import Task
+from eval.scoring import mcnemar, rate, wilson
 
 LABELS = {"base": "Base policy", "rank": "Sample & rank", "guided": "Guidance"}
 
 
-def summarize(episodes: list[dict], task: Task) -> dict:
-    """Per method: episodes, success, chunk_ms, guidance_ms, guidance_share, skipped_nonfinite,
-    seeds, and the task's metrics."""
+def formula_summary(episodes: list[dict], text: str) -> dict:
+    """The ``formula`` object of one method: both readings (``eval.scoring``) of formula
+    ``text`` over its episodes, with Wilson intervals; robustness in signal scales."""
+    sc = [e["scores"][text] for e in episodes]
+    rec, epi = rate(s["receding"]["satisfied"] for s in sc), rate(s["episode"]["satisfied"] for s in sc)
+    share = [s["receding"]["chunks_satisfied"] / s["receding"]["chunks"] for s in sc if s["receding"]["chunks"]]
+    return {
+        "text": text,
+        "receding": {"satisfied": rec["rate"], "satisfied_ci": rec["ci"], "count": rec["count"],
+                     "chunks_satisfied": float(np.mean(share)) if share else float("nan"),
+                     "robustness_median": float(np.median([s["receding"]["robustness"] for s in sc]))},
+        "episode": {"satisfied": epi["rate"], "satisfied_ci": epi["ci"], "count": epi["count"],
+                    "robustness_median": float(np.median([s["episode"]["robustness"] for s in sc]))},
+    }
+
+
+def summarize(episodes: list[dict], task: Task, spec: str | None = None) -> dict:
+    """Per method: episodes, success (with its Wilson interval), the run's formula ``spec``
+    in both readings (``formula``), the paired comparison with base on the same seeds
+    (``vs_base``: success and the formula's receding reading), chunk_ms, guidance_ms,
+    guidance_share, declined and guided chunks, skipped_nonfinite, seeds, and the task's
+    metrics (``Task.summarize``, whose ``*_count`` entries get intervals here too)."""
     out = {}
-    for m in sorted({e["method"] for e in episodes}, key=_order):
-        es = [e for e in episodes if e["method"] == m]
-        out[m] = {
+    by_method = {m: [e for e in episodes if e["method"] == m] for m in sorted({e["method"] for e in episodes}, key=_order)}
+    for m, es in by_method.items():
+        succ = rate(e["success"] for e in es)
+        chunks = [c for e in es for c in e["chunks"]]
+        s = {
             "episodes": len(es),
-            "success": float(np.mean([e["success"] for e in es])),
+            "success": succ["rate"], "success_ci": succ["ci"],
             **task.summarize(es),
             "chunk_ms": float(np.mean([e["chunk_ms"] for e in es])),
             "guidance_ms": float(np.mean([e["guidance_ms"] for e in es])),
             "guidance_share": float(np.sum([e["guidance_ms"] for e in es]) / max(1e-9, np.sum([e["chunk_ms"] for e in es]))),
+            "guided_chunks": int(sum(bool(c.get("guided_steps")) for c in chunks)),
+            "declined_chunks": int(sum(bool(c.get("declined")) for c in chunks)),
             "skipped_nonfinite": int(np.sum([e["skipped_nonfinite"] for e in es])),
             "seeds": sorted(e["seed"] for e in es),
         }
+        for key in [k for k in s if k.endswith("_count")]:  # the task's rates: give them intervals
+            s[key[: -len("_count")] + "_ci"] = wilson(s[key], len(es))
+        if spec is not None and all(spec in e.get("scores", {}) for e in es):
+            s["formula"] = formula_summary(es, spec)
+        out[m] = s
+    if "base" in by_method:
+        base = by_method["base"]
+        for m, es in by_method.items():
+            if m == "base":
+                continue
+            out[m]["vs_base"] = {"success": mcnemar({e["seed"]: e["success"] for e in base},
+                                                     {e["seed"]: e["success"] for e in es})}
+            if "formula" in out[m] and "formula" in out["base"]:
+                ok = lambda e: e["scores"][spec]["receding"]["satisfied"]  # noqa: E731
+                out[m]["vs_base"]["formula"] = mcnemar({e["seed"]: ok(e) for e in base}, {e["seed"]: ok(e) for e in es})
     return out
 
 
@@ -46,35 +85,73 @@ def label(method: str) -> str:
     return LABELS.get(kind, method) + (f" ({dyn})" if dyn else "")
 
 
-def _cell(value, fmt: str) -> str:
-    return f"{100 * value:.0f}" if fmt == "pct" else fmt.format(value)
+def _get(s: dict, key: str):
+    """``s["a"]["b"]`` for the key "a.b"; None where a part is missing."""
+    for part in key.split("."):
+        if not isinstance(s, dict) or part not in s:
+            return None
+        s = s[part]
+    return s
 
 
-def _columns(task: Task) -> list:
+def _cell(s: dict, key: str, fmt: str) -> str:
+    value = _get(s, key)
+    if value is None:
+        return "-"
+    if fmt != "pct":
+        return fmt.format(value)
+    ci = _get(s, key + "_ci")
+    return f"{100 * value:.0f}" + (f" [{100 * ci[0]:.0f}, {100 * ci[1]:.0f}]" if ci else "")
+
+
+FORMULA_COLUMNS = (
+    ("Formula, receding (%)", "formula.receding.satisfied", "pct"),
+    ("Formula, episode (%)", "formula.episode.satisfied", "pct"),
+)
+
+
+def _columns(task: Task, summary: dict | None = None) -> list:
     head, *rest = task.table_columns()  # the task's first column (the paper's) before success
-    return [head, ("Success (%)", "success", "pct"), *rest, ("Chunk (ms)", "chunk_ms", "{:.0f}")]
+    formula = list(FORMULA_COLUMNS) if summary and any("formula" in s for s in summary.values()) else []
+    return [head, ("Success (%)", "success", "pct"), *formula, *rest, ("Chunk (ms)", "chunk_ms", "{:.0f}")]
 
 
 def markdown_table(summary: dict, task: Task) -> str:
-    cols = _columns(task)
-    rows = ["| Method | Episodes | " + " | ".join(h for h, _, _ in cols) + " |", "|---|---|" + "---|" * len(cols)]
+    """The table: rates as percent with their Wilson 95% intervals in brackets."""
+    cols = _columns(task, summary)
+    rows = ["| Method | Episodes | " + " | ".join(h for h, _, _ in cols) + " | Declined chunks | vs base |",
+            "|---|---|" + "---|" * (len(cols) + 2)]
     for m, s in summary.items():
-        rows.append(f"| {label(m)} | {s['episodes']} | " + " | ".join(_cell(s[k], f) for _, k, f in cols) + " |")
+        rows.append(f"| {label(m)} | {s['episodes']} | " + " | ".join(_cell(s, k, f) for _, k, f in cols)
+                    + f" | {s['declined_chunks']} of {s['guided_chunks']} | {_paired(s)} |")
+    spec = next((s["formula"]["text"] for s in summary.values() if "formula" in s), None)
+    notes = [f"Formula: `{spec}`. Receding: the formula held at every chunk start over the next executed "
+             "states; episode: over the whole span to success (README, 'Scoring')."] if spec else []
+    notes += ["Rates: percent of episodes [Wilson 95% interval]. vs base: seeds fixed/broken against the "
+              "base policy on the same seeds, exact McNemar p (formula's receding reading; success)."]
     note = task.table_note()
-    return "\n".join(rows + (["", note] if note else []))
+    return "\n".join(rows + [""] + notes + ([note] if note else []))
 
 
-def write_report(episodes: list[dict], task: Task, out_dir) -> dict:
+def _paired(s: dict) -> str:
+    v = s.get("vs_base")
+    if not v:
+        return "-"
+    parts = [f"{k}: +{c['fixed']}/-{c['broke']} p={c['p']:.2g}" for k, c in (("formula", v.get("formula")), ("success", v["success"])) if c]
+    return "; ".join(parts)
+
+
+def write_report(episodes: list[dict], task: Task, out_dir, spec: str | None = None) -> dict:
     out_dir = Path(out_dir)
-    summary = summarize(episodes, task)
+    summary = summarize(episodes, task, spec)
     (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
     (out_dir / "table.md").write_text(markdown_table(summary, task) + "\n")
-    keys = ["episodes"] + [k for _, k, _ in _columns(task)] + ["guidance_share"]
+    keys = ["episodes"] + [k for _, k, _ in _columns(task, summary)] + ["guidance_share", "declined_chunks"]
     with open(out_dir / "table.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["method", *keys])
         for m, s in summary.items():
-            w.writerow([m, *[s[k] for k in keys]])
+            w.writerow([m, *[_get(s, k) for k in keys]])
     plot_robustness(episodes, summary, out_dir / "robustness_per_chunk.png")
     plot_table(summary, task, out_dir / "table.png")
     task.plots(episodes, summary, out_dir)
@@ -122,12 +199,18 @@ def plot_robustness(episodes: list[dict], summary: dict, path) -> None:
 def plot_table(summary: dict, task: Task, path) -> None:
     """The table's columns as bars, one panel each."""
     plt = _pyplot()
-    cols = _columns(task)[:-1]
+    cols = _columns(task, summary)[:-1]
     methods = list(summary)
     fig, axes = plt.subplots(1, len(cols), figsize=(3.3 * len(cols), 3.2), squeeze=False)
     for ax, (title, key, fmt) in zip(axes[0], cols):
         scale = 100 if fmt == "pct" else 1
-        ax.bar(range(len(methods)), [scale * summary[m][key] for m in methods])
+        vals = [_get(summary[m], key) for m in methods]
+        vals = [np.nan if v is None else scale * v for v in vals]
+        cis = [_get(summary[m], key + "_ci") for m in methods]
+        err = None
+        if fmt == "pct" and all(cis):  # the Wilson intervals as error bars
+            err = np.array([[v - 100 * c[0], 100 * c[1] - v] for v, c in zip(vals, cis)]).T
+        ax.bar(range(len(methods)), vals, yerr=err, capsize=3)
         ax.set_xticks(range(len(methods)), methods, rotation=20, fontsize=8)
         ax.set_title(title, fontsize=9)
     fig.tight_layout()

@@ -52,8 +52,20 @@ class Runner:
         if config.guide_during != "always" and config.guide_during not in task.phases:
             raise ValueError(f"guide_during must be 'always' or one of the task's phases {task.phases}, "
                              f"got {config.guide_during!r}")
+        self.scales = {s.name: s.scale for s in task.signal_table}  # robustness is counted in these
+        self.scored = {text: stl.parse(text) for text in dict.fromkeys((config.spec, *config.score))}
         self.env = task.make_env()
         self._dynamics: dict = {}
+
+    def scores(self, states: np.ndarray, success_at: int | None) -> dict:
+        """formula text -> its scores (``eval.scoring``) on the executed states, for the run's
+        formula and every formula in ``config.score``."""
+        from eval.scoring import score_episode
+
+        sig = self.task.signals(states)
+        c = self.policy.config
+        return {text: score_episode(phi, sig, success_at, c.n_action_steps, c.horizon, self.scales)
+                for text, phi in self.scored.items()}
 
     def dynamics(self, name: str):
         from diffsim_guide.dynamics import make_dynamics
@@ -70,7 +82,7 @@ class Runner:
             return Sampler(self.policy, "base"), None
         d = self.dynamics(dyn)
         g = self.config.guidance
-        return Sampler(self.policy, kind, Objective(self.policy, d, self.formula, g), g), d
+        return Sampler(self.policy, kind, Objective(self.policy, d, self.formula, g, self.scales), g), d
 
     def run(self, method: str, seed: int) -> dict:
         from diffsim_guide.guidance import Sampler
@@ -89,13 +101,18 @@ class Runner:
         states, chunks, queue, executed = [state], [], [], []
         noisy = [j for j in range(task.action_dim) if j not in task.frozen_action_dims]
         success_at = None
+        episode_anchor = cfg.guidance.anchor == "episode"
         t0 = time.perf_counter()
         for t in range(cfg.horizon_steps or task.horizon_steps):
             if not queue:
                 obs = torch.as_tensor(np.stack(obs_hist[-pol.config.obs_horizon:]), dtype=torch.float32)
                 active = dyn is not None and (cfg.guide_during == "always" or env.in_phase(cfg.guide_during))
                 start = dyn.start(env) if active else None
-                chunk, rec = (sampler if active else base).sample(obs, start, gen)
+                history = None
+                if active and episode_anchor:  # the executed trace s_0 .. s_t, without gradient
+                    history = {k: torch.as_tensor(v, dtype=torch.float32)
+                               for k, v in task.signals(np.array(states)).items() if k in self.formula.signals}
+                chunk, rec = (sampler if active else base).sample(obs, start, gen, history)
                 queue = list(chunk[: pol.config.n_action_steps].numpy())
                 chunks.append({"t": t, "guided": active, **rec.as_dict()})
             action = queue.pop(0)
@@ -118,6 +135,8 @@ class Runner:
             "chunk_ms": float(np.mean([c["chunk_ms"] for c in chunks])),
             "guidance_ms": float(np.mean([c["guidance_ms"] for c in chunks])),
             "skipped_nonfinite": int(sum(c["skipped_nonfinite"] for c in chunks)),
+            "declined": int(sum(c["declined"] for c in chunks)),
+            "scores": self.scores(np.array(states), success_at),
             "wall_s": round(time.perf_counter() - t0, 2),
             "chunks": chunks,
             **recorded,

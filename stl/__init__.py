@@ -19,11 +19,12 @@ from stl.formula import (
     Predicate,
     Until,
     conjunction,
+    normalize,
 )
 from stl.parser import parse
 
 __all__ = [
     "Always", "And", "Comparison", "Eventually", "Formula", "HorizonError", "Implies",
     "MissingSignalError", "Not", "Or", "Predicate", "STLSyntaxError", "Until", "conjunction",
-    "parse",
+    "normalize", "parse",
 ]

@@ -23,6 +23,7 @@ O(T x window) per operator), never with a Python loop over time steps.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -298,15 +299,19 @@ class Predicate(Formula):
 
 @dataclass(frozen=True)
 class Comparison(Formula):
-    """``signal OP value`` with OP one of ``> >= < <=``."""
+    """``signal OP value`` with OP one of ``> >= < <=``; robustness ``(x - value) / scale``
+    (or its negative), so ``scale`` sets the unit robustness is counted in (``normalize``)."""
 
     name: str
     op: str
     value: float
+    scale: float = 1.0
 
     def __post_init__(self):
         if self.op not in _OPS:
             raise ValueError(f"comparison must be one of {_OPS}, got {self.op!r}")
+        if not (math.isfinite(self.scale) and self.scale > 0):
+            raise ValueError(f"the scale of {self.name!r} must be a finite number > 0, got {self.scale!r}")
 
     @property
     def signals(self) -> frozenset[str]:
@@ -314,7 +319,8 @@ class Comparison(Formula):
 
     def _eval(self, sig, ctx, n):
         x = sig[self.name][..., :n]
-        return x - self.value if self.op in (">", ">=") else self.value - x
+        rho = x - self.value if self.op in (">", ">=") else self.value - x
+        return rho if self.scale == 1.0 else rho / self.scale
 
     def __str__(self) -> str:
         return f"({self.name} {self.op} {self.value!r})"
@@ -487,6 +493,22 @@ class Until(Formula):
     def __str__(self) -> str:
         iv = _fmt_interval(self.a, self.b, self.a == 0 and self.b == math.inf)
         return f"({self.phi} U{iv} {self.psi})"
+
+
+def normalize(formula: Formula, scales: Mapping[str, float]) -> Formula:
+    """The same formula with every comparison's robustness counted in its signal's scale:
+    ``x > c`` becomes ``(x - c) / scales[x]``. Satisfaction is unchanged; robustness becomes
+    unit-free, so that a temperature, a margin or a min over clauses means the same whatever
+    unit each signal is written in. Signals missing from ``scales`` keep scale 1."""
+    if isinstance(formula, Comparison):
+        return dataclasses.replace(formula, scale=float(scales.get(formula.name, 1.0)))
+    if not formula.children:
+        return formula
+    fields = {f.name: getattr(formula, f.name) for f in dataclasses.fields(formula)}
+    for k, v in fields.items():
+        if isinstance(v, Formula):
+            fields[k] = normalize(v, scales)
+    return type(formula)(**fields)
 
 
 def conjunction(formulas: Sequence[Formula]) -> Formula:

@@ -33,8 +33,8 @@ class LearnedDynamics:
         start = torch.as_tensor(start, dtype=actions.dtype)
         if start.ndim == 1:
             start = start[None]
-        states = self.model.rollout(start.expand(actions.shape[0], -1), actions)
-        return self.task.signals(states)
+        start = start.expand(actions.shape[0], -1)
+        return self.task.signals(self.model.rollout(start, actions), prev=start)
 
 
 def _make(task: Task, config: EvalConfig) -> LearnedDynamics:

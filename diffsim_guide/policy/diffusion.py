@@ -109,10 +109,16 @@ class DiffusionPolicy(nn.Module):
         guide: Callable[[StepInfo], torch.Tensor | None] | None = None,
         sampler: str | None = None,
         num_inference_steps: int | None = None,
+        branch_at: int | None = None,
     ) -> torch.Tensor:
         """obs: [To, Do] or [B, To, Do] raw observations -> actions [B*num_samples, H, A] raw.
 
         ``guide(info)`` may return a tensor added to the step's mean (normalized units).
+        ``branch_at``: from that reverse step (an index in sampling order) on, the batch also
+        carries an unguided copy of every sample, drawn with the same noise; the result is then
+        ``[2B, H, A]``, the guided samples first, and the first B rows are exactly what the call
+        without ``branch_at`` returns (the generator is drawn from the same way). The copies are
+        what the policy itself would have sampled: the guided chunk's reference.
         """
         c = self.config
         if obs.ndim == 2:
@@ -123,23 +129,35 @@ class DiffusionPolicy(nn.Module):
         cond = self.obs_normalizer.normalize(obs.to(self.action_normalizer.center)).flatten(1)
         B = cond.shape[0]
         x = torch.randn((B, c.horizon, c.action_dim), generator=generator, device=cond.device)
-        for info in self.reverse_steps(x, cond, sampler=sampler, num_inference_steps=num_inference_steps):
+        for info in self.reverse_steps(x, cond, sampler=sampler, num_inference_steps=num_inference_steps,
+                                       branch_at=branch_at):
             mean = info.mean
             if guide is not None:
                 delta = guide(info)
                 if delta is not None:
                     mean = mean + delta
-            noise = torch.randn(mean.shape, generator=generator, device=mean.device) if info.std > 0 else 0.0
+            noise = torch.randn((B, *mean.shape[1:]), generator=generator, device=mean.device) if info.std > 0 else 0.0
+            if info.std > 0 and mean.shape[0] > B:  # the unguided copies share the noise
+                noise = noise.repeat(mean.shape[0] // B, 1, 1)
             x = mean + info.std * noise
             info.next_sample = x  # read by reverse_steps
         return self.action_normalizer.unnormalize(x)
 
-    def reverse_steps(self, x: torch.Tensor, cond: torch.Tensor, sampler=None, num_inference_steps=None):
-        """Yield a ``StepInfo`` per reverse step; the caller sets ``info.next_sample``."""
+    def num_reverse_steps(self, sampler: str | None = None) -> int:
+        """How many reverse steps ``sample`` takes (DDPM: every training step)."""
+        c = self.config
+        return c.num_train_timesteps if (sampler or c.sampler) == "ddpm" else c.num_inference_steps
+
+    def reverse_steps(self, x: torch.Tensor, cond: torch.Tensor, sampler=None, num_inference_steps=None,
+                      branch_at: int | None = None):
+        """Yield a ``StepInfo`` per reverse step; the caller sets ``info.next_sample``. From step
+        ``branch_at`` on, the batch is ``[x, copy of x]`` (see ``sample``)."""
         c = self.config
         sched = make_scheduler(c, sampler or c.sampler, num_inference_steps or c.num_inference_steps)
         steps = list(sched.timesteps.tolist())
         for i, k in enumerate(steps):
+            if i == branch_at:
+                x, cond = torch.cat([x, x]), torch.cat([cond, cond])
             with torch.no_grad():
                 eps = self.model(x, k, cond)
             mean, std, x0 = step_mean_std(sched, eps, k, x, clip=c.clip_sample)

@@ -57,4 +57,6 @@ class SimDynamics:
         return torch.as_tensor(out, dtype=actions.dtype)
 
     def rollout(self, start: SimState, actions: torch.Tensor) -> dict:
-        return self.task.signals(self.states(start, actions))
+        states = self.states(start, actions)
+        prev = None if start.vector is None else torch.as_tensor(start.vector, dtype=states.dtype)
+        return self.task.signals(states, prev=prev)

@@ -114,7 +114,8 @@ class CanEnv:
 
         grip = self.env.robots[0].gripper["right"]
         return SimState(copy.copy(self.env.sim.data._data), np.array(grip.current_action, dtype=float, copy=True),
-                        int(self.env.timestep), {k: np.array(v, copy=True) for k, v in self._obs.items()})
+                        int(self.env.timestep), {k: np.array(v, copy=True) for k, v in self._obs.items()},
+                        self.state())
 
     def physics_state(self) -> tuple[np.ndarray, np.ndarray]:
         """The live MjData's qpos and qvel (not copies: read them before the next step)."""

@@ -64,7 +64,9 @@ def summarize(episodes: list[dict]) -> dict:
     mt = np.array([e["max_tilt_deg"] for e in episodes], dtype=float)
     return {
         "violation": float(np.mean([e["violation"] for e in episodes])),
+        "violation_count": int(np.sum([e["violation"] for e in episodes])),
         "violation_episode": float(np.mean([e["violation_episode"] for e in episodes])),
+        "violation_episode_count": int(np.sum([e["violation_episode"] for e in episodes])),
         "max_tilt_deg_mean": float(np.nanmean(mt)) if np.isfinite(mt).any() else float("nan"),
         "tilt_deg_mean": float(np.nanmean([e["tilt_deg_mean"] for e in episodes])),
         "no_transport": int(np.sum(~np.isfinite(mt))),

@@ -48,6 +48,12 @@ WM_MODELED = tuple(
                       ("robot0_joint_pos", None), ("robot0_joint_vel", None))
     for i in range(STATE_DIM)[SLICES[key]][part or slice(None)]
 )
+DT_S = 0.05  # one control step at 20 Hz
+TABLE_Z = 0.82  # the bins' floor, the surface the can stands on
+# robosuite's target region for the can (PickPlace.not_in_bin, bin 3): x in (0.1, 0.295),
+# y in (0.28, 0.525), z in (0.8, 0.9); tests check these against a live environment
+BIN_LOW = (0.1, 0.28, 0.8)
+BIN_HIGH = (0.295, 0.525, 0.9)
 SIGNAL_TABLE = (
     SignalSpec("can_x", "m", 0.05, "can body position in the world frame, x"),
     SignalSpec("can_y", "m", 0.05, "can body position in the world frame, y"),
@@ -60,6 +66,12 @@ SIGNAL_TABLE = (
     SignalSpec("eef_z", "m", 0.05, "end-effector (grip site) position, z"),
     SignalSpec("gripper_width", "m", 0.01, "distance between the two finger joints, qpos[0] - qpos[1]"),
     SignalSpec("can_eef_dist", "m", 0.05, "distance between the can and the end effector"),
+    SignalSpec("can_height", "m", 0.05, f"can_z above the bins' floor ({TABLE_Z} m); about 0.04 at rest"),
+    SignalSpec("eef_height", "m", 0.05, f"eef_z above the bins' floor ({TABLE_Z} m)"),
+    SignalSpec("can_bin_dist", "m", 0.05, "signed distance from the can's centre to robosuite's target region "
+               "for the can (a box over the target bin; negative inside, where success is counted)"),
+    SignalSpec("eef_speed", "m/s", 0.2, f"end-effector speed, |eef_pos(t) - eef_pos(t-1)| / {DT_S} s"),
+    SignalSpec("can_speed", "m/s", 0.2, f"can speed, |can_pos(t) - can_pos(t-1)| / {DT_S} s"),
 )
 SIGNALS = tuple(s.name for s in SIGNAL_TABLE)
 
@@ -76,10 +88,46 @@ def tilt_deg_from_quat(q):
     return 2.0 * lib.arctan2(s, c) * (180.0 / math.pi)
 
 
-def can_signals(state) -> dict:
-    """state: [..., STATE_DIM] (numpy or torch) -> {name: [...]}."""
+def _norm(lib, v, eps: float = 1e-12):
+    return lib.sqrt(lib.sum(v**2, -1) + eps)  # eps: a finite gradient at zero
+
+
+def box_signed_distance(p, low, high):
+    """Signed distance [...] from points p [..., 3] to the box [low, high] (negative inside)."""
+    lib = torch if isinstance(p, torch.Tensor) else np
+    c = (np.asarray(low) + np.asarray(high)) / 2
+    h = (np.asarray(high) - np.asarray(low)) / 2
+    if lib is torch:
+        c, h = torch.as_tensor(c, dtype=p.dtype), torch.as_tensor(h, dtype=p.dtype)
+    q = lib.abs(p - c) - h
+    outside = _norm(lib, lib.clip(q, 0.0, None), 1e-16)
+    m = q.max(-1)
+    inside = lib.clip(m.values if lib is torch else m, None, 0.0)
+    return outside + inside
+
+
+def speed(pos, prev_pos=None, dt: float = DT_S):
+    """|pos(t) - pos(t-1)| / dt over a trace pos [..., T, k]; the first step's previous
+    position is ``prev_pos`` [..., k] (None: the first step's speed is 0)."""
+    lib = torch if isinstance(pos, torch.Tensor) else np
+    if prev_pos is None:
+        prev = pos[..., :1, :]
+    else:
+        prev = prev_pos[..., None, :]
+        prev = prev.expand(*pos.shape[:-2], 1, pos.shape[-1]) if lib is torch else np.broadcast_to(
+            prev, (*pos.shape[:-2], 1, pos.shape[-1]))
+    before = lib.concatenate([prev, pos[..., :-1, :]], -2) if lib is np else torch.cat([prev, pos[..., :-1, :]], -2)
+    return _norm(lib, pos - before) / dt
+
+
+def can_signals(state, prev=None) -> dict:
+    """state: a trace [..., T, STATE_DIM] (numpy or torch) -> {name: [..., T]}; ``prev``
+    [..., STATE_DIM] is the state just before the trace (the speeds' first step; None: 0).
+    A single state [STATE_DIM] is a trace of one step."""
     if state.shape[-1] != STATE_DIM:
         raise ValueError(f"state has {state.shape[-1]} entries, the Can layout has {STATE_DIM}")
+    if state.ndim == 1:
+        return {k: v[0] for k, v in can_signals(state[None], prev).items()}
     lib = torch if isinstance(state, torch.Tensor) else np
     obj = state[..., SLICES["object"]]
     can_pos, can_q = obj[..., 0:3], obj[..., 3:7]
@@ -97,7 +145,12 @@ def can_signals(state) -> dict:
         "eef_y": eef[..., 1],
         "eef_z": eef[..., 2],
         "gripper_width": grip[..., 0] - grip[..., 1],
-        "can_eef_dist": lib.sqrt(lib.sum(d**2, -1) + 1e-12),
+        "can_eef_dist": _norm(lib, d),
+        "can_height": can_pos[..., 2] - TABLE_Z,
+        "eef_height": eef[..., 2] - TABLE_Z,
+        "can_bin_dist": box_signed_distance(can_pos, BIN_LOW, BIN_HIGH),
+        "eef_speed": speed(eef, None if prev is None else prev[..., SLICES["robot0_eef_pos"]]),
+        "can_speed": speed(can_pos, None if prev is None else prev[..., SLICES["object"]][..., 0:3]),
     }
 
 

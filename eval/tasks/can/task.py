@@ -49,8 +49,8 @@ class CanTask:
 
         return CanEnv()
 
-    def signals(self, states) -> dict:
-        return can_signals(states)
+    def signals(self, states, prev=None) -> dict:
+        return can_signals(states, prev)
 
     def episode_metrics(self, states: np.ndarray, env) -> dict:
         return metrics.episode_tilt_stats(states, env.in_bin, env.can_z0)

@@ -50,8 +50,9 @@ SIGNAL_TABLE = (
 )
 
 
-def toy_signals(state) -> dict:
-    """state: [..., 4] (numpy or torch) -> {name: [...]}."""
+def toy_signals(state, prev=None) -> dict:
+    """state: [..., 4] (numpy or torch) -> {name: [...]}; the speed is the state's own
+    velocity, so ``prev`` is not needed."""
     if state.shape[-1] != 4:
         raise ValueError(f"state has {state.shape[-1]} entries, the toy layout has 4")
     lib = np if isinstance(state, np.ndarray) else torch
@@ -109,7 +110,7 @@ class ToyEnv:
         raise ValueError(f"the toy task has no phases, got {phase!r}")
 
     def get_state(self) -> SimState:
-        return SimState(copy.copy(self.data), np.zeros(0), self.timestep, self.obs())
+        return SimState(copy.copy(self.data), np.zeros(0), self.timestep, self.obs(), self.state())
 
     def physics_state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.data.qpos, self.data.qvel
@@ -158,8 +159,8 @@ class ToyTask:
     def make_env(self) -> ToyEnv:
         return ToyEnv()
 
-    def signals(self, states) -> dict:
-        return toy_signals(states)
+    def signals(self, states, prev=None) -> dict:
+        return toy_signals(states, prev)
 
     def episode_metrics(self, states: np.ndarray, env) -> dict:
         y = np.asarray(states)[:, 1]
