@@ -281,6 +281,8 @@ def cmd_eval(args) -> int:
     seeds = _seeds(args, task)
     _at_least("--workers", args.workers)
     out = Path(args.out)
+    if args.spec_file:
+        return _eval_suite(args, task, config, methods, seeds, out)
     _check_run(task, config, methods, out, args.resume)
     t0 = time.time()
     episodes = run_evaluation(task, config, methods, seeds, out, workers=args.workers, resume=args.resume,
@@ -293,6 +295,45 @@ def cmd_eval(args) -> int:
     if failed:
         print(f"{len(failed)} episodes failed: " + "; ".join(f"{m} seed {s}: {err}" for (m, s), err in list(failed.items())[:5])
               + (" ..." if len(failed) > 5 else "") + " (tracebacks in the log; --resume reruns them)", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _eval_suite(args, task, config, methods, seeds, out: Path) -> int:
+    """``eval --spec-file``: base once, the other methods once per formula (``eval/suite.py``)."""
+    from dataclasses import replace
+
+    from eval.report import write_report
+    from eval.runner import failed_jobs, run_evaluation
+    from eval.suite import load_suite, run_suite
+
+    if args.spec:
+        raise ValueError("--spec and --spec-file exclude each other: put the formula in the suite")
+    suite = load_suite(args.spec_file, {s.name for s in task.signal_table})
+    formulas = tuple(s.formula for s in suite)
+    _check_run(task, replace(config, spec=formulas[0], score=formulas[1:]), [m for m in methods if m == "base"] or methods,
+               out / "base", args.resume)
+    for s in suite:
+        _check_run(task, replace(config, spec=s.formula, guidance=replace(config.guidance, anchor=s.anchor)),
+                   [m for m in methods if m != "base"], out / s.name, args.resume)
+    failed = {}
+
+    def run(cfg, ms, run_out):
+        eps = run_evaluation(task, cfg, ms, seeds, run_out, workers=args.workers, resume=args.resume,
+                             ray_address=args.ray, time_limit=args.time_limit, setup=_provenance(cfg.policy, cfg.wm))
+        mine = [e for e in eps if e["method"] in ms and e["seed"] in seeds]
+        if mine:
+            write_report(mine, task, run_out, spec=cfg.spec)
+        failed.update({(run_out.name, *k): v for k, v in failed_jobs(run_out / "episodes.jsonl").items()})
+        return mine
+
+    t0 = time.time()
+    run_suite(task, config, suite, methods, seeds, out, run)
+    print((out / "suite.md").read_text())
+    print(f"wall time {time.time() - t0:.0f} s; results in {out}/ (suite.md, suite.json, one folder per formula)")
+    if failed:
+        print(f"{len(failed)} episodes failed (--resume reruns them): "
+              + "; ".join(f"{r}/{m} seed {s}: {err}" for (r, m, s), err in list(failed.items())[:5]), file=sys.stderr)
         return 1
     return 0
 
@@ -542,6 +583,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "report on another)")
     v.add_argument("--methods", nargs="+", help="base, rank-<dynamics>, guided-<dynamics> (default: base rank-learned guided-learned)")
     v.add_argument("--dynamics", nargs="+", help="add a guided row per simulator backend (mujoco, warp)")
+    v.add_argument("--spec-file", metavar="TOML",
+                   help="a formula suite (eval/tasks/can/specs.toml): base runs once, every other method once per "
+                   "formula, every episode is scored against every formula; writes OUT/suite.md")
     _add_run_options(v)
     v.add_argument("--workers", type=int, default=1,
                    help="parallel processes on this machine (with --ray: Ray actors; the result does not depend on it)")

@@ -12,7 +12,7 @@ def test_eval_runs_base_and_both_guided_methods(toy_run, tmp_path, capsys):
     out = tmp_path / "eval"
     rc = main(["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
                "--methods", "base", "guided-learned", "guided-mujoco", "--episodes", "3", "--spec", "G(hand_y < 0)",
-               "--scale", "30", "--out", str(out)])
+               "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     table = capsys.readouterr().out
     for row in ("| Base policy | 3 |", "| Guidance (learned) | 3 |", "| Guidance (mujoco) | 3 |"):
@@ -21,14 +21,15 @@ def test_eval_runs_base_and_both_guided_methods(toy_run, tmp_path, capsys):
     by = {m: [e for e in eps if e["method"] == m] for m in ("base", "guided-learned", "guided-mujoco")}
     assert all(len(v) == 3 for v in by.values())
     assert all(e["success"] for e in by["base"])  # the tiny policy learned to reach the goal
-    # the simulator is the scene itself: its guidance keeps the mass lower (metres: a large scale, see RESULTS.md)
+    # the simulator is the scene itself: its guidance keeps the mass lower, at the default scale (robustness is
+    # counted in the signals' scales, so metres need no scale of their own)
     assert np.mean([e["max_y_m"] for e in by["guided-mujoco"]]) < np.mean([e["max_y_m"] for e in by["base"]])
     # each backend's guidance raised the robustness it predicts, chunk by chunk
     for m in ("guided-learned", "guided-mujoco"):
         chunks = [c for e in by[m] for c in e["chunks"] if c["guided"]]
         assert chunks and np.mean([c["rho_final"] - c["rho_first"] for c in chunks]) > 0
     setup = json.loads((out / "setup.json").read_text())
-    assert setup["config"]["task"] == "toy" and setup["config"]["guidance"]["scale"] == 30.0
+    assert setup["config"]["task"] == "toy" and setup["config"]["guidance"]["scale"] == 0.5
     assert set(setup["sha256"]) == {str(toy_run / "policy.pt"), str(toy_run / "wm.pt")}
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary) == set(by) and summary["base"]["episodes"] == 3

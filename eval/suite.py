@@ -1,0 +1,193 @@
+"""A formula suite: one table of formula x method over shared base episodes.
+
+A suite file (TOML) lists formulas::
+
+    [[spec]]
+    name = "tilt-deg"                 # the run folder's name
+    formula = "G(can_tilt_deg < 5)"
+    anchor = "chunk"                  # optional: "episode" for whole-episode wishes
+    conflict = false                  # optional: the formula is known to work against the task
+    why = "the paper's wish"          # optional: one line for the table
+
+The base policy runs once (``OUT/base``) and every episode of it is scored against every
+formula; every other method runs once per formula (``OUT/<name>``), scored against its own.
+Each formula's primary reading is the receding one, or the episode one for
+``anchor = "episode"``. The suite's table flags the formulas whose guidance lost success
+against base (a conflict with the task) or did not reach 95% satisfaction.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import stl
+from eval.report import label
+from eval.scoring import mcnemar, rate
+
+
+@dataclass(frozen=True)
+class SuiteSpec:
+    name: str
+    formula: str
+    anchor: str = "chunk"
+    conflict: bool = False
+    why: str = ""
+
+    @property
+    def reading(self) -> str:
+        return "episode" if self.anchor == "episode" else "receding"
+
+
+def load_suite(path, signals: set[str]) -> list[SuiteSpec]:
+    """The suite's formulas, every one parsed and its signals checked (a clear error before
+    any episode)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"--spec-file {path}: no such file") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
+        raise ValueError(f"--spec-file {path}: not valid TOML: {e}") from None
+    entries = data.get("spec")
+    if not isinstance(entries, list) or not entries:
+        raise ValueError(f"--spec-file {path}: no [[spec]] entries")
+    out = []
+    for i, e in enumerate(entries):
+        where = f"--spec-file {path}, spec {i + 1}"
+        unknown = set(e) - {"name", "formula", "anchor", "conflict", "why"}
+        if unknown or "name" not in e or "formula" not in e:
+            raise ValueError(f"{where}: needs name and formula (and optionally anchor, conflict, why); "
+                             f"unknown keys {sorted(unknown)}" if unknown else f"{where}: needs name and formula")
+        s = SuiteSpec(str(e["name"]), str(e["formula"]), str(e.get("anchor", "chunk")), bool(e.get("conflict", False)),
+                      str(e.get("why", "")))
+        if not re.fullmatch(r"[A-Za-z0-9_.-]+", s.name) or s.name == "base":
+            raise ValueError(f"{where}: name {s.name!r} must be letters, digits, '-', '_' or '.', and not 'base'")
+        if s.anchor not in ("chunk", "episode"):
+            raise ValueError(f"{where}: anchor must be 'chunk' or 'episode', got {s.anchor!r}")
+        try:
+            missing = sorted(stl.parse(s.formula).signals - signals)
+        except stl.STLSyntaxError as err:
+            raise ValueError(f"{where} ({s.name}): {err}") from None
+        if missing:
+            raise ValueError(f"{where} ({s.name}): unknown signal(s) {missing}; the task has {sorted(signals)}")
+        out.append(s)
+    names = [s.name for s in out]
+    if len(set(names)) != len(names):
+        raise ValueError(f"--spec-file {path}: names repeat")
+    if len({s.formula for s in out}) != len(out):
+        raise ValueError(f"--spec-file {path}: formulas repeat")
+    return out
+
+
+def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: list[int], out, run) -> dict:
+    """Run the suite: ``run(config, methods, out_dir) -> episodes`` runs one evaluation (the
+    caller's ``run_evaluation`` with its workers and resume). Returns the suite's summary."""
+    out = Path(out)
+    formulas = [s.formula for s in suite]
+    episodes = {}
+    if "base" in methods:
+        base_cfg = replace(config, spec=formulas[0], score=tuple(formulas[1:]))
+        episodes["base"] = run(base_cfg, ["base"], out / "base")
+    others = [m for m in methods if m != "base"]
+    for s in suite:
+        if others:
+            cfg = replace(config, spec=s.formula, score=(), guidance=replace(config.guidance, anchor=s.anchor))
+            episodes[s.name] = run(cfg, others, out / s.name)
+    summary = summarize_suite(suite, episodes, task, seeds)
+    (out / "suite.json").write_text(json.dumps(summary, indent=1))
+    (out / "suite.md").write_text(suite_table(summary) + "\n")
+    return summary
+
+
+def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds) -> dict:
+    """Per formula, per method: the primary reading (rate, interval, count), both readings,
+    success, the task's violation column, declined chunks, and the paired comparison with base."""
+    seeds = set(seeds)
+    task_rates = [(h, k) for h, k, f in task.table_columns() if f == "pct"]  # the task's own rates (Can: tilt)
+    base = [e for e in episodes.get("base", []) if e["seed"] in seeds]
+    rows = []
+    for s in suite:
+        runs = {"base": base} if base else {}
+        for e in episodes.get(s.name, []):
+            if e["seed"] in seeds:
+                runs.setdefault(e["method"], []).append(e)
+        ok = lambda e: e["scores"][s.formula][s.reading]["satisfied"]  # noqa: E731
+        cells = {}
+        for m, es in runs.items():
+            es = sorted(es, key=lambda e: e["seed"])
+            c = {"reading": rate(ok(e) for e in es),
+                 "receding": rate(e["scores"][s.formula]["receding"]["satisfied"] for e in es),
+                 "episode": rate(e["scores"][s.formula]["episode"]["satisfied"] for e in es),
+                 "success": rate(e["success"] for e in es)}
+            c.update({k: rate(e[k] for e in es) for _, k in task_rates})
+            chunks = [ch for e in es for ch in e["chunks"]]
+            c["guided_chunks"] = sum(bool(ch.get("guided_steps")) for ch in chunks)
+            c["declined_chunks"] = sum(bool(ch.get("declined")) for ch in chunks)
+            if m != "base" and base:
+                c["vs_base"] = {"formula": mcnemar({e["seed"]: ok(e) for e in base}, {e["seed"]: ok(e) for e in es}),
+                                "success": mcnemar({e["seed"]: e["success"] for e in base},
+                                                   {e["seed"]: e["success"] for e in es})}
+            cells[m] = c
+        rows.append({"name": s.name, "formula": s.formula, "anchor": s.anchor, "reading": s.reading,
+                     "conflict_expected": s.conflict, "why": s.why, "methods": cells,
+                     "flags": _flags(cells)})
+    return {"rows": rows, "seeds": sorted(seeds), "task_rates": task_rates}
+
+
+def _flags(cells: dict) -> dict:
+    """method -> what the table says of it: 'lost success' (a conflict with the task: guidance
+    broke more seeds' success than it fixed, exact McNemar p < 0.1, or success more than 2
+    points below base) and 'below 95%' (the formula's reading under 95%)."""
+    out = {}
+    base_succ = cells.get("base", {}).get("success", {}).get("rate", math.nan)
+    for m, c in cells.items():
+        if m == "base":
+            continue
+        f = []
+        v = c.get("vs_base", {}).get("success")
+        if (v and v["broke"] > v["fixed"] and v["p"] < 0.1) or c["success"]["rate"] < base_succ - 0.02:
+            f.append("lost success")
+        if c["reading"]["rate"] < 0.95:
+            f.append("below 95%")
+        out[m] = f
+    return out
+
+
+def _pct(r: dict) -> str:
+    if not r or not r["n"]:
+        return "-"
+    lo, hi = r["ci"]
+    return f"{100 * r['rate']:.0f} [{100 * lo:.0f}, {100 * hi:.0f}]"
+
+
+def suite_table(summary: dict) -> str:
+    """formula x method: the formula's reading, success, the task's tilt violations, declined
+    chunks, the paired comparison with base and the flags."""
+    methods = []
+    for r in summary["rows"]:
+        methods += [m for m in r["methods"] if m not in methods]
+    rates = summary["task_rates"]
+    lines = ["| Formula | Reading | Method | Satisfied (%) | Success (%) |" + "".join(f" {h} |" for h, _ in rates)
+             + " Declined chunks | vs base (formula) | Flags |",
+             "|---|---|---|---|---|" + "---|" * len(rates) + "---|---|---|"]
+    for r in summary["rows"]:
+        for m in methods:
+            c = r["methods"].get(m)
+            if c is None:
+                continue
+            v = c.get("vs_base", {}).get("formula")
+            paired = f"+{v['fixed']}/-{v['broke']}, p={v['p']:.2g}" if v else "-"
+            flags = ", ".join(r["flags"].get(m, [])) or "-"
+            lines.append(f"| `{r['formula']}` | {r['reading']} | {label(m)} | {_pct(c['reading'])} | {_pct(c['success'])} |"
+                         + "".join(f" {_pct(c.get(k))} |" for _, k in rates)
+                         + f" {c['declined_chunks']} of {c['guided_chunks']} | {paired} | {flags} |")
+    lines += ["", "Satisfied: the formula's reading (receding: at every chunk start over the next 16 executed "
+              "states; episode: over the whole span to success) in percent of episodes [Wilson 95%]. "
+              "Flags: 'lost success' where guidance broke more seeds' success than it fixed (exact McNemar "
+              "p < 0.1) or fell more than 2 points below base: the formula conflicts with the task."]
+    return "\n".join(lines)
