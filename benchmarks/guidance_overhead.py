@@ -38,13 +38,15 @@ def main():
     frozen = TASK.frozen_action_dims
     configs = {"base": None, "guided (all steps)": GuidanceConfig(last_k=None, frozen_dims=frozen),
                "guided (last 10, 5 final; default)": GuidanceConfig(frozen_dims=frozen),
+               "guided (default, no decline)": GuidanceConfig(decline=False, frozen_dims=frozen),
                "guided (last 4 steps, 2 final)": GuidanceConfig(last_k=4, final_steps=2, frozen_dims=frozen),
                "guided (last 1 step, 1 final)": GuidanceConfig(last_k=1, final_steps=1, frozen_dims=frozen),
                "rank (N=16)": GuidanceConfig(frozen_dims=frozen)}
     samplers = {}
     for name, cfg in configs.items():
         kind = name.split(" ")[0]
-        samplers[name] = Sampler(policy, kind, Objective(policy, dyn, phi, cfg) if cfg else None, cfg)
+        scales = {sig.name: sig.scale for sig in TASK.signal_table}
+        samplers[name] = Sampler(policy, kind, Objective(policy, dyn, phi, cfg, scales) if cfg else None, cfg)
     ms = {name: [] for name in configs}
     spent = {name: [] for name in configs}
     # Interleaved: every start state runs through every method before the next one, so that a

@@ -160,3 +160,115 @@ def test_frozen_dims_and_margin(policy):
     cfg = GuidanceConfig(margin=1.0)
     g, J, _ = Objective(policy, Integrator(), easy, cfg).grad(0.0, a)
     assert torch.all(J > 1.0) and torch.all(g == 0)  # satisfied by more than the margin: left alone
+
+
+class Scaled(Integrator):
+    """The integrator's x and a copy in other units, ``xc = c * x``."""
+
+    signals = ("x", "y", "xc")
+
+    def __init__(self, c):
+        super().__init__()
+        self.c = c
+
+    def rollout(self, start, actions):
+        out = super().rollout(start, actions)
+        return {**out, "xc": self.c * out["x"]}
+
+
+@pytest.mark.parametrize("c", [1000.0, 1e-3])
+def test_the_same_wish_in_other_units_gives_the_same_chunk(policy, c):
+    """x > 0.8 over x of scale 0.1, and xc > 0.8 c over xc = c x of scale 0.1 c: one wish,
+    one guided chunk. Without normalization the units change the chunk."""
+    dyn = Scaled(c)
+    scales = {"x": 0.1, "xc": 0.1 * c, "y": 1.0}
+    chunks = {}
+    for normalize in (True, False):
+        cfg = GuidanceConfig(normalize=normalize, unit_step=normalize, margin=0.2 if normalize else None)
+        for name, text in (("x", "F[0,15](x > 0.8)"), ("xc", f"F[0,15](xc > {0.8 * c!r})")):
+            s = Sampler(policy, "guided", Objective(policy, dyn, stl.parse(text), cfg, scales), cfg)
+            chunks[normalize, name] = s.sample(OBS, 0.0, torch.Generator().manual_seed(3))[0]
+    assert torch.allclose(chunks[True, "x"], chunks[True, "xc"], atol=1e-4)
+    assert not torch.allclose(chunks[False, "x"], chunks[False, "xc"], atol=1e-2)
+
+
+def test_branch_at_carries_the_policys_own_chunk(policy):
+    """With branch_at, row 0 is the plain call's sample and row 1 the unguided sample from the
+    same noise (what base draws with the same generator)."""
+    plain = policy.sample(OBS, generator=torch.Generator().manual_seed(5))
+    both = policy.sample(OBS, generator=torch.Generator().manual_seed(5), branch_at=4)
+    assert both.shape[0] == 2
+    assert torch.allclose(both[0], plain[0], atol=1e-6) and torch.allclose(both[1], plain[0], atol=1e-6)
+    def push(info):  # guide from the branch on, the first row only
+        if info.index < 4:
+            return None
+        assert info.mean.shape[0] == 2
+        return torch.cat([torch.ones_like(info.mean[:1]), torch.zeros_like(info.mean[1:])])
+
+    guided = policy.sample(OBS, generator=torch.Generator().manual_seed(5), branch_at=4, guide=push)
+    assert torch.allclose(guided[1], plain[0], atol=1e-6) and not torch.allclose(guided[0], plain[0], atol=1e-2)
+
+
+def test_decline_executes_the_policys_chunk_where_guidance_does_not_help(policy):
+    """A backend whose gradient points the wrong way (it predicts -x): guidance lowers the true
+    robustness, so every guided chunk is declined and the policy's own is executed."""
+
+    class Wrong(Integrator):
+        def rollout(self, start, actions):
+            out = super().rollout(start, actions)
+            return {**out, "x": out["x"].detach() * 2 - out["x"]}  # the value of x, the gradient of -x
+
+    phi = stl.parse("F[0,15](x > 0.8)")
+    base = Sampler(policy, "base")
+    for decline in (True, False):
+        cfg = GuidanceConfig(decline=decline, margin=None)
+        s = Sampler(policy, "guided", Objective(policy, Wrong(), phi, cfg, {"x": 0.1}), cfg)
+        for seed in range(3):
+            own, _ = base.sample(OBS, 0.0, torch.Generator().manual_seed(seed))
+            chunk, rec = s.sample(OBS, 0.0, torch.Generator().manual_seed(seed))
+            if decline:
+                assert rec.declined and torch.allclose(chunk, own, atol=1e-6)
+                assert rec.rho_final == rec.rho_first
+            else:
+                assert not rec.declined and _rho(phi, 0.0, chunk) < _rho(phi, 0.0, own)
+
+
+rtamt = pytest.importorskip("rtamt")
+
+
+def _rtamt_at0(text: str, traces: dict) -> float:
+    import warnings
+
+    spec = rtamt.StlDiscreteTimeOfflineSpecification()
+    for v in traces:
+        spec.declare_var(v, "float")
+    spec.spec = text
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        spec.parse()
+        out = spec.evaluate({"time": list(range(len(traces["x"]))), **traces})
+    return float(out[0][1])
+
+
+@pytest.mark.parametrize("text", [
+    "eventually[0,30](x > 0.9)",
+    "always[0,30](x < 0.9)",
+    "(x < 0.7) until[0,40] (y > 0.5)",
+    "always[5,25]((x > 0.2) -> (eventually[0,6](y < 0)))",
+])
+def test_episode_anchor_robustness_equals_rtamt_on_history_and_prediction(policy, text):
+    """anchor='episode': J is the formula at the episode's first step over the executed
+    history followed by the prediction, exactly rtamt's robustness of that trace."""
+    g = torch.Generator().manual_seed(1)
+    hist = {"x": torch.rand(12, generator=g, dtype=torch.float64) * 0.8,
+            "y": torch.rand(12, generator=g, dtype=torch.float64) - 0.5}
+    start = float(hist["x"][-1])
+    cfg = GuidanceConfig(anchor="episode", normalize=False)
+    obj = Objective(policy, Integrator(), stl.parse(text.replace("eventually", "F").replace("always", "G")
+                                                    .replace("until", "U")), cfg)
+    a_norm = torch.rand(2, 16, 2, generator=g, dtype=torch.float64) * 2 - 1
+    got = obj(start, a_norm, "exact", hist)
+    for i in range(2):
+        pred = Integrator().rollout(start, policy.action_normalizer.unnormalize(a_norm[i : i + 1].float()).double())
+        trace = {k: torch.cat([hist[k], pred[k][0]]).tolist() for k in ("x", "y")}
+        assert got[i].item() == pytest.approx(_rtamt_at0(text, trace), abs=1e-6)

@@ -49,3 +49,28 @@ def test_train_policy_refuses_zero_steps(capsys, tmp_path):
     data = Path(__file__).resolve().parents[1] / "data" / "can_arrays.npz"
     rc = main(["train-policy", "--data", str(data), "--out", str(tmp_path / "p.pt"), "--steps", "0"])
     assert rc == 2 and "steps and batch size must be at least 1" in capsys.readouterr().err
+
+
+def test_a_bad_suite_is_refused_before_any_episode(tmp_path, capsys):
+    from eval.cli import main
+
+    cases = {
+        "nothing.toml": ("", "no [[spec]] entries"),
+        "broken.toml": ("[[spec]\n", "not valid TOML"),
+        "unknown.toml": ('[[spec]]\nname = "a"\nformula = "G(nope < 1)"\n', "unknown signal(s) ['nope']"),
+        "syntax.toml": ('[[spec]]\nname = "a"\nformula = "G(hand_y < )"\n', "spec 1 (a)"),
+        "anchor.toml": ('[[spec]]\nname = "a"\nformula = "G(hand_y < 1)"\nanchor = "later"\n', "anchor must be"),
+        "names.toml": ('[[spec]]\nname = "a"\nformula = "G(hand_y < 1)"\n[[spec]]\nname = "a"\nformula = "G(hand_y < 2)"\n',
+                       "names repeat"),
+        "base.toml": ('[[spec]]\nname = "base"\nformula = "G(hand_y < 1)"\n', "not 'base'"),
+    }
+    for name, (text, message) in cases.items():
+        path = tmp_path / name
+        path.write_text(text)
+        out = tmp_path / ("out_" + name)
+        assert main(["eval", "--task", "toy", "--spec-file", str(path), "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        assert message in err, (name, err)
+        assert not out.exists()
+    assert main(["eval", "--task", "toy", "--spec-file", str(tmp_path / "missing.toml")]) == 2
+    assert "no such file" in capsys.readouterr().err

@@ -75,15 +75,22 @@ def test_summary_and_report(tmp_path):
     s = summarize(eps, TOY)
     assert s["base"]["success"] == 0.75 and s["base"]["violation"] == 1.0 and s["guided-learned"]["violation"] == 0.0
     assert s["guided-learned"]["max_y_m_mean"] == 0.05 and s["guided-learned"]["guidance_share"] == pytest.approx(0.4)
+    assert s["base"]["success_ci"] == pytest.approx([0.3006, 0.9544], abs=1e-4)  # Wilson, 3 of 4
+    assert s["base"]["violation_ci"] == pytest.approx([0.5101, 1.0], abs=1e-4)  # the task's rate: 4 of 4
+    assert s["guided-learned"]["vs_base"]["success"] == {"paired": 4, "fixed": 1, "broke": 0, "p": 1.0,
+                                                         "fixed_seeds": [0], "broke_seeds": []}
     table = markdown_table(s, TOY)
-    assert "| Method | Episodes | Max y (m) | Success (%) | Above the line (%) | Chunk (ms) |" in table
-    assert "| Base policy | 4 | 0.200 | 75 | 100 | 10 |" in table and "| Guidance (learned) | 4 | 0.050 | 100 | 0 | 10 |" in table
+    assert ("| Method | Episodes | Max y (m) | Success (%) | Above the line (%) | Chunk (ms) | Declined chunks | vs base |"
+            in table)
+    assert "| Base policy | 4 | 0.200 | 75 [30, 95] | 100 [51, 100] | 10 | 0 of 0 | - |" in table
+    assert "| Guidance (learned) | 4 | 0.050 | 100 [51, 100] | 0 [0, 49] | 10 | 0 of 0 | success: +1/-0 p=1 |" in table
     write_report(eps, TOY, tmp_path)
     for f in ("summary.json", "table.md", "table.csv", "robustness_per_chunk.png", "table.png"):
         assert (tmp_path / f).stat().st_size > 0, f
     assert json.loads((tmp_path / "summary.json").read_text()) == s
     rows = (tmp_path / "table.csv").read_text().splitlines()
-    assert rows[0] == "method,episodes,max_y_m_mean,success,violation,chunk_ms,guidance_share" and rows[1].startswith("base,4,0.2,0.75,1.0")
+    assert rows[0] == "method,episodes,max_y_m_mean,success,violation,chunk_ms,guidance_share,declined_chunks"
+    assert rows[1].startswith("base,4,0.2,0.75,1.0")
 
 
 def test_unknown_method_is_refused(tmp_path):

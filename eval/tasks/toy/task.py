@@ -168,7 +168,8 @@ class ToyTask:
 
     def summarize(self, episodes: list[dict]) -> dict:
         return {"max_y_m_mean": float(np.mean([e["max_y_m"] for e in episodes])),
-                "violation": float(np.mean([e["violation"] for e in episodes]))}
+                "violation": float(np.mean([e["violation"] for e in episodes])),
+                "violation_count": int(np.sum([e["violation"] for e in episodes]))}
 
     def table_columns(self) -> tuple:
         return (("Max y (m)", "max_y_m_mean", "{:.3f}"), ("Above the line (%)", "violation", "pct"))

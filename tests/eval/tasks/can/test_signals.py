@@ -82,3 +82,41 @@ def test_episode_tilt_stats_count_only_the_window():
     assert st["window"] == [3, 8]
     assert not st["violation"] and st["violation_episode"]
     assert st["max_tilt_deg"] == pytest.approx(4.5, abs=1e-6)
+
+
+def test_the_target_region_is_robosuites():
+    """can_bin_dist < 0 exactly where robosuite counts the can as in its bin (not_in_bin)."""
+    from eval.tasks.can.env import CanEnv
+    from eval.tasks.can.signals import BIN_HIGH, BIN_LOW
+
+    env = CanEnv()
+    try:
+        rng = np.random.default_rng(0)
+        lo, hi = np.array(BIN_LOW), np.array(BIN_HIGH)
+        points = rng.uniform(lo - 0.05, hi + 0.05, size=(400, 3))
+        states = np.stack([_state_with_can([0, 0, 0, 1], pos=p) for p in points])
+        inside = can_signals(states[None])["can_bin_dist"][0] < 0
+        robosuite = np.array([env.in_target_bin(p) for p in points])
+        assert inside.any() and (~inside).any()
+        np.testing.assert_array_equal(inside, robosuite)
+    finally:
+        env.close()
+
+
+def test_region_heights_and_speeds_by_hand():
+    from eval.tasks.can.signals import DT_S, TABLE_Z, box_signed_distance, speed
+
+    assert box_signed_distance(np.array([0.0, 0.0, 0.0]), (-1, -1, -1), (1, 1, 1)) == pytest.approx(-1.0)
+    assert box_signed_distance(np.array([4.0, 5.0, 0.0]), (-1, -1, -1), (1, 1, 1)) == pytest.approx(5.0)  # (3, 4, 0)
+    pos = np.array([[0.0, 0, 0], [0.01, 0, 0], [0.01, 0.02, 0]])
+    np.testing.assert_allclose(speed(pos), [0.0, 0.01 / DT_S, 0.02 / DT_S], atol=1e-4)
+    np.testing.assert_allclose(speed(pos, prev_pos=np.array([0.0, 0, -0.03]))[0], 0.03 / DT_S, atol=1e-6)
+    s = np.stack([_state_with_can([0, 0, 0, 1], pos=(0.1, 0.2, 0.9 + 0.01 * t), eef=(0.1, 0.2, 1.0 + 0.02 * t))
+                  for t in range(3)])
+    sig = can_signals(s)
+    np.testing.assert_allclose(sig["can_height"], 0.9 + 0.01 * np.arange(3) - TABLE_Z, atol=1e-9)
+    np.testing.assert_allclose(sig["eef_speed"][1:], 0.02 / DT_S, atol=1e-5)
+    np.testing.assert_allclose(sig["can_speed"][1:], 0.01 / DT_S, atol=1e-5)
+    t = torch.tensor(s, requires_grad=True)
+    sum(v.sum() for v in can_signals(t, prev=t[0]).values()).backward()
+    assert torch.isfinite(t.grad).all()  # the speed's first step from prev is zero: a finite gradient still

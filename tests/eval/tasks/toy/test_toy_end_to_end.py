@@ -64,3 +64,27 @@ def test_gradient_comparison_over_the_toy_task(toy_run, tmp_path):
     summary = write_report(report, tmp_path)
     assert summary["all"]["states"] == 3 and -1 <= summary["all"]["fd_0.01"]["cos"] <= 1
     assert "| free | 3 |" in (tmp_path / "gradients.md").read_text()
+
+
+def test_a_formula_suite_shares_the_base_episodes(toy_run, tmp_path, capsys):
+    suite = tmp_path / "suite.toml"
+    suite.write_text('[[spec]]\nname = "low"\nformula = "G(hand_y < 0.02)"\n\n'
+                     '[[spec]]\nname = "deadline"\nformula = "F[0,30](goal_dist < 0.05)"\nanchor = "episode"\n')
+    out = tmp_path / "suite"
+    rc = main(["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
+               "--methods", "base", "guided-learned", "--episodes", "2", "--spec-file", str(suite), "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["base", "deadline", "low"]
+    base = [json.loads(line) for line in (out / "base" / "episodes.jsonl").read_text().splitlines()]
+    assert len(base) == 2 and all(set(e["scores"]) == {"G(hand_y < 0.02)", "F[0,30](goal_dist < 0.05)"} for e in base)
+    assert not (out / "low" / "episodes.jsonl").read_text().count('"method": "base"')  # base ran once, in base/
+    s = json.loads((out / "suite.json").read_text())
+    rows = {r["name"]: r for r in s["rows"]}
+    assert rows["deadline"]["reading"] == "episode" and rows["low"]["reading"] == "receding"
+    for r in rows.values():
+        assert set(r["methods"]) == {"base", "guided-learned"} and r["methods"]["base"]["reading"]["n"] == 2
+        assert "formula" in r["methods"]["guided-learned"]["vs_base"]
+    setup = json.loads((out / "deadline" / "setup.json").read_text())
+    assert setup["config"]["guidance"]["anchor"] == "episode" and setup["config"]["spec"] == "F[0,30](goal_dist < 0.05)"
+    table = (out / "suite.md").read_text()
+    assert table.count("| Base policy |") == 2 and "`F[0,30](goal_dist < 0.05)` | episode |" in table

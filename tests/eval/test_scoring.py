@@ -1,0 +1,64 @@
+"""A run scored by its formula: the readings against hand-computed traces; the statistics
+against known values."""
+
+import math
+
+import numpy as np
+import pytest
+
+import stl
+from eval.scoring import mcnemar, rate, score_episode, task_span, wilson
+
+
+def _trace():
+    x = np.zeros(30)
+    x[20] = 7.0  # inside the span
+    x[27] = 9.0  # after the first success (action 24, state 25): not the task
+    return {"x": x}
+
+
+def test_receding_and_episode_readings_by_hand():
+    s = score_episode(stl.parse("G(x < 5)"), _trace(), success_at=24, every=8, horizon=16)
+    assert s["span"] == 26 == task_span(30, 24)
+    # chunk starts 0, 8, 16, 24 see states 1-16, 9-24, 17-25 (cut at the span), 25: robustness 5, -2, -2, 5
+    assert s["receding"] == {"satisfied": False, "chunks": 4, "chunks_satisfied": 2, "robustness": -2.0}
+    assert s["episode"] == {"satisfied": False, "robustness": -2.0}
+    never = score_episode(stl.parse("G(x < 5)"), _trace(), success_at=None, every=8, horizon=16)
+    assert never["span"] == 30 and never["receding"]["robustness"] == -4.0 and never["episode"]["robustness"] == -4.0
+
+
+def test_a_wish_that_holds_and_a_deadline():
+    x = _trace()
+    ok = score_episode(stl.parse("G(x < 8)"), x, success_at=24, every=8, horizon=16)
+    assert ok["receding"]["satisfied"] and ok["receding"]["chunks_satisfied"] == 4 and ok["episode"]["robustness"] == 1.0
+    # F[0,40] over the 26-state span (weak bounds: the window is cut at its end) sees x[20] = 7
+    d = score_episode(stl.parse("F[0,40](x > 6)"), x, success_at=24, every=8, horizon=16)
+    assert d["episode"] == {"satisfied": True, "robustness": 1.0}
+    # ... but not within its first 10 steps
+    assert not score_episode(stl.parse("F[0,10](x > 6)"), x, success_at=24, every=8, horizon=16)["episode"]["satisfied"]
+
+
+def test_robustness_is_counted_in_the_signals_scales():
+    s = score_episode(stl.parse("G(x < 5)"), _trace(), success_at=24, every=8, horizon=16, scales={"x": 2.0})
+    assert s["receding"]["robustness"] == -1.0 and s["episode"]["robustness"] == -1.0
+
+
+def test_wilson_against_known_values():
+    assert wilson(8, 10) == pytest.approx([0.4902, 0.9433], abs=1e-4)
+    assert wilson(0, 10) == pytest.approx([0.0, 0.2775], abs=1e-4)
+    assert wilson(50, 50) == pytest.approx([0.9287, 1.0], abs=1e-4)
+    assert all(math.isnan(v) for v in wilson(0, 0))
+    r = rate([True, True, False, True])
+    assert r["rate"] == 0.75 and r["count"] == 3 and r["n"] == 4 and r["ci"] == wilson(3, 4)
+
+
+def test_mcnemar_exact_against_known_values():
+    # 10 seeds fixed, 2 broken, 8 unchanged: p = 2 * P(X <= 2), X ~ Bin(12, 1/2) = 158/4096
+    base = {i: i >= 10 for i in range(20)}
+    other = {i: (i < 10) or (i >= 12) for i in range(20)}
+    m = mcnemar(base, other)
+    assert (m["paired"], m["fixed"], m["broke"]) == (20, 10, 2)
+    assert m["p"] == pytest.approx(158 / 4096)
+    assert m["fixed_seeds"] == list(range(10)) and m["broke_seeds"] == [10, 11]
+    assert mcnemar({1: True}, {1: True})["p"] == 1.0
+    assert mcnemar({1: True, 2: False}, {2: True, 3: True})["paired"] == 1  # only the seeds both hold
