@@ -6,6 +6,7 @@ A suite file (TOML) lists formulas::
     name = "tilt-deg"                 # the run folder's name
     formula = "G(can_tilt_deg < 5)"
     anchor = "chunk"                  # optional: "episode" for whole-episode wishes
+    guide_during = "transport"        # optional: guide only in a phase of the task's (default: the run's)
     conflict = false                  # optional: the formula is known to work against the task
     why = "the paper's wish"          # optional: one line for the table
 
@@ -35,6 +36,7 @@ class SuiteSpec:
     name: str
     formula: str
     anchor: str = "chunk"
+    guide_during: str | None = None  # None: the run's (--guide-during)
     conflict: bool = False
     why: str = ""
 
@@ -43,7 +45,7 @@ class SuiteSpec:
         return "episode" if self.anchor == "episode" else "receding"
 
 
-def load_suite(path, signals: set[str]) -> list[SuiteSpec]:
+def load_suite(path, signals: set[str], phases: tuple = ()) -> list[SuiteSpec]:
     """The suite's formulas, every one parsed and its signals checked (a clear error before
     any episode)."""
     path = Path(path)
@@ -59,16 +61,19 @@ def load_suite(path, signals: set[str]) -> list[SuiteSpec]:
     out = []
     for i, e in enumerate(entries):
         where = f"--spec-file {path}, spec {i + 1}"
-        unknown = set(e) - {"name", "formula", "anchor", "conflict", "why"}
+        unknown = set(e) - {"name", "formula", "anchor", "guide_during", "conflict", "why"}
         if unknown or "name" not in e or "formula" not in e:
-            raise ValueError(f"{where}: needs name and formula (and optionally anchor, conflict, why); "
+            raise ValueError(f"{where}: needs name and formula (and optionally anchor, guide_during, conflict, why); "
                              f"unknown keys {sorted(unknown)}" if unknown else f"{where}: needs name and formula")
-        s = SuiteSpec(str(e["name"]), str(e["formula"]), str(e.get("anchor", "chunk")), bool(e.get("conflict", False)),
-                      str(e.get("why", "")))
+        s = SuiteSpec(str(e["name"]), str(e["formula"]), str(e.get("anchor", "chunk")),
+                      e.get("guide_during"), bool(e.get("conflict", False)), str(e.get("why", "")))
         if not re.fullmatch(r"[A-Za-z0-9_.-]+", s.name) or s.name == "base":
             raise ValueError(f"{where}: name {s.name!r} must be letters, digits, '-', '_' or '.', and not 'base'")
         if s.anchor not in ("chunk", "episode"):
             raise ValueError(f"{where}: anchor must be 'chunk' or 'episode', got {s.anchor!r}")
+        if s.guide_during not in (None, "always", *phases):
+            raise ValueError(f"{where}: guide_during must be 'always' or one of the task's phases {tuple(phases)}, "
+                             f"got {s.guide_during!r}")
         try:
             missing = sorted(stl.parse(s.formula).signals - signals)
         except stl.STLSyntaxError as err:
@@ -96,7 +101,8 @@ def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: l
     others = [m for m in methods if m != "base"]
     for s in suite:
         if others:
-            cfg = replace(config, spec=s.formula, score=(), guidance=replace(config.guidance, anchor=s.anchor))
+            cfg = replace(config, spec=s.formula, score=(), guide_during=s.guide_during or config.guide_during,
+                          guidance=replace(config.guidance, anchor=s.anchor))
             episodes[s.name] = run(cfg, others, out / s.name)
     summary = summarize_suite(suite, episodes, task, seeds)
     (out / "suite.json").write_text(json.dumps(summary, indent=1))
@@ -133,7 +139,8 @@ def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds) -> dict
                                 "success": mcnemar({e["seed"]: e["success"] for e in base},
                                                    {e["seed"]: e["success"] for e in es})}
             cells[m] = c
-        rows.append({"name": s.name, "formula": s.formula, "anchor": s.anchor, "reading": s.reading,
+        rows.append({"name": s.name, "formula": s.formula, "anchor": s.anchor, "guide_during": s.guide_during,
+                     "reading": s.reading,
                      "conflict_expected": s.conflict, "why": s.why, "methods": cells,
                      "flags": _flags(cells)})
     return {"rows": rows, "seeds": sorted(seeds), "task_rates": task_rates}
