@@ -311,8 +311,9 @@ def _eval_suite(args, task, config, methods, seeds, out: Path) -> int:
         raise ValueError("--spec and --spec-file exclude each other: put the formula in the suite")
     suite = load_suite(args.spec_file, {s.name for s in task.signal_table}, task.phases)
     formulas = tuple(s.formula for s in suite)
-    _check_run(task, replace(config, spec=formulas[0], score=formulas[1:]), [m for m in methods if m == "base"] or methods,
-               out / "base", args.resume)
+    if "base" in methods:  # base is only scored: it runs whatever the formulas' horizons
+        _check_run(task, replace(config, spec=formulas[0], score=formulas[1:], guidance=replace(config.guidance, truncate=True)),
+                   ["base"], out / "base", args.resume)
     for s in suite:
         _check_run(task, replace(config, spec=s.formula, guide_during=s.guide_during or config.guide_during,
                                  guidance=replace(config.guidance, anchor=s.anchor)),

@@ -93,6 +93,7 @@ def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: l
     """Run the suite: ``run(config, methods, out_dir) -> episodes`` runs one evaluation (the
     caller's ``run_evaluation`` with its workers and resume). Returns the suite's summary."""
     out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     formulas = [s.formula for s in suite]
     episodes = {}
     if "base" in methods:

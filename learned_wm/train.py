@@ -19,24 +19,34 @@ from learned_wm.model import WorldModel, WorldModelConfig
 
 
 @dataclass
-class WMTrainConfig:
+class TrainingRun:
+    """What every training run here shares (the world model's and the policy's): AdamW with a
+    warmup and a cosine schedule over ``steps``, a validation every ``eval_every`` steps."""
+
     steps: int = 20000
     batch_size: int = 256
     lr: float = 1e-3
     weight_decay: float = 1e-6
     warmup_steps: int = 200
-    loss: str = "rollout"  # 'rollout' | 'one-step'
     seed: int = 0
     eval_every: int = 1000
     device: str = "cpu"  # a torch device name
     time_limit_s: float | None = None  # stop (and save) after this much wall time
 
     def __post_init__(self):
-        if self.loss not in ("rollout", "one-step"):
-            raise ValueError(f"loss must be 'rollout' or 'one-step', got {self.loss!r}")
         if self.steps < 1 or self.batch_size < 1 or not self.lr > 0:
             raise ValueError(f"steps and batch size must be at least 1 and lr positive, got steps={self.steps}, "
                              f"batch_size={self.batch_size}, lr={self.lr}")
+
+
+@dataclass
+class WMTrainConfig(TrainingRun):
+    loss: str = "rollout"  # 'rollout' | 'one-step'
+
+    def __post_init__(self):
+        if self.loss not in ("rollout", "one-step"):
+            raise ValueError(f"loss must be 'rollout' or 'one-step', got {self.loss!r}")
+        super().__post_init__()
 
 
 def state_windows(states: list[np.ndarray], actions: list[np.ndarray], horizon: int):

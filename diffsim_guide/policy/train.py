@@ -20,28 +20,21 @@ from tqdm import tqdm
 from diffsim_guide.policy.diffusion import DiffusionPolicy, PolicyConfig
 from diffsim_guide.checkpoint import save_trained
 from diffsim_guide.device import pick_device
+from learned_wm.train import TrainingRun
 
 log = logging.getLogger(__name__)
 
 
 @dataclass
-class TrainConfig:
-    steps: int = 20000
-    batch_size: int = 256
+class TrainConfig(TrainingRun):
+    """The policy's training run: the shared schedule (``learned_wm.train.TrainingRun``) with the
+    policy's own learning rate and warmup, and an EMA of the weights."""
+
     lr: float = 1e-4
-    weight_decay: float = 1e-6
     warmup_steps: int = 500
+    device: str = "auto"
     ema_max_decay: float = 0.9999
     ema_power: float = 0.75
-    seed: int = 0
-    eval_every: int = 1000
-    device: str = "auto"
-    time_limit_s: float | None = None  # stop (and save) after this much wall time
-
-    def __post_init__(self):
-        if self.steps < 1 or self.batch_size < 1 or self.lr <= 0:
-            raise ValueError(f"steps and batch size must be at least 1 and lr positive, got steps={self.steps}, "
-                             f"batch_size={self.batch_size}, lr={self.lr}")
 
 
 def chunk_windows(obs_list: list[np.ndarray], act_list: list[np.ndarray], obs_horizon: int, horizon: int,

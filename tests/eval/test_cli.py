@@ -74,3 +74,23 @@ def test_a_bad_suite_is_refused_before_any_episode(tmp_path, capsys):
         assert not out.exists()
     assert main(["eval", "--task", "toy", "--spec-file", str(tmp_path / "missing.toml")]) == 2
     assert "no such file" in capsys.readouterr().err
+
+
+def test_a_suite_of_whole_episode_formulas_alone_is_accepted(toy_run, tmp_path, capsys, monkeypatch):
+    """A suite whose formula needs the episode anchor, without base, passes the checks and runs
+    with its anchor (the runs themselves are replaced: the validation is under test)."""
+    import eval.suite
+    from eval.cli import main
+
+    ran = []
+    monkeypatch.setattr(eval.suite, "summarize_suite", lambda *a, **k: {"rows": [], "seeds": [], "task_rates": []})
+    monkeypatch.setattr("eval.runner.run_evaluation",
+                        lambda task, cfg, ms, seeds, out, **kw: ran.append((cfg.spec, cfg.guidance.anchor, ms)) or [])
+    path = tmp_path / "s.toml"
+    path.write_text('[[spec]]\nname = "late"\nformula = "F[0,300](hand_y < 0)"\nanchor = "episode"\n')
+    args = ["eval", "--task", "toy", "--spec-file", str(path), "--methods", "guided-learned", "--wm", str(toy_run / "wm.pt"),
+            "--out", str(tmp_path / "o")]
+    assert main(args + ["--policy", str(tmp_path / "x.pt")]) == 2  # a missing checkpoint is refused
+    assert "x.pt" in capsys.readouterr().err and not ran
+    assert main(args + ["--policy", str(toy_run / "policy.pt")]) == 0, capsys.readouterr().err
+    assert ran == [("F[0,300](hand_y < 0)", "episode", ["guided-learned"])]
