@@ -323,16 +323,17 @@ def _eval_suite(args, task, config, methods, seeds, out: Path) -> int:
     def run(cfg, ms, run_out):
         eps = run_evaluation(task, cfg, ms, seeds, run_out, workers=args.workers, resume=args.resume,
                              ray_address=args.ray, time_limit=args.time_limit, setup=_provenance(cfg.policy, cfg.wm))
-        mine = [e for e in eps if e["method"] in ms and e["seed"] in seeds]
+        mine = [e for e in eps if e["seed"] in seeds]  # every method of the folder: a later one joins the table
         if mine:
             write_report(mine, task, run_out, spec=cfg.spec)
-        failed.update({(run_out.name, *k): v for k, v in failed_jobs(run_out / "episodes.jsonl").items()})
+        failed.update({(run_out.name, *k): v for k, v in failed_jobs(run_out / "episodes.jsonl").items() if k[0] in ms})
         return mine
 
     t0 = time.time()
-    run_suite(task, config, suite, methods, seeds, out, run)
-    print((out / "suite.md").read_text())
-    print(f"wall time {time.time() - t0:.0f} s; results in {out}/ (suite.md, suite.json, one folder per formula)")
+    name = Path(args.spec_file).stem
+    run_suite(task, config, suite, methods, seeds, out, run, name=name)
+    print((out / f"{name}.md").read_text())
+    print(f"wall time {time.time() - t0:.0f} s; results in {out}/ ({name}.md, {name}.json, one folder per formula)")
     if failed:
         print(f"{len(failed)} episodes failed (--resume reruns them): "
               + "; ".join(f"{r}/{m} seed {s}: {err}" for (r, m, s), err in list(failed.items())[:5]), file=sys.stderr)
@@ -587,7 +588,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--dynamics", nargs="+", help="add a guided row per simulator backend (mujoco, warp)")
     v.add_argument("--spec-file", metavar="TOML",
                    help="a formula suite (eval/tasks/can/specs.toml): base runs once, every other method once per "
-                   "formula, every episode is scored against every formula; writes OUT/suite.md")
+                   "formula, every episode is scored against every formula; writes OUT/<file's stem>.md")
     _add_run_options(v)
     v.add_argument("--workers", type=int, default=1,
                    help="parallel processes on this machine (with --ray: Ray actors; the result does not depend on it)")

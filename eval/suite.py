@@ -13,7 +13,9 @@ A suite file (TOML) lists formulas::
 The base policy runs once (``OUT/base``) and every episode of it is scored against every
 formula; every other method runs once per formula (``OUT/<name>``), scored against its own.
 Each formula's primary reading is the receding one, or the episode one for
-``anchor = "episode"``. The suite's table flags the formulas whose guidance lost success
+``anchor = "episode"``. The table is ``OUT/<file's stem>.md`` (``specs.md`` for ``specs.toml``):
+a second suite file over some of the same formulas, run into the same OUT with other methods
+and ``--resume``, gets its own table with base's episodes. The suite's table flags the formulas whose guidance lost success
 against base (a conflict with the task) or did not reach 95% satisfaction.
 """
 
@@ -89,9 +91,15 @@ def load_suite(path, signals: set[str], phases: tuple = ()) -> list[SuiteSpec]:
     return out
 
 
-def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: list[int], out, run) -> dict:
+def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: list[int], out, run,
+              name: str = "suite") -> dict:
     """Run the suite: ``run(config, methods, out_dir) -> episodes`` runs one evaluation (the
-    caller's ``run_evaluation`` with its workers and resume). Returns the suite's summary."""
+    caller's ``run_evaluation`` with its workers and resume) and returns every episode of that
+    folder, so that a method added later to the same OUT (``--resume``) joins the table. Base
+    episodes already in ``OUT/base`` are used when base is not asked for. Writes
+    ``OUT/<name>.md`` and ``OUT/<name>.json``; returns the summary."""
+    from eval.runner import read_episodes
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     formulas = [s.formula for s in suite]
@@ -99,6 +107,9 @@ def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: l
     if "base" in methods:
         base_cfg = replace(config, spec=formulas[0], score=tuple(formulas[1:]))
         episodes["base"] = run(base_cfg, ["base"], out / "base")
+    elif (out / "base" / "episodes.jsonl").exists():
+        episodes["base"] = [e for e in read_episodes(out / "base" / "episodes.jsonl")
+                            if all(f in e.get("scores", {}) for f in formulas)]
     others = [m for m in methods if m != "base"]
     for s in suite:
         if others:
@@ -106,8 +117,8 @@ def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: l
                           guidance=replace(config.guidance, anchor=s.anchor))
             episodes[s.name] = run(cfg, others, out / s.name)
     summary = summarize_suite(suite, episodes, task, seeds)
-    (out / "suite.json").write_text(json.dumps(summary, indent=1))
-    (out / "suite.md").write_text(suite_table(summary) + "\n")
+    (out / f"{name}.json").write_text(json.dumps(summary, indent=1))
+    (out / f"{name}.md").write_text(suite_table(summary) + "\n")
     return summary
 
 
@@ -121,7 +132,7 @@ def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds) -> dict
     for s in suite:
         runs = {"base": base} if base else {}
         for e in episodes.get(s.name, []):
-            if e["seed"] in seeds:
+            if e["seed"] in seeds and e["method"] != "base":
                 runs.setdefault(e["method"], []).append(e)
         ok = lambda e: e["scores"][s.formula][s.reading]["satisfied"]  # noqa: E731
         cells = {}

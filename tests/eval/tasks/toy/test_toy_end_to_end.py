@@ -78,7 +78,7 @@ def test_a_formula_suite_shares_the_base_episodes(toy_run, tmp_path, capsys):
     base = [json.loads(line) for line in (out / "base" / "episodes.jsonl").read_text().splitlines()]
     assert len(base) == 2 and all(set(e["scores"]) == {"G(hand_y < 0.02)", "F[0,30](goal_dist < 0.05)"} for e in base)
     assert not (out / "low" / "episodes.jsonl").read_text().count('"method": "base"')  # base ran once, in base/
-    s = json.loads((out / "suite.json").read_text())
+    s = json.loads((out / "suite.json").read_text())  # named after suite.toml
     rows = {r["name"]: r for r in s["rows"]}
     assert rows["deadline"]["reading"] == "episode" and rows["low"]["reading"] == "receding"
     for r in rows.values():
@@ -88,3 +88,13 @@ def test_a_formula_suite_shares_the_base_episodes(toy_run, tmp_path, capsys):
     assert setup["config"]["guidance"]["anchor"] == "episode" and setup["config"]["spec"] == "F[0,30](goal_dist < 0.05)"
     table = (out / "suite.md").read_text()
     assert table.count("| Base policy |") == 2 and "`F[0,30](goal_dist < 0.05)` | episode |" in table
+    # a second suite file over one of the formulas adds the simulator's row beside base's and the learned one's
+    more = tmp_path / "more.toml"
+    more.write_text('[[spec]]\nname = "low"\nformula = "G(hand_y < 0.02)"\n')
+    rc = main(["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
+               "--methods", "guided-mujoco", "--episodes", "2", "--spec-file", str(more), "--out", str(out), "--resume"])
+    assert rc == 0, capsys.readouterr().err
+    rows = json.loads((out / "more.json").read_text())["rows"]
+    assert len(rows) == 1 and set(rows[0]["methods"]) == {"base", "guided-learned", "guided-mujoco"}
+    assert "vs_base" in rows[0]["methods"]["guided-mujoco"]
+    assert len((out / "base" / "episodes.jsonl").read_text().splitlines()) == 2  # base did not run again
