@@ -247,6 +247,10 @@ class GuidanceConfig:
     # time 0 of the formula: the chunk's first predicted step ('chunk'), or the episode's first
     # step ('episode': the trace is the executed states, then the prediction)
     anchor: str = "chunk"
+    # with anchor='episode', the steps after the prediction: 'optimistic' (unknown, every atom at its
+    # most favourable: a deadline not yet in view costs nothing, what the trace violates still
+    # counts) or 'weak' (windows cut at the prediction's end, rtamt's weak bounds)
+    future: str = "optimistic"
 
     def __post_init__(self):
         self.frozen_dims = tuple(int(d) for d in self.frozen_dims)
@@ -254,6 +258,8 @@ class GuidanceConfig:
             raise ValueError(f"target must be 'sample' or 'pred_x0', got {self.target!r}")
         if self.anchor not in ("chunk", "episode"):
             raise ValueError(f"anchor must be 'chunk' or 'episode', got {self.anchor!r}")
+        if self.future not in ("optimistic", "weak"):
+            raise ValueError(f"future must be 'optimistic' or 'weak', got {self.future!r}")
 
         if self.semantics not in ("exact", "smooth"):
             raise ValueError(f"semantics must be 'exact' or 'smooth', got {self.semantics!r}")

@@ -205,7 +205,7 @@ def _eval_config(args, task, **extra):
                               temperature=args.temperature, rank_samples=args.rank_samples, target=args.target,
                               last_k=args.last_k or None, truncate=args.truncate, margin=args.margin,
                               normalize=args.normalize, unit_step=args.unit_step, decline=args.decline,
-                              anchor=args.anchor, frozen_dims=task.frozen_action_dims)
+                              anchor=args.anchor, future=args.future, frozen_dims=task.frozen_action_dims)
     sim = SimConfig(estimator=args.sim_estimator, step=args.sim_step, samples=args.sim_samples, threads=args.sim_threads,
                     device=args.sim_device)
     return EvalConfig(task=task.name, policy=args.policy or task.default_policy, wm=args.wm or task.default_wm,
@@ -426,6 +426,10 @@ def _add_run_options(v) -> None:
                    help="time 0 of the formula: the chunk's first predicted step (default), or the episode's first "
                    "step, the trace being the executed states followed by the prediction (deadlines such as "
                    "'F[0,300](can_bin_dist < 0)')")
+    v.add_argument("--future", choices=["optimistic", "weak"], default=d.future,
+                   help="with --anchor episode, the steps after the prediction: unknown, each atom at its most "
+                   "favourable (default: a deadline not yet in view costs nothing, what the trace violates still "
+                   "counts), or 'weak': windows cut at the prediction's end")
     v.add_argument("--scale", type=float, default=d.scale,
                    help=f"guidance scale lambda: the norm of each guidance step, normalized action units (default {d.scale})")
     v.add_argument("--final-steps", type=int, default=d.final_steps)

@@ -169,7 +169,7 @@ def _pyplot():
 
 def plot_robustness(episodes: list[dict], summary: dict, path) -> None:
     """Predicted robustness per chunk (guided and ranked methods): the policy's own chunk and
-    the executed one, in the formula's units."""
+    the executed one, in signal scales (the formula's own units with --no-normalize)."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(7, 3.8))
     methods = [m for m in summary if m != "base"]
@@ -185,7 +185,7 @@ def plot_robustness(episodes: list[dict], summary: dict, path) -> None:
         bins = np.linspace(lo, hi if hi > lo else lo + 1, 41)
         ax.hist(np.clip(first, bins[0], bins[-1]), bins=bins, histtype="step", label=f"{m}: policy's own")
         ax.hist(np.clip(final, bins[0], bins[-1]), bins=bins, histtype="step", lw=2, label=f"{m}: executed")
-    ax.set_xlabel("predicted robustness of a chunk (formula units), 1-99% range")
+    ax.set_xlabel("predicted robustness of a chunk (signal scales), 1-99% range")
     ax.set_ylabel("chunks")
     if ax.get_legend_handles_labels()[0]:
         ax.legend(fontsize=7)

@@ -10,6 +10,11 @@ Discrete time, the semantics of rtamt's discrete-time offline monitor:
 - ``Until(phi, psi, a, b)`` at t is ``max_{t' in [t+a, t+b]} min(psi(t'), min_{t'' in [t, t')} phi(t''))``:
   phi must hold from t up to, not including, t'.
 
+The unknown future (``known=L``): steps ``L..T-1`` of the trace are not known yet, and every
+atom there takes its most favourable value (robustness +inf under an even number of negations,
+-inf under an odd one). The result is then an upper bound of what the formula can still reach:
+an eventuality not yet due costs nothing, what the known steps already violate still counts.
+
 Smooth semantics replace min and max by a log-sum-exp with temperature ``tau``:
 ``softmin(x) = -tau * log(sum(exp(-x / tau)))``. Soft-min under-approximates the min and
 soft-max over-approximates the max, each by at most ``tau * log(n)`` for ``n`` operands
@@ -84,11 +89,13 @@ class Formula:
         semantics: str = "exact",
         temperature: float = 0.1,
         bounds: str = "strict",
+        known: int | None = None,
         _steps: int | None = None,
     ) -> torch.Tensor:
         """Robustness at every time step.
 
-        signals: name -> tensor ``[..., T]`` (batch shapes broadcast).
+        signals: name -> tensor ``[..., T]`` (batch shapes broadcast). ``known``: only the first
+        ``known`` steps are known, the rest is the unknown future (see the module's docstring).
         Returns ``[..., T]``.
         """
         if semantics not in ("exact", "smooth"):
@@ -120,7 +127,9 @@ class Formula:
         if not dtype.is_floating_point:
             dtype = torch.get_default_dtype()
         tensors = {k: v.to(dtype).expand(shape) for k, v in tensors.items()}
-        ctx = _Ctx(smooth=semantics == "smooth", tau=float(temperature), T=T)
+        if known is not None and not 0 <= known <= T:
+            raise ValueError(f"known must be between 0 and the trace's length {T}, got {known!r}")
+        ctx = _Ctx(smooth=semantics == "smooth", tau=float(temperature), T=T, known=known)
         out = self._eval(tensors, ctx, T if _steps is None else _steps)
         if ctx.smooth:  # sentinel back to infinity
             out = torch.where(out >= _BIG / 2, math.inf, torch.where(out <= -_BIG / 2, -math.inf, out))
@@ -141,6 +150,11 @@ class _Ctx:
     smooth: bool
     tau: float
     T: int  # length of the trace: windows are cut here
+    known: int | None = None  # steps from here on are the unknown future (atoms at their most favourable)
+    polarity: int = 1  # -1 under an odd number of negations
+
+    def negated(self) -> "_Ctx":
+        return dataclasses.replace(self, polarity=-self.polarity)
 
     @property
     def inf(self) -> float:
@@ -320,7 +334,12 @@ class Comparison(Formula):
     def _eval(self, sig, ctx, n):
         x = sig[self.name][..., :n]
         rho = x - self.value if self.op in (">", ">=") else self.value - x
-        return rho if self.scale == 1.0 else rho / self.scale
+        if self.scale != 1.0:
+            rho = rho / self.scale
+        if ctx.known is not None and ctx.known < rho.shape[-1]:  # the unknown future: as favourable as can be
+            unknown = torch.arange(rho.shape[-1], device=rho.device) >= ctx.known
+            rho = torch.where(unknown, ctx.polarity * ctx.inf, rho)
+        return rho
 
     def __str__(self) -> str:
         return f"({self.name} {self.op} {self.value!r})"
@@ -338,7 +357,7 @@ class Not(Formula):
         return (self.phi,)
 
     def _eval(self, sig, ctx, n):
-        return -self.phi._eval(sig, ctx, n)
+        return -self.phi._eval(sig, ctx.negated(), n)
 
     def __str__(self) -> str:
         return f"(not {self.phi})"

@@ -1,5 +1,6 @@
 """Guided sampling and the baselines on a toy problem with known dynamics."""
 
+import math
 
 import pytest
 import torch
@@ -250,25 +251,37 @@ def _rtamt_at0(text: str, traces: dict) -> float:
     return float(out[0][1])
 
 
-@pytest.mark.parametrize("text", [
-    "eventually[0,30](x > 0.9)",
-    "always[0,30](x < 0.9)",
-    "(x < 0.7) until[0,40] (y > 0.5)",
-    "always[5,25]((x > 0.2) -> (eventually[0,6](y < 0)))",
+@pytest.mark.parametrize("text, favourable", [  # favourable: the signals' values that help every atom
+    ("eventually[0,30](x > 0.9)", {"x": 1e6, "y": 0.0}),
+    ("always[0,30](x < 0.9)", {"x": -1e6, "y": 0.0}),
+    ("(x < 0.7) until[0,40] (y > 0.5)", {"x": -1e6, "y": 1e6}),
+    ("always[5,25]((x > 0.2) -> (eventually[0,6](y < 0)))", {"x": -1e6, "y": -1e6}),
 ])
-def test_episode_anchor_robustness_equals_rtamt_on_history_and_prediction(policy, text):
-    """anchor='episode': J is the formula at the episode's first step over the executed
-    history followed by the prediction, exactly rtamt's robustness of that trace."""
+@pytest.mark.parametrize("future", ["weak", "optimistic"])
+def test_episode_anchor_robustness_equals_rtamt_on_history_and_prediction(policy, text, favourable, future):
+    """anchor='episode': J is the formula at the episode's first step over the executed history
+    followed by the prediction. 'weak': exactly rtamt's robustness of that trace; 'optimistic':
+    rtamt's of that trace continued, up to the formula's horizon, by the values most favourable
+    to every atom (the unknown future)."""
     g = torch.Generator().manual_seed(1)
     hist = {"x": torch.rand(12, generator=g, dtype=torch.float64) * 0.8,
             "y": torch.rand(12, generator=g, dtype=torch.float64) - 0.5}
     start = float(hist["x"][-1])
-    cfg = GuidanceConfig(anchor="episode", normalize=False)
-    obj = Objective(policy, Integrator(), stl.parse(text.replace("eventually", "F").replace("always", "G")
-                                                    .replace("until", "U")), cfg)
+    cfg = GuidanceConfig(anchor="episode", normalize=False, future=future)
+    phi = stl.parse(text.replace("eventually", "F").replace("always", "G").replace("until", "U"))
+    obj = Objective(policy, Integrator(), phi, cfg)
     a_norm = torch.rand(2, 16, 2, generator=g, dtype=torch.float64) * 2 - 1
     got = obj(start, a_norm, "exact", hist)
     for i in range(2):
         pred = Integrator().rollout(start, policy.action_normalizer.unnormalize(a_norm[i : i + 1].float()).double())
         trace = {k: torch.cat([hist[k], pred[k][0]]).tolist() for k in ("x", "y")}
-        assert got[i].item() == pytest.approx(_rtamt_at0(text, trace), abs=1e-6)
+        if future == "optimistic":
+            pad = max(1, phi.bounded_horizon + 1 - len(trace["x"]))
+            trace = {k: v + [favourable[k]] * pad for k, v in trace.items()}
+        want = _rtamt_at0(text, trace)
+        if math.isinf(got[i].item()):  # the unknown future decides it: rtamt sees the huge favourable values
+            assert got[i].item() > 0 and want > 1e5
+        else:
+            assert got[i].item() == pytest.approx(want, abs=1e-6)
+    if future == "optimistic" and text.startswith("eventually"):
+        assert torch.isinf(got).all()  # a deadline beyond the prediction costs nothing yet

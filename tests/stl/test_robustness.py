@@ -192,3 +192,19 @@ def test_empty_windows_give_infinities():
     assert r[-1].item() == math.inf
     r[0].backward()
     assert torch.isfinite(x.grad).all()
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(f=formulas(), data=st.data(), T=st.integers(2, 9))
+def test_the_unknown_future_bounds_every_continuation(f, data, T):
+    """With ``known=L`` the robustness ignores the steps after L and is at least the robustness
+    of every continuation of the known steps (the best the formula can still reach)."""
+    L = data.draw(st.integers(0, T))
+    draw = lambda: {v: torch.tensor([float(x) for x in data.draw(st.lists(st.integers(-3, 3), min_size=T, max_size=T))],  # noqa: E731
+                                    dtype=torch.float64) for v in SIGNALS}
+    a, b = draw(), draw()
+    b = {k: torch.cat([a[k][:L], b[k][L:]]) for k in SIGNALS}  # the same known steps, another continuation
+    ra, rb = (f.robustness(s, bounds="weak", known=L).item() for s in (a, b))
+    assert ra == rb
+    assert ra >= f.robustness(a, bounds="weak").item() and ra >= f.robustness(b, bounds="weak").item()
+    assert f.robustness(a, bounds="weak", known=T).item() == f.robustness(a, bounds="weak").item()
