@@ -4,6 +4,7 @@
     diffsim-guide train-policy --data data/can_arrays.npz --out checkpoints/policy.pt
     diffsim-guide train-wm --data data/can_arrays.npz --out checkpoints/wm.pt
     diffsim-guide eval --episodes 50 --workers 2 --out runs/eval
+    diffsim-guide eval --spec-file eval/tasks/can/specs.toml --methods base guided-learned --out runs/suite
     diffsim-guide signals                     # the task's signals, units and scales
 
 Every command takes --task (default: can; see eval/tasks/). Run ``diffsim-guide COMMAND
@@ -580,9 +581,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     v = sub.add_parser("eval", help="the main job: base, sample-and-rank and guidance over evaluation episodes",
                        description="Run the methods in the real robosuite environment on fixed evaluation seeds "
-                       "(disjoint from the demonstrations') and print the paper's table. Example:\n"
+                       "(disjoint from the demonstrations') and print the paper's table, each run scored by its own "
+                       "formula (the receding and episode readings, README 'Scoring'). Example:\n"
                        "  diffsim-guide eval --episodes 50 --workers 2 --out runs/eval\n"
-                       "  diffsim-guide eval --spec 'G(can_rzz > cos(5deg))' --methods base guided-learned",
+                       "  diffsim-guide eval --spec 'G(can_rzz > cos(5deg))' --methods base guided-learned\n"
+                       "  diffsim-guide eval --spec 'F[0,280](can_bin_dist < 0)' --anchor episode\n"
+                       "  diffsim-guide eval --spec-file eval/tasks/can/specs.toml --methods base guided-learned",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     v.add_argument("--episodes", type=int, default=50)
     v.add_argument("--first-seed", type=int, metavar="S",
