@@ -223,8 +223,9 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
     _drop_torn_line(path)
     done = done_jobs(path)
     jobs = [(m, s) for m in methods for s in seeds if (m, s) not in done]
-    (out_dir / "setup.json").write_text(json.dumps({"config": asdict(config), "methods": methods, "seeds": seeds,
-                                                    **(setup or {})}, indent=1))
+    if jobs or not (out_dir / "setup.json").exists():  # a finished run resumed keeps the setup it ran with
+        (out_dir / "setup.json").write_text(json.dumps({"config": asdict(config), "methods": methods, "seeds": seeds,
+                                                        **(setup or {})}, indent=1))
     deadline = None if time_limit is None else _clock() + time_limit
     bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - len(jobs), desc="eval", unit="ep")
     with open(path, "a") as f:

@@ -128,3 +128,13 @@ def test_ray_actors_give_the_same_episodes_as_one_process(tmp_path, toy_run):
     key = lambda e: e["seed"]  # noqa: E731
     for a, b in zip(sorted(local, key=key), sorted(ray_eps, key=key), strict=True):
         assert a["max_y_m"] == b["max_y_m"] and a["steps"] == b["steps"] == 24
+
+
+def test_a_finished_run_resumed_keeps_its_setup(tmp_path, monkeypatch):
+    monkeypatch.setattr(runner, "Runner", FakeRunner)
+    FakeRunner.crash = False
+    runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, setup={"commit": "first"})
+    runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, resume=True, setup={"commit": "second"})
+    assert json.loads((tmp_path / "setup.json").read_text())["commit"] == "first"  # nothing ran again
+    runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path, resume=True, setup={"commit": "third"})
+    assert json.loads((tmp_path / "setup.json").read_text())["commit"] == "third"  # this one ran seed 3
