@@ -214,18 +214,22 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
     holds a prefix of the seeds. ``setup``: what else ``setup.json`` records (commit, checkpoints'
     sha256), beside the whole configuration, the methods and the seeds."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / "episodes.jsonl"
     if path.exists() and not resume:
         raise FileExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
     for m in methods:
         parse_method(m)
+    record = {"config": asdict(config), "methods": methods, "seeds": seeds, **(setup or {})}
+    if resume and (out_dir / "setup.json").exists():
+        check_resume(json.loads((out_dir / "setup.json").read_text()), record, out_dir / "setup.json")
+    if ray_address is not None:
+        _import_ray()  # before anything is written: a failed start leaves nothing behind
+    out_dir.mkdir(parents=True, exist_ok=True)
     _drop_torn_line(path)
     done = done_jobs(path)
     jobs = [(m, s) for m in methods for s in seeds if (m, s) not in done]
     if jobs or not (out_dir / "setup.json").exists():  # a finished run resumed keeps the setup it ran with
-        (out_dir / "setup.json").write_text(json.dumps({"config": asdict(config), "methods": methods, "seeds": seeds,
-                                                        **(setup or {})}, indent=1))
+        (out_dir / "setup.json").write_text(json.dumps(record, indent=1))
     deadline = None if time_limit is None else _clock() + time_limit
     bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - len(jobs), desc="eval", unit="ep")
     with open(path, "a") as f:
@@ -247,6 +251,29 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
 
 
 _clock = time.monotonic  # the time limit's clock (tests replace it)
+
+
+def _flat(d, prefix=""):
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and k != "sha256":
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def check_resume(old: dict, new: dict, where) -> None:
+    """Refuse to continue a run with other settings: every configuration field and the
+    checkpoints' sha256 must match the stored ``setup.json`` (methods and seeds may grow; the
+    commit may differ). Raises ValueError naming the fields that differ."""
+    old, new = (_flat(json.loads(json.dumps(d))) for d in (old, new))
+    keys = sorted(k for k in set(old) | set(new) if k == "sha256" or k.startswith("config."))
+    diff = [k for k in keys if old.get(k) != new.get(k)]
+    if diff:
+        shown = "; ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in diff[:4])
+        raise ValueError(f"--resume with other settings than {where} ({shown}{' ...' if len(diff) > 4 else ''}): "
+                         "continue it with the same options, or choose another --out")
 
 
 def _next_job(todo, deadline):
@@ -284,16 +311,21 @@ def _pool_results(setup: tuple, jobs: list, workers: int, deadline):
             yield r
 
 
-def _ray_results(setup: tuple, jobs: list, address: str, workers: int, deadline=None):
-    """Yield each job's episode as a Ray actor finishes it (each actor holds one Runner).
-
-    On a cluster every node needs this package and its checkpoints at the same paths (an
-    installed checkout, or Ray's ``runtime_env``)."""
+def _import_ray():
     try:
         import ray
         from ray.util import ActorPool
     except ImportError as e:
         raise RuntimeError("the Ray backend needs ray: pip install -e '.[ray]'") from e
+    return ray, ActorPool
+
+
+def _ray_results(setup: tuple, jobs: list, address: str, workers: int, deadline=None):
+    """Yield each job's episode as a Ray actor finishes it (each actor holds one Runner).
+
+    On a cluster every node needs this package and its checkpoints at the same paths (an
+    installed checkout, or Ray's ``runtime_env``)."""
+    ray, ActorPool = _import_ray()
     if not jobs:
         return
     ray.init(address=None if address == "local" else address, ignore_reinit_error=True, log_to_driver=False)

@@ -103,7 +103,8 @@ def test_the_ray_backend_without_ray_says_how_to_install_it(tmp_path, monkeypatc
 
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
     with pytest.raises(RuntimeError, match=r"pip install -e '\.\[ray\]'"):
-        runner.run_evaluation(TOY, CONFIG, ["base"], [1], tmp_path, ray_address="local")
+        runner.run_evaluation(TOY, CONFIG, ["base"], [1], tmp_path / "out", ray_address="local")
+    assert not (tmp_path / "out").exists()  # a failed start leaves nothing: the corrected command runs as it is
 
 
 def test_the_real_runner_runs_a_toy_episode_deterministically(toy_run):
@@ -138,3 +139,24 @@ def test_a_finished_run_resumed_keeps_its_setup(tmp_path, monkeypatch):
     assert json.loads((tmp_path / "setup.json").read_text())["commit"] == "first"  # nothing ran again
     runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path, resume=True, setup={"commit": "third"})
     assert json.loads((tmp_path / "setup.json").read_text())["commit"] == "third"  # this one ran seed 3
+
+
+def test_resume_with_other_settings_is_refused_naming_them(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    monkeypatch.setattr(runner, "Runner", FakeRunner)
+    FakeRunner.crash = False
+    runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, setup={"sha256": {"p.pt": "aa"}})
+    before = (tmp_path / "episodes.jsonl").read_text()
+    for other, field in ((replace(CONFIG, spec="G(hand_y < 0.5)"), "config.spec"),
+                         (replace(CONFIG, sampler="ddim"), "config.sampler"),
+                         (replace(CONFIG, guidance=replace(CONFIG.guidance, scale=1.0)), "config.guidance.scale")):
+        with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+            runner.run_evaluation(TOY, other, ["base"], [1, 2, 3], tmp_path, resume=True, setup={"sha256": {"p.pt": "aa"}})
+    with pytest.raises(ValueError, match="sha256"):  # the same path, another checkpoint
+        runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path, resume=True, setup={"sha256": {"p.pt": "bb"}})
+    assert (tmp_path / "episodes.jsonl").read_text() == before  # nothing ran, nothing was written
+    # the same settings, more seeds and another commit: it continues
+    eps = runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path, resume=True,
+                                setup={"sha256": {"p.pt": "aa"}, "commit": "later"})
+    assert sorted(e["seed"] for e in eps) == [1, 2, 3]
