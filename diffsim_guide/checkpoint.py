@@ -10,13 +10,13 @@ what the caller expects (naming the fields that differ).
 from __future__ import annotations
 
 import dataclasses
-import json
 import pickle
 import zipfile
 from pathlib import Path
 
 import torch
 
+from diffsim_guide import jsonio
 from diffsim_guide.plots import training_curves
 
 
@@ -108,5 +108,5 @@ def save_trained(out, kind: str, model: torch.nn.Module, report: dict, history: 
     report and the loss history) and ``<out>.loss.png`` (its curves)."""
     out = Path(out)
     save(out, kind, model, extra)
-    out.with_suffix(".train.json").write_text(json.dumps({**report, "history": history}, indent=1))
+    out.with_suffix(".train.json").write_text(jsonio.dumps({**report, "history": history}, indent=1))
     training_curves(history, out.with_suffix(".loss.png"), title)

@@ -28,6 +28,8 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 from types import SimpleNamespace  # noqa: E402
 
+from diffsim_guide import jsonio  # noqa: E402
+
 
 def _positive_float(text: str) -> float:
     try:
@@ -186,7 +188,7 @@ def cmd_eval_wm(args) -> int:
         reports[path] = prediction_errors(wm, s, a, task.signals, signals)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(reports, indent=1))
+        Path(args.json).write_text(jsonio.dumps(reports, indent=1))
     if args.plot:
         plot_errors(reports, args.plot, tuple((k, units[k], 1.0) for k in signals[:4]))
     for path, r in reports.items():
@@ -380,7 +382,7 @@ def cmd_check_sim(args) -> int:
     report = compare_cases(task, cases, engine=args.engine, threads=args.threads, engine_options=options)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(report, indent=1))
+        Path(args.json).write_text(jsonio.dumps(report, indent=1))
     keys = ("engine", "states", "max", "floor_max", "median", "p90", "floor_median", "fraction_within_1e-4",
             "fraction_within_1e-3", "reproducible", "beyond_floors", "robosuite_s_per_chunk", "engine_s_per_chunk")
     print(json.dumps({k: report[k] for k in keys}, indent=1))

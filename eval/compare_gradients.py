@@ -12,7 +12,6 @@ the simulator's robustness.
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import torch
 from tqdm import tqdm
 
 import stl
+from diffsim_guide import jsonio
 from diffsim_guide.dynamics import make_dynamics
 from diffsim_guide.guidance import Objective
 from diffsim_guide.sim.gradients import jacobian_fd, jacobian_smooth
@@ -141,7 +141,7 @@ def write_report(report: dict, out_dir) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     summ = summarize(report)
-    (out_dir / "gradients.json").write_text(json.dumps({**report, "summary": summ}, indent=1))
+    (out_dir / "gradients.json").write_text(jsonio.dumps({**report, "summary": summ}, indent=1))
     rows = report["rows"]
     fd_keys = [k for k in rows[0] if k.startswith("fd_") or k == "smooth"] if rows else []
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))

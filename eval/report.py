@@ -7,11 +7,11 @@ themselves; the task adds its own (``Task.summarize``, ``Task.table_columns``) a
 from __future__ import annotations
 
 import csv
-import json
 from pathlib import Path
 
 import numpy as np
 
+from diffsim_guide import jsonio
 from diffsim_guide.types import Task
 from eval.scoring import mcnemar, rate, wilson
 
@@ -28,10 +28,16 @@ def formula_summary(episodes: list[dict], text: str) -> dict:
         "text": text,
         "receding": {"satisfied": rec["rate"], "satisfied_ci": rec["ci"], "count": rec["count"],
                      "chunks_satisfied": float(np.mean(share)) if share else float("nan"),
-                     "robustness_median": float(np.median([s["receding"]["robustness"] for s in sc]))},
+                     "robustness_median": _median(s["receding"]["robustness"] for s in sc)},
         "episode": {"satisfied": epi["rate"], "satisfied_ci": epi["ci"], "count": epi["count"],
-                    "robustness_median": float(np.median([s["episode"]["robustness"] for s in sc]))},
+                    "robustness_median": _median(s["episode"]["robustness"] for s in sc)},
     }
+
+
+def _median(values) -> float:
+    """The median of numbers read back from JSON (where null stands for a non-finite value)."""
+    v = np.array([np.nan if x is None else x for x in values], dtype=float)
+    return float(np.median(v))
 
 
 def summarize(episodes: list[dict], task: Task, spec: str | None = None) -> dict:
@@ -144,7 +150,7 @@ def _paired(s: dict) -> str:
 def write_report(episodes: list[dict], task: Task, out_dir, spec: str | None = None) -> dict:
     out_dir = Path(out_dir)
     summary = summarize(episodes, task, spec)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+    (out_dir / "summary.json").write_text(jsonio.dumps(summary, indent=1))
     (out_dir / "table.md").write_text(markdown_table(summary, task) + "\n")
     keys = ["episodes"] + [k for _, k, _ in _columns(task, summary)] + ["guidance_share", "declined_chunks"]
     with open(out_dir / "table.csv", "w", newline="") as f:

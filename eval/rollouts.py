@@ -14,11 +14,11 @@ The episodes go through ``run_evaluation``, so a killed collection resumes with 
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import numpy as np
 
+from diffsim_guide import jsonio
 from diffsim_guide.types import EvalConfig, Task
 from eval.runner import run_evaluation
 
@@ -45,7 +45,7 @@ def collect(task: Task, config: EvalConfig, methods: list[str], episodes: int, o
         "steps": int(sum(len(e["actions"]) for e in eps)),
         "success": float(np.mean([e["success"] for e in eps])) if eps else None,
     }
-    path.with_suffix(".summary.json").write_text(json.dumps(summary, indent=1))
+    path.with_suffix(".summary.json").write_text(jsonio.dumps(summary, indent=1))
     return summary
 
 

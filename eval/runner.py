@@ -22,6 +22,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from diffsim_guide import jsonio
 from diffsim_guide.types import EvalConfig, Task
 
 log = logging.getLogger(__name__)
@@ -229,7 +230,7 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
     done = done_jobs(path)
     jobs = [(m, s) for m in methods for s in seeds if (m, s) not in done]
     if jobs or not (out_dir / "setup.json").exists():  # a finished run resumed keeps the setup it ran with
-        (out_dir / "setup.json").write_text(json.dumps(record, indent=1))
+        (out_dir / "setup.json").write_text(jsonio.dumps(record, indent=1))
     deadline = None if time_limit is None else _clock() + time_limit
     bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - len(jobs), desc="eval", unit="ep")
     with open(path, "a") as f:
@@ -360,13 +361,8 @@ class _RayWorker:
         return _run(job)
 
 
-def _plain(o):
-    """numpy scalars and arrays as plain JSON values."""
-    return o.item() if hasattr(o, "item") and getattr(o, "ndim", 1) == 0 else o.tolist()
-
-
 def _write(f, r: dict, bar):
-    f.write(json.dumps(r, default=_plain) + "\n")
+    f.write(jsonio.dumps(r) + "\n")
     f.flush()
     os.fsync(f.fileno())
     bar.update(1)

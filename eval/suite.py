@@ -21,7 +21,6 @@ against base (a conflict with the task) or did not reach 95% satisfaction.
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import tomllib
@@ -29,6 +28,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import stl
+from diffsim_guide import jsonio
 from eval.report import label
 from eval.scoring import mcnemar, rate
 
@@ -117,7 +117,7 @@ def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: l
                           guidance=replace(config.guidance, anchor=s.anchor))
             episodes[s.name] = run(cfg, others, out / s.name)
     summary = summarize_suite(suite, episodes, task, seeds)
-    (out / f"{name}.json").write_text(json.dumps(summary, indent=1))
+    (out / f"{name}.json").write_text(jsonio.dumps(summary, indent=1))
     (out / f"{name}.md").write_text(suite_table(summary) + "\n")
     return summary
 

@@ -160,3 +160,33 @@ def test_resume_with_other_settings_is_refused_naming_them(tmp_path, monkeypatch
     eps = runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path, resume=True,
                                 setup={"sha256": {"p.pt": "aa"}, "commit": "later"})
     assert sorted(e["seed"] for e in eps) == [1, 2, 3]
+
+
+def _strict(text: str):
+    def refuse(name):
+        raise ValueError(f"not JSON: {name}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_every_file_is_strict_json(tmp_path, monkeypatch):
+    """Non-finite numbers (an empty window's maximum, an unmeasured robustness) are written as
+    null, never as bare NaN or Infinity, in episodes.jsonl, summary.json and setup.json."""
+    monkeypatch.setattr(runner, "Runner", FakeRunner)
+    FakeRunner.crash = False
+    real = FakeRunner.run
+
+    def run(self, method, seed):
+        e = real(self, method, seed)
+        e["chunks"][0]["rho_first"] = float("nan")
+        e["max_y_m"] = float("inf") if seed == 1 else 0.1
+        return e
+
+    monkeypatch.setattr(FakeRunner, "run", run)
+    eps = runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path)
+    lines = (tmp_path / "episodes.jsonl").read_text().splitlines()
+    assert [_strict(line)["max_y_m"] for line in lines] == [None, 0.1]
+    assert _strict(lines[0])["chunks"][0]["rho_first"] is None
+    write_report(eps, TOY, tmp_path)
+    _strict((tmp_path / "summary.json").read_text())
+    _strict((tmp_path / "setup.json").read_text())

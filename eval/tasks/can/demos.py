@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import logging
 import multiprocessing as mp
 import time
@@ -12,6 +11,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from diffsim_guide import jsonio
 from eval.robomimic import Episode, write_dataset
 from eval.tasks.can.demonstrator import DEFAULT_MIXTURE, ScriptedExpert, params_dict, sample_params
 from eval.tasks.can.env import HORIZON, CanEnv
@@ -190,7 +190,7 @@ def generate(num: int, out, seed: int = 0, mixture: dict | None = None, workers:
         "wall_s": round(time.time() - t0, 1),
         "command_seed": seed,
     }
-    out.with_suffix(".summary.json").write_text(json.dumps(summary, indent=2))
+    out.with_suffix(".summary.json").write_text(jsonio.dumps(summary, indent=2))
     _tilt_histogram(tilts, [k["mode"] for k in kept], out.with_suffix(".tilt_hist.png"))
     return summary
 

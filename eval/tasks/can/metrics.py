@@ -68,7 +68,7 @@ def summarize(episodes: list[dict]) -> dict:
         "violation_episode": float(np.mean([e["violation_episode"] for e in episodes])),
         "violation_episode_count": int(np.sum([e["violation_episode"] for e in episodes])),
         "max_tilt_deg_mean": float(np.nanmean(mt)) if np.isfinite(mt).any() else float("nan"),
-        "tilt_deg_mean": float(np.nanmean([e["tilt_deg_mean"] for e in episodes])),
+        "tilt_deg_mean": float(np.nanmean(np.array([e["tilt_deg_mean"] for e in episodes], dtype=float))),
         "no_transport": int(np.sum(~np.isfinite(mt))),
     }
 

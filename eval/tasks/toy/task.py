@@ -167,7 +167,7 @@ class ToyTask:
         return {"max_y_m": float(y.max()), "violation": bool(y.max() > LINE_Y_M)}
 
     def summarize(self, episodes: list[dict]) -> dict:
-        return {"max_y_m_mean": float(np.mean([e["max_y_m"] for e in episodes])),
+        return {"max_y_m_mean": float(np.mean(np.array([e["max_y_m"] for e in episodes], dtype=float))),
                 "violation": float(np.mean([e["violation"] for e in episodes])),
                 "violation_count": int(np.sum([e["violation"] for e in episodes]))}
 
