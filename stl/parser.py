@@ -14,6 +14,11 @@ Grammar (loosest binding first; the precedence of rtamt's grammar, checked again
     expr        := arithmetic of numbers, + - * /, unary -, cos(), sin(), pi, and the
                    postfix unit deg (5deg == 5*pi/180), folded to one constant
 
+Numbers are ASCII digits. Formulas nest at most ``MAX_DEPTH`` levels (parentheses and
+prefix operators); a chain of more than 16 ``&`` (or ``|``) operands becomes a balanced tree
+(the same robustness: min and max are associative), so long flat conjunctions parse and
+evaluate without deep recursion.
+
 So the prefix operators ``not``, ``G`` and ``F`` bind tightest (``G a & b`` is
 ``(G a) & b``), then ``U``, then ``and``, ``or`` and ``->``. When in doubt, use
 parentheses: ``str(formula)`` always does, and parses back to an equal formula.
@@ -39,7 +44,7 @@ from stl.formula import (
 )
 
 _TOKEN = re.compile(
-    r"\s*(?:(?P<num>\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?)"
+    r"\s*(?:(?P<num>[0-9]+\.?[0-9]*(?:[eE][+-]?[0-9]+)?|\.[0-9]+(?:[eE][+-]?[0-9]+)?)"
     r"|(?P<id>[A-Za-z_][A-Za-z_0-9.]*)"
     r"|(?P<op>->|>=|<=|&&|\|\||[><!&|()\[\],:+\-*/]))"
 )
@@ -49,6 +54,22 @@ _KEYWORDS = {
     "cos": "cos", "sin": "sin", "pi": "pi", "deg": "deg", "inf": "inf",
 }
 _ALIASES = {"&&": "&", "||": "|"}
+MAX_DEPTH = 100  # nesting levels of a formula (parentheses and prefix operators)
+_BALANCE_OVER = 16  # operands of one & or | chain beyond which the chain is built balanced
+
+
+def _chain(op, items: list):
+    """``items[0] op items[1] op ...``: left-associated, or balanced for long chains."""
+    if len(items) <= _BALANCE_OVER:
+        out = items[0]
+        for f in items[1:]:
+            out = op(out, f)
+        return out
+
+    def balanced(xs):
+        return xs[0] if len(xs) == 1 else op(balanced(xs[: len(xs) // 2]), balanced(xs[len(xs) // 2 :]))
+
+    return balanced(items)
 
 
 @dataclass
@@ -80,11 +101,22 @@ def _tokenize(text: str) -> list[_Tok]:
     return out
 
 
+def _depth(f: Formula) -> int:
+    """The formula tree's depth, without recursion."""
+    deepest, todo = 0, [(f, 1)]
+    while todo:
+        g, d = todo.pop()
+        deepest = max(deepest, d)
+        todo.extend((c, d + 1) for c in g.children)
+    return deepest
+
+
 class _Parser:
     def __init__(self, text: str):
         self.text = text
         self.toks = _tokenize(text)
         self.i = 0
+        self.depth = 0
 
     # -- helpers
     @property
@@ -111,6 +143,9 @@ class _Parser:
         f = self.implies()
         if self.tok.kind != "end":
             self.error("expected an operator or the end of the formula")
+        if _depth(f) > 2 * MAX_DEPTH:  # long chains of '->' or 'U' nest without parentheses
+            raise STLSyntaxError(f"formula nested deeper than {2 * MAX_DEPTH} operators (a chain of '->' or 'U' "
+                                 "that long?)", self.text, 1)
         return f
 
     def implies(self) -> Formula:
@@ -121,18 +156,24 @@ class _Parser:
         return left
 
     def or_(self) -> Formula:
-        left = self.and_()
+        items = [self.and_()]
         while self.tok.kind == "|":
             self.take()
-            left = Or(left, self.and_())
-        return left
+            items.append(self.and_())
+        return _chain(Or, items)
 
     def and_(self) -> Formula:
-        left = self.until()
+        items = [self.until()]
         while self.tok.kind == "&":
             self.take()
-            left = And(left, self.until())
-        return left
+            items.append(self.until())
+        return _chain(And, items)
+
+    def deeper(self):
+        """Enter one nesting level (a parenthesis or a prefix operator) at the current token."""
+        self.depth += 1
+        if self.depth > MAX_DEPTH:
+            self.error(f"formula nested deeper than {MAX_DEPTH} levels")
 
     def until(self) -> Formula:
         left = self.unary()
@@ -144,19 +185,28 @@ class _Parser:
 
     def unary(self) -> Formula:
         t = self.tok
+        if t.kind in ("!", "G", "F", "("):
+            self.deeper()
+            try:
+                return self._nested(t)
+            finally:
+                self.depth -= 1
+        return self.atom()
+
+    def _nested(self, t: _Tok) -> Formula:
+        self.take()
         if t.kind == "!":
-            self.take()
             return Not(self.unary())
         if t.kind in ("G", "F"):
-            self.take()
             a, b = self.interval()
             op = Always if t.kind == "G" else Eventually
             return op(self.unary(), a, b)
-        if t.kind == "(":
-            self.take()
-            f = self.implies()
-            self.expect(")", "')'")
-            return f
+        f = self.implies()
+        self.expect(")", "')'")
+        return f
+
+    def atom(self) -> Formula:
+        t = self.tok
         if t.kind == "id":
             name = self.take().text
             if self.tok.kind not in (">", ">=", "<", "<="):
@@ -213,8 +263,11 @@ class _Parser:
 
     def factor(self) -> float:
         if self.tok.kind in ("+", "-"):
+            self.deeper()
             sign = -1.0 if self.take().kind == "-" else 1.0
-            return sign * self.factor()
+            v = sign * self.factor()
+            self.depth -= 1
+            return v
         v = self.primary()
         if self.tok.kind == "deg":
             self.take()
@@ -229,17 +282,19 @@ class _Parser:
         if t.kind == "pi":
             self.take()
             return math.pi
-        if t.kind in ("cos", "sin"):
+        if t.kind in ("cos", "sin", "("):
+            self.deeper()
             self.take()
-            self.expect("(", f"'(' after {t.text}")
+            if t.kind != "(":
+                self.expect("(", f"'(' after {t.text}")
             v = self.expr()
             self.expect(")", "')'")
+            self.depth -= 1
+            if t.kind == "(":
+                return v
+            if not math.isfinite(v):
+                self.error(f"{t.text}() of a number too large to represent", t)
             return math.cos(v) if t.kind == "cos" else math.sin(v)
-        if t.kind == "(":
-            self.take()
-            v = self.expr()
-            self.expect(")", "')'")
-            return v
         self.error("expected a number, 'pi', 'cos(' or 'sin('")
 
 

@@ -61,3 +61,29 @@ def test_missing_signal_lists_known():
     with pytest.raises(stl.MissingSignalError) as e:
         stl.parse("G(tilt < 5) & x > 0").robustness({"x": torch.zeros(3), "y": torch.zeros(3)})
     assert "tilt" in str(e.value) and "'x', 'y'" in str(e.value)
+
+
+def test_long_formulas_parse_or_are_refused_clearly():
+    import torch
+
+    flat = stl.parse(" & ".join(f"(x < {i})" for i in range(1, 3001)))  # a balanced tree: no deep recursion
+    assert flat.robustness({"x": torch.zeros(1, 4)}, bounds="weak").item() == 1.0
+    assert stl.parse("G(x < " + " + ".join(["1"] * 3000) + ")").robustness({"x": torch.zeros(1, 2)}).item() == 3000.0
+    for text, message in (("(" * 2000 + "x < 1" + ")" * 2000, "nested deeper than 100"),
+                          ("G(x < " + "-" * 500 + "1)", "nested deeper than 100"),
+                          (" -> ".join(["(x < 1)"] * 500), "nested deeper than 200")):
+        with pytest.raises(stl.STLSyntaxError, match=message):
+            stl.parse(text)
+    # short chains keep their left-associated shape
+    assert stl.parse("x > 1 & y > 2 & z > 3") == stl.And(stl.And(stl.parse("x > 1"), stl.parse("y > 2")), stl.parse("z > 3"))
+
+
+@pytest.mark.parametrize("text, message, col", [
+    ("G(x < cos(1e308*10))", "too large", 7),
+    ("G(x < \u0665)", "unexpected character", 7),  # an Arabic-Indic five: ASCII digits only
+    ("G(x < 1\u0665)", "unexpected character", 8),
+])
+def test_constants_and_digits_fail_with_a_column(text, message, col):
+    with pytest.raises(stl.STLSyntaxError, match=message) as e:
+        stl.parse(text)
+    assert e.value.column == col
