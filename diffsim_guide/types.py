@@ -137,6 +137,9 @@ class Task(Protocol):
     default_policy: str
     default_wm: str
     default_data: str
+    # the shipped validation demonstrations (seeds, actions, observations; "" if none): where
+    # check-sim and compare-gradients start when ``default_data`` has not been built
+    default_valid_data: str
     fidelity_keys: tuple  # the keys of ``pose_deviation`` (positions in m, rotations in rad)
 
     def make_env(self) -> TaskEnv: ...

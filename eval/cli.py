@@ -259,6 +259,8 @@ def _valid_demos(args, task) -> list:
     from eval.robomimic import read_dataset
 
     path = args.data or task.default_data
+    if not args.data and not Path(path).exists() and task.default_valid_data and Path(task.default_valid_data).exists():
+        path = task.default_valid_data  # the shipped validation demonstrations: the same starts
     eps, _ = read_dataset(path, task.state_layout, split="valid")
     if not eps:
         raise ValueError(f"{path} has no validation demonstrations to start from")
@@ -555,7 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "with the engine; report the largest position and rotation deviations per step.")
     c.add_argument("--engine", default="mujoco", help="a simulator backend: mujoco (default) or warp")
     c.add_argument("--states", type=int, default=100)
-    c.add_argument("--data", help="robomimic HDF5 of the demonstrations, for their seeds and actions (default: the task's)")
+    c.add_argument("--data", help="robomimic HDF5 of the demonstrations, for their seeds and actions (default: the task's; "
+                   "on a clean clone the shipped validation demonstrations, data/can_valid.hdf5, which give the same starts)")
     c.add_argument("--json")
     c.add_argument("--threads", type=int, default=1, help="threads of the mujoco engine")
     c.add_argument("--device", help="Warp device of the warp engine (cuda:0, cpu; default Warp's)")
@@ -573,7 +576,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--full", type=int, default=20, help="of which this many get full simulator gradients")
     g.add_argument("--steps", type=float, nargs="+", default=[1e-3, 1e-2, 5e-2], help="finite-difference steps (action units)")
     g.add_argument("--spec", help="the formula (default: the task's)")
-    g.add_argument("--data", help="robomimic HDF5 of the demonstrations (default: the task's)")
+    g.add_argument("--data", help="robomimic HDF5 of the demonstrations (default: the task's; on a clean clone the shipped "
+                   "validation demonstrations, data/can_valid.hdf5)")
     g.add_argument("--policy", help="default: the task's shipped policy")
     g.add_argument("--wm", help="default: the task's shipped world model")
     g.add_argument("--threads", type=int, default=2)

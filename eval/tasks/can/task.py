@@ -42,6 +42,7 @@ class CanTask:
     default_policy = "checkpoints/policy.pt"
     default_wm = "checkpoints/wm.pt"
     default_data = "data/can_multimodal.hdf5"
+    default_valid_data = "data/can_valid.hdf5"  # the 20 validation demonstrations, without sim states
     fidelity_keys = ("can_pos_m", "can_rot_rad", "eef_pos_m", "eef_rot_rad")
 
     def make_env(self):

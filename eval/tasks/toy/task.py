@@ -154,6 +154,7 @@ class ToyTask:
     default_policy = "checkpoints/toy_policy.pt"
     default_wm = "checkpoints/toy_wm.pt"
     default_data = "data/toy.hdf5"
+    default_valid_data = ""  # nothing shipped: the toy task's demonstrations take seconds
     fidelity_keys = ("hand_pos_m",)
 
     def make_env(self) -> ToyEnv:

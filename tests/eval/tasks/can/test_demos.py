@@ -164,3 +164,22 @@ def test_policy_windows_skip_perturbed_futures():
     O, A = chunk_windows([np.zeros((T, 3))], [act], 2, 16, [clean])
     starts = A[:, 0, 0].numpy().astype(int)
     assert sorted(starts) == list(range(14, T))  # every window from 0 to 13 reaches into steps 10-13
+
+
+def test_the_shipped_validation_demonstrations_start_check_sim_on_a_clean_clone(monkeypatch, tmp_path):
+    """Without data/can_multimodal.hdf5, check-sim and compare-gradients start from the shipped
+    validation demonstrations: 20 episodes with seeds, actions and every observation key."""
+    from types import SimpleNamespace
+
+    from eval.cli import _valid_demos
+    from eval.tasks.can import TASK
+
+    monkeypatch.chdir(tmp_path)  # no data/ here ...
+    (tmp_path / "data").mkdir()
+    import shutil
+    from pathlib import Path
+
+    shutil.copy(Path(__file__).resolve().parents[4] / TASK.default_valid_data, tmp_path / TASK.default_valid_data)
+    eps = _valid_demos(SimpleNamespace(data=None), TASK)  # ... but the shipped file
+    assert len(eps) == 20 and all(int(e.attrs["seed"]) >= 0 and len(e.actions) == e.num_samples for e in eps)
+    assert set(TASK.obs_keys) <= set(eps[0].obs)
