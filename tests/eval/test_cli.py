@@ -94,3 +94,56 @@ def test_a_suite_of_whole_episode_formulas_alone_is_accepted(toy_run, tmp_path, 
     assert "x.pt" in capsys.readouterr().err and not ran
     assert main(args + ["--policy", str(toy_run / "policy.pt")]) == 0, capsys.readouterr().err
     assert ran == [("F[0,300](hand_y < 0)", "episode", ["guided-learned"])]
+
+
+def test_random_options_give_a_clear_error_or_a_run(toy_run, tmp_path_factory, monkeypatch):
+    """Random option vectors through the CLI's validation: either exit 2 with one line and no
+    traceback, before anything is written, or a run that starts (the run itself is replaced)."""
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    from eval.cli import main
+
+    started = []
+    monkeypatch.setattr("eval.runner.run_evaluation", lambda *a, **k: started.append(1) or [])
+    number = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-3, 50), st.sampled_from([0, 1, 1e-9]))
+    options = st.fixed_dictionaries({}, optional={
+        "--scale": number, "--temperature": number, "--margin": number, "--final-lr": number, "--sim-step": number,
+        "--episodes": st.integers(-2, 3), "--workers": st.integers(-1, 2), "--rank-samples": st.integers(-1, 3),
+        "--last-k": st.integers(-2, 12), "--final-steps": st.integers(-2, 3), "--sim-samples": st.integers(-1, 3),
+        "--spec": st.sampled_from(["G(hand_y < 0.1)", "G(hand_y <", "F[0,5](goal_dist < 0.05)", "G(nope < 1)",
+                                   "F[0,40](hand_y < 0)"]),
+        "--anchor": st.sampled_from(["chunk", "episode"]),
+        "--methods": st.lists(st.sampled_from(["base", "guided-learned", "rank-learned", "guided-mujoco", "guided-foo"]),
+                              min_size=1, max_size=3),
+    })
+
+    @settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+    @given(opts=options)
+    def check(opts):
+        out = tmp_path_factory.mktemp("run") / "out"
+        argv = ["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
+                "--out", str(out)]
+        for k, v in opts.items():
+            argv += [k, *map(str, v)] if isinstance(v, list) else [f"{k}={v}"]  # '=': negative numbers too
+        n = len(started)
+        import contextlib
+        import io
+
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err):
+            try:
+                rc = main(argv)
+            except SystemExit as e:  # argparse: a value of the wrong type
+                rc = e.code
+        text = err.getvalue()
+        assert "Traceback" not in text
+        if rc == 0:
+            assert len(started) == n + 1
+        else:
+            assert rc == 2 and len(started) == n and not out.exists(), (argv, text)
+            lines = text.strip().splitlines()
+            assert lines and lines[-1].startswith("diffsim-guide eval: error: "), text
+            assert len(lines) == 1 or lines[0].startswith("usage:"), text  # argparse's own errors show the usage
+
+    check()
