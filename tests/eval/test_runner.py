@@ -190,3 +190,44 @@ def test_every_file_is_strict_json(tmp_path, monkeypatch):
     write_report(eps, TOY, tmp_path)
     _strict((tmp_path / "summary.json").read_text())
     _strict((tmp_path / "setup.json").read_text())
+
+
+@pytest.mark.slow  # three real 2-worker runs: about a minute each on 2 cores
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGKILL"])
+def test_a_killed_run_resumes_to_the_uninterrupted_result(toy_run, tmp_path, sig):
+    """Interrupt a 2-worker evaluation (Ctrl-C, or kill -9 of its process group) once episodes
+    are written, then --resume: every episode is there once, and each equals the one an
+    uninterrupted run gives on the same seed."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    def argv(out, *extra):
+        return [sys.executable, "-m", "eval.cli", "eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"),
+                "--wm", str(toy_run / "wm.pt"), "--methods", "base", "guided-learned", "--episodes", "4", "--workers", "2",
+                "--out", str(out), *extra]
+
+    whole = tmp_path / "whole"
+    assert subprocess.run(argv(whole), capture_output=True).returncode == 0
+    cut = tmp_path / "cut"
+    p = subprocess.Popen(argv(cut), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    jsonl = cut / "episodes.jsonl"
+    t0 = time.time()
+    while not (jsonl.exists() and len(jsonl.read_text().splitlines()) >= 2) and time.time() - t0 < 120:
+        time.sleep(0.2)
+    os.killpg(p.pid, getattr(signal, sig))
+    rc = p.wait(timeout=60)
+    assert rc != 0
+    written = len(jsonl.read_text().splitlines())
+    assert 2 <= written < 8  # the run was cut short
+    done = subprocess.run(argv(cut, "--resume"), capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    key = lambda e: (e["method"], e["seed"])  # noqa: E731
+    a = {key(e): e for e in runner.read_episodes(whole / "episodes.jsonl")}
+    b = [json.loads(line) for line in jsonl.read_text().splitlines()]
+    assert sorted(map(key, b)) == sorted(a) and len(b) == 8  # each episode once
+    timing = {"chunk_ms", "guidance_ms", "wall_s", "chunks"}
+    for e in b:
+        assert {k: v for k, v in e.items() if k not in timing} == {k: v for k, v in a[key(e)].items() if k not in timing}
