@@ -70,9 +70,6 @@ def check_formula(formula: stl.Formula, dynamics: Dynamics, horizon: int, trunca
             "shorten the formula or pass truncate (--truncate) to cut its windows")
 
 
-_KNOWN = "__known__"  # in a signal dict: how many of its steps are known (the rest is the unknown future)
-
-
 class Objective:
     """J(a) = robustness of the formula over the dynamics' prediction from ``start`` (after
     ``history``, the executed signals, with ``anchor="episode"``).
@@ -90,28 +87,26 @@ class Objective:
 
     def signals(self, start, a_norm: torch.Tensor, history: dict | None = None) -> dict:
         """a_norm: [B, H, A] normalized actions -> the formula's signals over the prediction,
-        after ``history`` ({name: [T]}, the executed trace) when given. With the optimistic
-        future, the trace is padded (with its last value) to cover the formula's windows: the
-        padding is the unknown future (``Formula.robustness(known=...)``)."""
+        after ``history`` ({name: [T]}, the executed trace) when given."""
         actions = self.policy.action_normalizer.unnormalize(a_norm)[:, : self.horizon]
         sig = self.dynamics.rollout(start, actions)
         if history is None:
             return {k: sig[k] for k in self.formula.signals}
         B = a_norm.shape[0]
-        out = {k: torch.cat([torch.as_tensor(history[k], dtype=sig[k].dtype).expand(B, -1), sig[k]], -1)
-               for k in self.formula.signals}
-        if self.cfg.future == "optimistic":
-            known = next(iter(out.values())).shape[-1]
-            pad = max(1, self.formula.bounded_horizon + 1 - known)
-            out = {k: torch.cat([v, v[..., -1:].expand(B, pad)], -1) for k, v in out.items()}
-            out[_KNOWN] = known
-        return out
+        return {k: torch.cat([torch.as_tensor(history[k], dtype=sig[k].dtype).expand(B, -1), sig[k]], -1)
+                for k in self.formula.signals}
 
     def robustness(self, signals: dict, semantics: str | None = None) -> torch.Tensor:
-        known = signals.get(_KNOWN)
-        return self.formula.robustness({k: v for k, v in signals.items() if k != _KNOWN},
-                                       semantics=semantics or self.cfg.semantics, temperature=self.cfg.temperature,
-                                       bounds="weak", known=known)
+        """J of signals ``{name: [B, T]}``. With ``anchor="episode"`` and the optimistic future,
+        the trace is padded (with its last value) to cover the formula's windows, and the
+        padding is the unknown future (``Formula.robustness(known=T)``)."""
+        known = None
+        if self.cfg.anchor == "episode" and self.cfg.future == "optimistic":
+            known = next(iter(signals.values())).shape[-1]
+            pad = max(1, self.formula.bounded_horizon + 1 - known)
+            signals = {k: torch.cat([v, v[..., -1:].expand(*v.shape[:-1], pad)], -1) for k, v in signals.items()}
+        return self.formula.robustness(signals, semantics=semantics or self.cfg.semantics,
+                                       temperature=self.cfg.temperature, bounds="weak", known=known)
 
     def __call__(self, start, a_norm: torch.Tensor, semantics: str | None = None, history: dict | None = None) -> torch.Tensor:
         """a_norm: [B, H, A] normalized actions -> J [B]."""
