@@ -50,7 +50,6 @@ def summarize(episodes: list[dict], task: Task, spec: str | None = None) -> dict
     by_method = {m: [e for e in episodes if e["method"] == m] for m in sorted({e["method"] for e in episodes}, key=_order)}
     for m, es in by_method.items():
         succ = rate(e["success"] for e in es)
-        chunks = [c for e in es for c in e["chunks"]]
         s = {
             "episodes": len(es),
             "success": succ["rate"], "success_ci": succ["ci"],
@@ -58,8 +57,7 @@ def summarize(episodes: list[dict], task: Task, spec: str | None = None) -> dict
             "chunk_ms": float(np.mean([e["chunk_ms"] for e in es])),
             "guidance_ms": float(np.mean([e["guidance_ms"] for e in es])),
             "guidance_share": float(np.sum([e["guidance_ms"] for e in es]) / max(1e-9, np.sum([e["chunk_ms"] for e in es]))),
-            "guided_chunks": int(sum(bool(c.get("guided_steps")) for c in chunks)),
-            "declined_chunks": int(sum(bool(c.get("declined")) for c in chunks)),
+            **chunk_counts(es),
             "skipped_nonfinite": int(np.sum([e["skipped_nonfinite"] for e in es])),
             "seeds": sorted(e["seed"] for e in es),
         }
@@ -73,12 +71,23 @@ def summarize(episodes: list[dict], task: Task, spec: str | None = None) -> dict
         for m, es in by_method.items():
             if m == "base":
                 continue
-            out[m]["vs_base"] = {"success": mcnemar({e["seed"]: e["success"] for e in base},
-                                                     {e["seed"]: e["success"] for e in es})}
-            if "formula" in out[m] and "formula" in out["base"]:
-                ok = lambda e: e["scores"][spec]["receding"]["satisfied"]  # noqa: E731
-                out[m]["vs_base"]["formula"] = mcnemar({e["seed"]: ok(e) for e in base}, {e["seed"]: ok(e) for e in es})
+            ok = lambda e: e["scores"][spec]["receding"]["satisfied"]  # noqa: E731
+            out[m]["vs_base"] = vs_base(base, es, ok if "formula" in out[m] and "formula" in out["base"] else None)
     return out
+
+
+def chunk_counts(episodes: list[dict]) -> dict:
+    """The guided chunks of some episodes, and those of them declined for the policy's own."""
+    chunks = [c for e in episodes for c in e["chunks"]]
+    return {"guided_chunks": int(sum(bool(c.get("guided_steps")) for c in chunks)),
+            "declined_chunks": int(sum(bool(c.get("declined")) for c in chunks))}
+
+
+def vs_base(base: list[dict], episodes: list[dict], satisfied=None) -> dict:
+    """The paired comparison of a method's episodes with base's on the seeds both hold
+    (``eval.scoring.mcnemar``): of success, and of ``satisfied(episode)`` when given."""
+    pair = lambda ok: mcnemar({e["seed"]: ok(e) for e in base}, {e["seed"]: ok(e) for e in episodes})  # noqa: E731
+    return {"success": pair(lambda e: e["success"]), **({"formula": pair(satisfied)} if satisfied else {})}
 
 
 def _order(m: str):

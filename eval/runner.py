@@ -268,7 +268,7 @@ def check_resume(old: dict, new: dict, where) -> None:
     """Refuse to continue a run with other settings: every configuration field and the
     checkpoints' sha256 must match the stored ``setup.json`` (methods and seeds may grow; the
     commit may differ). Raises ValueError naming the fields that differ."""
-    old, new = (_flat(json.loads(json.dumps(d))) for d in (old, new))
+    old, new = (_flat(jsonio.finite(d)) for d in (old, new))  # as JSON holds them: tuples as lists
     keys = sorted(k for k in set(old) | set(new) if k == "sha256" or k.startswith("config."))
     diff = [k for k in keys if old.get(k) != new.get(k)]
     if diff:

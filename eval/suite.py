@@ -29,8 +29,8 @@ from pathlib import Path
 
 import stl
 from diffsim_guide import jsonio
-from eval.report import label
-from eval.scoring import mcnemar, rate
+from eval.report import chunk_counts, label, vs_base
+from eval.scoring import rate
 
 
 @dataclass(frozen=True)
@@ -143,13 +143,9 @@ def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds) -> dict
                  "episode": rate(e["scores"][s.formula]["episode"]["satisfied"] for e in es),
                  "success": rate(e["success"] for e in es)}
             c.update({k: rate(e[k] for e in es) for _, k in task_rates})
-            chunks = [ch for e in es for ch in e["chunks"]]
-            c["guided_chunks"] = sum(bool(ch.get("guided_steps")) for ch in chunks)
-            c["declined_chunks"] = sum(bool(ch.get("declined")) for ch in chunks)
+            c.update(chunk_counts(es))
             if m != "base" and base:
-                c["vs_base"] = {"formula": mcnemar({e["seed"]: ok(e) for e in base}, {e["seed"]: ok(e) for e in es}),
-                                "success": mcnemar({e["seed"]: e["success"] for e in base},
-                                                   {e["seed"]: e["success"] for e in es})}
+                c["vs_base"] = vs_base(base, es, ok)
             cells[m] = c
         rows.append({"name": s.name, "formula": s.formula, "anchor": s.anchor, "guide_during": s.guide_during,
                      "reading": s.reading,
