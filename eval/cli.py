@@ -310,19 +310,16 @@ def _eval_suite(args, task, config, methods, seeds, out: Path) -> int:
 
     from eval.report import write_report
     from eval.runner import failed_jobs, run_evaluation
-    from eval.suite import load_suite, run_suite
+    from eval.suite import base_config, formula_config, load_suite, run_suite
 
     if args.spec:
         raise ValueError("--spec and --spec-file exclude each other: put the formula in the suite")
     suite = load_suite(args.spec_file, {s.name for s in task.signal_table}, task.phases)
-    formulas = tuple(s.formula for s in suite)
     if "base" in methods:  # base is only scored: it runs whatever the formulas' horizons
-        _check_run(task, replace(config, spec=formulas[0], score=formulas[1:], guidance=replace(config.guidance, truncate=True)),
-                   ["base"], out / "base", args.resume)
+        cfg = base_config(config, suite)
+        _check_run(task, replace(cfg, guidance=replace(cfg.guidance, truncate=True)), ["base"], out / "base", args.resume)
     for s in suite:
-        _check_run(task, replace(config, spec=s.formula, guide_during=s.guide_during or config.guide_during,
-                                 guidance=replace(config.guidance, anchor=s.anchor)),
-                   [m for m in methods if m != "base"], out / s.name, args.resume)
+        _check_run(task, formula_config(config, s), [m for m in methods if m != "base"], out / s.name, args.resume)
     failed = {}
 
     def run(cfg, ms, run_out):

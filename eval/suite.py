@@ -91,6 +91,18 @@ def load_suite(path, signals: set[str], phases: tuple = ()) -> list[SuiteSpec]:
     return out
 
 
+def base_config(config, suite: list[SuiteSpec]):
+    """The base run's configuration: the suite's first formula, every other one scored."""
+    formulas = [s.formula for s in suite]
+    return replace(config, spec=formulas[0], score=tuple(formulas[1:]))
+
+
+def formula_config(config, s: SuiteSpec):
+    """The configuration of one formula's guided runs: its formula, anchor and phase."""
+    return replace(config, spec=s.formula, score=(), guide_during=s.guide_during or config.guide_during,
+                   guidance=replace(config.guidance, anchor=s.anchor))
+
+
 def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: list[int], out, run,
               name: str = "suite") -> dict:
     """Run the suite: ``run(config, methods, out_dir) -> episodes`` runs one evaluation (the
@@ -105,17 +117,14 @@ def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: l
     formulas = [s.formula for s in suite]
     episodes = {}
     if "base" in methods:
-        base_cfg = replace(config, spec=formulas[0], score=tuple(formulas[1:]))
-        episodes["base"] = run(base_cfg, ["base"], out / "base")
+        episodes["base"] = run(base_config(config, suite), ["base"], out / "base")
     elif (out / "base" / "episodes.jsonl").exists():
         episodes["base"] = [e for e in read_episodes(out / "base" / "episodes.jsonl")
                             if all(f in e.get("scores", {}) for f in formulas)]
     others = [m for m in methods if m != "base"]
     for s in suite:
         if others:
-            cfg = replace(config, spec=s.formula, score=(), guide_during=s.guide_during or config.guide_during,
-                          guidance=replace(config.guidance, anchor=s.anchor))
-            episodes[s.name] = run(cfg, others, out / s.name)
+            episodes[s.name] = run(formula_config(config, s), others, out / s.name)
     summary = summarize_suite(suite, episodes, task, seeds)
     (out / f"{name}.json").write_text(jsonio.dumps(summary, indent=1))
     (out / f"{name}.md").write_text(suite_table(summary) + "\n")
