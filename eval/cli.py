@@ -254,6 +254,29 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
         raise FileExistsError(f"{out / 'episodes.jsonl'} exists: pass --resume to continue it, or choose another --out")
 
 
+FOLDER_OUTPUTS = ("eval", "rollouts", "compare-gradients")  # the commands whose --out is a folder
+
+
+def check_out(out: Path, folder: bool) -> None:
+    """``--out`` checked before any work: a folder where a folder is wanted, a file name where a
+    file is, and a place this process can write in (tried with an empty folder, removed again)."""
+    import tempfile
+
+    if folder and out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a folder")
+    if not folder and out.is_dir():
+        raise ValueError(f"--out {out} is a folder; give the file to write")
+    where = out if folder else out.parent
+    while not where.exists():
+        where = where.parent
+    if not where.is_dir():
+        raise ValueError(f"--out {out}: {where} is a file, not a folder")
+    try:
+        os.rmdir(tempfile.mkdtemp(dir=where, prefix=".diffsim-guide-"))
+    except OSError as e:
+        raise ValueError(f"--out {out}: cannot write in {where} ({e.strerror})") from None
+
+
 def _valid_demos(args, task) -> list:
     """The task's validation demonstrations, the starting states of check-sim and compare-gradients."""
     from eval.robomimic import read_dataset
@@ -264,6 +287,8 @@ def _valid_demos(args, task) -> list:
     eps, _ = read_dataset(path, task.state_layout, split="valid")
     if not eps:
         raise ValueError(f"{path} has no validation demonstrations to start from")
+    if len(eps) == 1:
+        print(f"warning: {path} has one validation demonstration: every state is drawn from it", file=sys.stderr)
     return eps
 
 
@@ -647,6 +672,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
+        if getattr(args, "out", None):
+            check_out(Path(args.out), folder=args.command in FOLDER_OUTPUTS)
         return args.func(args)
     except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, PermissionError, RuntimeError, KeyError) as e:
         print(f"diffsim-guide {args.command}: error: {e}", file=sys.stderr)

@@ -4,14 +4,20 @@ from __future__ import annotations
 
 
 class STLSyntaxError(ValueError):
-    """A malformed formula. ``column`` is 1-based; the message shows a caret under it."""
+    """A malformed formula. ``column`` is 1-based; the message shows a caret under it, in an
+    excerpt of at most ``SHOWN`` characters around it for a long formula."""
+
+    SHOWN = 72
 
     def __init__(self, message: str, text: str, column: int):
         self.text = text
         self.column = column
         self.reason = message
-        caret = " " * (column - 1) + "^"
-        super().__init__(f"{message} at column {column}\n  {text}\n  {caret}")
+        start = max(0, min(column - 1 - self.SHOWN // 2, len(text) - self.SHOWN))
+        shown = text[start:start + self.SHOWN]
+        left, right = ("..." if start > 0 else ""), ("..." if start + self.SHOWN < len(text) else "")
+        caret = " " * (len(left) + column - 1 - start) + "^"
+        super().__init__(f"{message} at column {column}\n  {left}{shown}{right}\n  {caret}")
 
 
 class MissingSignalError(KeyError, ValueError):

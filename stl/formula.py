@@ -96,7 +96,8 @@ class Formula:
 
         signals: name -> tensor ``[..., T]`` (batch shapes broadcast). ``known``: only the first
         ``known`` steps are known, the rest is the unknown future (see the module's docstring).
-        Returns ``[..., T]``.
+        Returns ``[..., T]`` in the signals' floating dtype; integer signals give torch's default
+        dtype, float16 ones float32 (too narrow for the smooth semantics' sentinel).
         """
         if semantics not in ("exact", "smooth"):
             raise ValueError(f"semantics must be 'exact' or 'smooth', got {semantics!r}")
@@ -126,6 +127,8 @@ class Formula:
         dtype = functools.reduce(torch.promote_types, (v.dtype for v in tensors.values()))
         if not dtype.is_floating_point:
             dtype = torch.get_default_dtype()
+        if torch.finfo(dtype).max < _BIG:  # float16: too narrow for the sentinel
+            dtype = torch.float32
         tensors = {k: v.to(dtype).expand(shape) for k, v in tensors.items()}
         if known is not None and not 0 <= known <= T:
             raise ValueError(f"known must be between 0 and the trace's length {T}, got {known!r}")

@@ -143,7 +143,10 @@ def test_random_options_give_a_clear_error_or_a_run(toy_run, tmp_path_factory, m
         else:
             assert rc == 2 and len(started) == n and not out.exists(), (argv, text)
             lines = text.strip().splitlines()
-            assert lines and lines[-1].startswith("diffsim-guide eval: error: "), text
-            assert len(lines) == 1 or lines[0].startswith("usage:"), text  # argparse's own errors show the usage
+            if lines and lines[0].startswith("usage:"):  # argparse's own errors show the usage
+                lines = lines[-1:]
+            assert lines and lines[0].startswith("diffsim-guide eval: error: "), text
+            formula = "at column" in lines[0] and len(lines) == 3 and lines[2].strip() == "^"  # excerpt and caret
+            assert len(lines) == 1 or formula, text
 
     check()

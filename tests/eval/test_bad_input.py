@@ -1,0 +1,199 @@
+"""Bad input, as a new user gives it: one test per defect of the reliability pass (issue 19),
+each a clear one-line error (exit 2) before any work and before anything is written, or the
+right result. The shared shape: ``refused(argv, message)``. Elsewhere, beside the code they
+test: resume with other settings, torn lines and strict JSON (``test_runner.py``), long
+formulas, constants and non-ASCII digits (``tests/stl/test_parser.py``), random option vectors
+(``test_cli.py``)."""
+
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from eval.cli import main
+
+
+def refused(capsys, argv, message, out=None, lines=1):
+    """``argv`` exits 2 with ``lines`` short lines (one; a formula's error adds the excerpt and
+    its caret) naming ``message``, no traceback, and writes no ``out``."""
+    rc = main(argv)
+    err = capsys.readouterr().err
+    assert rc == 2, (argv, err)
+    assert message in err and "Traceback" not in err, (argv, err)
+    assert len(err.strip().splitlines()) == lines and all(len(line) < 100 for line in err.splitlines()[1:]), err
+    assert out is None or not out.exists(), out
+
+
+@pytest.fixture
+def toy_eval(toy_run, tmp_path):
+    """The toy task's eval command line with its checkpoints and one episode, and its --out."""
+    out = tmp_path / "out"
+    return ["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
+            "--episodes", "1", "--out", str(out)], out
+
+
+@pytest.fixture
+def files(tmp_path):
+    """Files that are not what they claim to be."""
+    (tmp_path / "empty.pt").write_bytes(b"")
+    (tmp_path / "random.pt").write_bytes(np.random.default_rng(0).bytes(200))
+    (tmp_path / "folder.pt").mkdir()
+    (tmp_path / "text.hdf5").write_text("not hdf5\n")
+    (tmp_path / "afile").write_text("x")
+    np.savez(tmp_path / "objects.npz", a=np.array([{"x": 1}], dtype=object))
+    return tmp_path
+
+
+# 1. a configuration error became a per-episode failure and exit 0
+@pytest.mark.parametrize("extra, message", [
+    (["--wm", "POLICY", "--methods", "base", "guided-learned"], "is not a world model checkpoint"),
+    (["--wm", "MISSING", "--methods", "base", "guided-learned"], "no checkpoint at"),
+    (["--methods", "guided-foo"], "unknown dynamics 'foo'"),
+    (["--methods", "guided-warp"], "warp-lang and mujoco-warp"),
+    (["--temperature", "0"], "temperature must be > 0"),
+    (["--rank-samples", "0"], "rank_samples must be at least 1"),
+    (["--scale", "nan"], "scale must be a finite number"),
+    (["--scale", "inf"], "scale must be a finite number"),
+])
+def test_a_configuration_error_stops_before_any_episode(toy_eval, toy_run, capsys, monkeypatch, extra, message):
+    monkeypatch.setitem(sys.modules, "warp", None)  # warp absent, wherever this runs
+    argv, out = toy_eval
+    extra = [{"POLICY": str(toy_run / "policy.pt"), "MISSING": str(toy_run / "missing.pt")}.get(a, a) for a in extra]
+    refused(capsys, argv + extra, message, out)
+
+
+# 3. repeated methods counted a seed twice
+def test_methods_are_unique(toy_eval, capsys, monkeypatch):
+    argv, out = toy_eval
+    refused(capsys, argv + ["--methods", "base", "base"], "methods repeat", out)
+    ran = []
+    monkeypatch.setattr("eval.runner.run_evaluation", lambda task, cfg, methods, *a, **k: ran.append(methods) or [])
+    assert main(argv + ["--dynamics", "mujoco", "--methods", "base", "guided-mujoco"]) == 0
+    assert ran == [["base", "guided-mujoco"]]  # --dynamics does not add guided-mujoco a second time
+
+
+# 4. accepted and silently wrong
+@pytest.mark.parametrize("extra, message", [
+    (["--scale=-1"], "scale must be >= 0"),
+    (["--sim-step", "0", "--methods", "guided-mujoco"], "sim step must be > 0"),
+    (["--episodes", "0"], "--episodes must be at least 1"),
+    (["--episodes=-3"], "--episodes must be at least 1"),
+    (["--workers", "0"], "--workers must be at least 1"),
+])
+def test_values_that_would_run_wrong_are_refused(toy_eval, capsys, extra, message):
+    argv, out = toy_eval
+    refused(capsys, argv + extra, message, out)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--steps=-5"], "steps and batch size must be at least 1"),
+    (["--steps", "0"], "steps and batch size must be at least 1"),
+    (["--batch-size", "0"], "steps and batch size must be at least 1"),
+    (["--horizon", "0"], "--horizon must be at least 1"),
+])
+def test_world_model_training_refuses_an_empty_schedule(toy_run, tmp_path, capsys, extra, message):
+    out = tmp_path / "wm.pt"
+    refused(capsys, ["train-wm", "--task", "toy", "--data", str(toy_run / "toy.npz"), "--out", str(out)] + extra, message, out)
+
+
+# 5. tracebacks where a clear error belongs
+@pytest.mark.parametrize("name, message", [
+    ("empty.pt", "is not a torch checkpoint"),
+    ("random.pt", "is not a torch checkpoint"),
+    ("folder.pt", "is a directory, not a checkpoint"),
+])
+def test_a_policy_that_is_not_a_checkpoint(toy_eval, files, capsys, name, message):
+    argv, out = toy_eval
+    refused(capsys, argv + ["--policy", str(files / name)], message, out)
+
+
+@pytest.mark.parametrize("command", [["eval-wm", "--wm", "WM"], ["train-policy", "--out", "OUT/p.pt"],
+                                     ["arrays", "--out", "OUT/a.npz"], ["train-wm", "--out", "OUT/w.pt"]])
+def test_data_that_is_not_hdf5(toy_run, files, capsys, command):
+    argv = [{"WM": str(toy_run / "wm.pt")}.get(a, a).replace("OUT", str(files)) for a in command]
+    refused(capsys, argv + ["--task", "toy", "--data", str(files / "text.hdf5")], "is not an HDF5 file")
+
+
+def test_an_npz_of_objects_is_named_not_unpickled(files, capsys):
+    refused(capsys, ["train-wm", "--task", "toy", "--data", str(files / "objects.npz"), "--out", str(files / "w.pt")],
+            "is not a training-arrays file")
+
+
+@pytest.mark.parametrize("where, message", [
+    ("afile/out", "afile is a file, not a folder"),
+    ("afile", "is a file, not a folder"),
+    ("/proc/diffsim-guide-out", "cannot write in /proc"),
+])
+def test_an_out_that_cannot_be_written_is_refused_before_any_work(toy_run, files, capsys, where, message):
+    out = files / where if not where.startswith("/") else where
+    refused(capsys, ["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--episodes", "1",
+                     "--methods", "base", "--out", str(out)], message)
+    refused(capsys, ["train-wm", "--task", "toy", "--data", str(toy_run / "toy.npz"), "--out", f"{out}/wm.pt"],
+            "is a file, not a folder" if "afile" in where else message)
+    refused(capsys, ["train-wm", "--task", "toy", "--data", str(toy_run / "toy.npz"), "--out", str(files)],
+            "is a folder; give the file to write")
+
+
+def _demos_with_validation(src, dst, keep: int):
+    """A copy of the demonstrations ``src`` with only ``keep`` validation episodes."""
+    dst.write_bytes(src.read_bytes())
+    with h5py.File(dst, "a") as f:
+        valid = f["mask/valid"][:keep]
+        del f["mask/valid"]
+        f.create_dataset("mask/valid", data=valid, dtype=h5py.string_dtype() if keep == 0 else valid.dtype)
+    return dst
+
+
+def test_check_sim_on_an_empty_validation_split_and_no_states(toy_run, tmp_path, capsys):
+    data = _demos_with_validation(toy_run / "toy.hdf5", tmp_path / "none.hdf5", 0)
+    refused(capsys, ["check-sim", "--task", "toy", "--data", str(data)], "has no validation demonstrations")
+    refused(capsys, ["check-sim", "--task", "toy", "--data", str(toy_run / "toy.hdf5"), "--states", "0"],
+            "--states must be at least 1")
+
+
+# 6. a failed start left an empty episodes.jsonl, so the corrected command was refused
+def test_a_failed_start_leaves_nothing_and_the_corrected_command_runs(toy_eval, capsys):
+    argv, out = toy_eval
+    refused(capsys, argv + ["--methods", "base", "--temperature", "0"], "temperature", out)
+    assert main(argv + ["--methods", "base"]) == 0, capsys.readouterr().err
+    assert len((out / "episodes.jsonl").read_text().splitlines()) == 1
+
+
+# 7. unclear messages
+def test_a_formula_of_2000_conjuncts_runs_from_the_command_line(toy_eval, capsys, monkeypatch):
+    argv, out = toy_eval
+    monkeypatch.setattr("eval.runner.run_evaluation", lambda *a, **k: [])
+    flat = " & ".join(["G(hand_y < 0.5)"] * 2000)
+    assert main(argv + ["--methods", "base", "--spec", flat]) == 0, capsys.readouterr().err
+    nested = "(" * 2000 + "G(hand_y < 0.5)" + ")" * 2000
+    refused(capsys, argv + ["--methods", "base", "--spec", nested], "nested deeper than 100 levels", lines=3)
+
+
+def test_float16_signals_give_a_robustness_not_an_overflow():
+    import torch
+
+    import stl
+
+    x = torch.linspace(0, 1, 16, dtype=torch.float16)
+    for phi in (stl.parse("G(x < 2) U F(x > 0.5)"), stl.parse("F[0,3](x < 0.5) & G(x > -1)")):
+        for semantics in ("exact", "smooth"):
+            r = phi.robustness({"x": x}, semantics=semantics)
+            assert torch.isfinite(r) and r.dtype == torch.float32
+            assert torch.allclose(r, phi.robustness({"x": x.float()}, semantics=semantics))
+
+
+# 8. minor
+def test_one_validation_demonstration_is_said(toy_run, tmp_path, capsys):
+    data = _demos_with_validation(toy_run / "toy.hdf5", tmp_path / "one.hdf5", 1)
+    assert main(["check-sim", "--task", "toy", "--data", str(data), "--states", "2"]) == 0
+    assert "has one validation demonstration: every state is drawn from it" in capsys.readouterr().err
+
+
+def test_check_sim_with_warp_absent_stops_before_recording(toy_run, capsys, monkeypatch):
+    import eval.fidelity
+
+    monkeypatch.setitem(sys.modules, "warp", None)
+    monkeypatch.setattr(eval.fidelity, "record_cases", lambda *a, **k: pytest.fail("recorded before checking warp"))
+    refused(capsys, ["check-sim", "--task", "toy", "--data", str(toy_run / "toy.hdf5"), "--engine", "warp"],
+            "warp-lang and mujoco-warp")
