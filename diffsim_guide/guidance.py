@@ -28,7 +28,7 @@ import logging
 import math
 import time
 from dataclasses import asdict, dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import torch
 
@@ -85,21 +85,34 @@ class Objective:
         self.horizon = min(cfg.horizon or dynamics.horizon, policy.config.horizon)
         check_formula(formula, dynamics, self.horizon, cfg.truncate or cfg.anchor == "episode")
 
-    def signals(self, start, a_norm: torch.Tensor, history: dict | None = None) -> dict:
+    def signals(self, start, a_norm: torch.Tensor, history: dict | list | None = None) -> dict | list:
         """a_norm: [B, H, A] normalized actions -> the formula's signals over the prediction,
-        after ``history`` ({name: [T]}, the executed trace) when given."""
+        after ``history`` ({name: [T]}, the executed trace) when given.
+
+        A batch that mixes episodes (lockstep) gives ``start`` and ``history`` as lists of one
+        per row; the histories differ in length, so the result is then a list of
+        ``(rows, signals)``, one per run of consecutive rows that share a history."""
         actions = self.policy.action_normalizer.unnormalize(a_norm)[:, : self.horizon]
         sig = self.dynamics.rollout(start, actions)
         if history is None:
             return {k: sig[k] for k in self.formula.signals}
-        B = a_norm.shape[0]
+        if isinstance(history, list):
+            return [(rows, self._after(history[rows.start], {k: v[rows] for k, v in sig.items()}))
+                    for rows in _runs(history)]
+        return self._after(history, sig)
+
+    def _after(self, history: dict, sig: dict) -> dict:
+        B = next(iter(sig.values())).shape[0]
         return {k: torch.cat([torch.as_tensor(history[k], dtype=sig[k].dtype).expand(B, -1), sig[k]], -1)
                 for k in self.formula.signals}
 
-    def robustness(self, signals: dict, semantics: str | None = None) -> torch.Tensor:
-        """J of signals ``{name: [B, T]}``. With ``anchor="episode"`` and the optimistic future,
-        the trace is padded (with its last value) to cover the formula's windows, and the
-        padding is the unknown future (``Formula.robustness(known=T)``)."""
+    def robustness(self, signals: dict | list, semantics: str | None = None) -> torch.Tensor:
+        """J of signals ``{name: [B, T]}`` (or of what ``signals`` returns for a mixed batch).
+        With ``anchor="episode"`` and the optimistic future, the trace is padded (with its last
+        value) to cover the formula's windows, and the padding is the unknown future
+        (``Formula.robustness(known=T)``)."""
+        if isinstance(signals, list):
+            return torch.cat([self.robustness(sig, semantics) for _, sig in signals])
         known = None
         if self.cfg.anchor == "episode" and self.cfg.future == "optimistic":
             known = next(iter(signals.values())).shape[-1]
@@ -112,19 +125,34 @@ class Objective:
         """a_norm: [B, H, A] normalized actions -> J [B]."""
         return self.robustness(self.signals(start, a_norm, history), semantics)
 
-    def grad(self, start, a_norm: torch.Tensor, history: dict | None = None) -> "Gradient":
-        """dJ/da (clipped, or None if non-finite), J, and the exact robustness of the same
-        prediction. With a margin, chunks already above it get a zero gradient and no backward
-        pass. A backend that estimates its Jacobian in the forward pass (``gradient_in_forward``:
-        the simulators) first checks the margin with one plain rollout; the others check it on
-        the differentiable forward pass itself."""
+    def grad(self, start, a_norm: torch.Tensor, history: dict | list | None = None) -> "Gradient":
+        """dJ/da (clipped; rows with a non-finite gradient are zero and flagged in ``finite``,
+        and ``g`` is None when no row is finite), J, and the exact robustness of the same
+        prediction. With a margin, chunks already above it get a zero gradient. A backend that
+        estimates its Jacobian in the forward pass (``gradient_in_forward``: the simulators)
+        first checks the margin with one plain rollout and estimates only the rows below it;
+        the others check it on the differentiable forward pass itself. Row i's result is the
+        same whichever rows share its batch."""
         margin = self.cfg.margin
         if margin is not None and self.dynamics.gradient_in_forward:
             with torch.no_grad():
                 sig = self.signals(start, a_norm, history)
                 J = self.robustness(sig)
-            if bool(torch.all(J >= margin)):
-                return Gradient(torch.zeros_like(a_norm), J, self.robustness(sig, "exact"))
+            below = (J < margin).nonzero().flatten().tolist()
+            if len(below) < len(J):
+                J_exact = self.robustness(sig, "exact")
+                g = torch.zeros_like(a_norm)
+                finite = torch.ones(len(J), dtype=torch.bool)
+                if below:
+                    part = self._grad(_rows(start, below), a_norm[below], _rows(history, below))
+                    if part.g is not None:
+                        g[below] = part.g
+                    finite[below] = part.finite
+                return Gradient(g if bool(finite.any()) else None, J, J_exact, finite)
+        return self._grad(start, a_norm, history)
+
+    def _grad(self, start, a_norm: torch.Tensor, history) -> "Gradient":
+        margin = self.cfg.margin
         a = a_norm.detach().clone().requires_grad_(True)
         with torch.enable_grad():
             sig = self.signals(start, a, history)
@@ -132,11 +160,13 @@ class Objective:
             with torch.no_grad():
                 J_exact = self.robustness(sig, "exact")
             if margin is not None and bool(torch.all(J >= margin)):
-                return Gradient(torch.zeros_like(a_norm), J.detach(), J_exact)
+                return Gradient(torch.zeros_like(a_norm), J.detach(), J_exact, torch.ones(len(J), dtype=torch.bool))
             (g,) = torch.autograd.grad(J.sum(), a)
         J = J.detach()
-        if not torch.isfinite(g).all():
-            return Gradient(None, J, J_exact)
+        finite = torch.isfinite(g).flatten(1).all(1)
+        if not bool(finite.any()):
+            return Gradient(None, J, J_exact, finite)
+        g = torch.where(finite[:, None, None], g, 0.0)
         if self.cfg.frozen_dims:
             g[..., list(self.cfg.frozen_dims)] = 0.0
         if margin is not None:
@@ -145,21 +175,46 @@ class Objective:
             norm = g.flatten(1).norm(dim=1)[:, None, None]
             ratio = self.cfg.clip / norm.clamp(min=1e-30)
             g = g * (torch.where(norm > 1e-12, ratio, 0.0) if self.cfg.unit_step else torch.clamp(ratio, max=1.0))
-        return Gradient(g, J, J_exact)
+        return Gradient(g, J, J_exact, finite)
 
 
 class Gradient(NamedTuple):
-    """What ``Objective.grad`` returns: unpack as ``g, J, J_exact = objective.grad(start, a)``."""
+    """What ``Objective.grad`` returns: unpack as ``g, J, J_exact, finite = objective.grad(start, a)``."""
 
-    g: torch.Tensor | None  # [B, H, A] ascent direction (None: non-finite, skipped)
+    g: torch.Tensor | None  # [B, H, A] ascent direction (None: no row finite, skipped)
     J: torch.Tensor  # [B] robustness in the guiding semantics
     J_exact: torch.Tensor  # [B] exact robustness of the same prediction (for the records)
+    finite: torch.Tensor  # [B] bool: the row's gradient was finite (a non-finite row's g is zero)
+
+
+def _runs(history: list) -> list[slice]:
+    """The runs of consecutive rows that share one history object (one episode's rows)."""
+    cuts = [i for i in range(1, len(history)) if history[i] is not history[i - 1]]
+    return [slice(a, b) for a, b in zip([0, *cuts], [*cuts, len(history)])]
+
+
+def _rows(per_row, idx: list):
+    """The rows ``idx`` of a per-row list (a mixed batch's starts or histories); anything else is
+    shared by every row and returned as it is."""
+    return [per_row[i] for i in idx] if isinstance(per_row, list) else per_row
+
+
+class Request(NamedTuple):
+    """What one episode gives the sampler for one chunk."""
+
+    obs: torch.Tensor  # [To, Do] raw observations
+    generator: torch.Generator | None  # the episode's own: its noise does not depend on the batch
+    start: Any = None  # the dynamics' start(env) (None for base)
+    history: dict | None = None  # {signal: [T]} the executed trace, with anchor="episode"
 
 
 class Sampler:
     """One interface for the three methods: ``sample(obs, start, generator, history) -> (chunk
     [H, A], record)``; ``history`` ({signal: [T]}, the executed trace) only with
-    ``anchor="episode"``."""
+    ``anchor="episode"``. ``sample_many(requests)`` samples the chunks of many episodes in one
+    batch (lockstep evaluation): one denoiser call per reverse step and one dynamics call per
+    gradient for all of them; each episode's chunk is the one ``sample`` gives it alone, up to
+    the batched arithmetic's rounding. A record's times are the batch's, shared out evenly."""
 
     def __init__(self, policy: DiffusionPolicy, method: str, objective: Objective | None = None, cfg: GuidanceConfig | None = None):
         if method not in ("base", "rank", "guided"):
@@ -169,28 +224,54 @@ class Sampler:
         self.policy, self.method, self.objective = policy, method, objective
         self.cfg = cfg or GuidanceConfig()
 
-    @torch.no_grad()
     def sample(self, obs: torch.Tensor, start=None, generator: torch.Generator | None = None, history: dict | None = None):
-        t0 = time.perf_counter()
-        rec = ChunkRecord()
-        if self.method == "base":
-            chunk = self.policy.sample(obs, generator=generator)[0]
-        elif self.method == "rank":
-            chunks = self.policy.sample(obs, generator=generator, num_samples=self.cfg.rank_samples)
-            tg = time.perf_counter()
-            J = self.objective(start, self.policy.action_normalizer.normalize(chunks), semantics="exact", history=history)
-            rec.guidance_ms = 1000 * (time.perf_counter() - tg)
-            best = int(torch.argmax(torch.nan_to_num(J, nan=-math.inf)))
-            rec.rho_first, rec.rho_final = float(J[0]), float(J[best])
-            chunk = chunks[best]
-        else:
-            chunk = self._guided(obs, start, generator, rec, history)
-        rec.chunk_ms = 1000 * (time.perf_counter() - t0)
-        return chunk, rec
+        return self.sample_many([Request(obs, generator, start, history)])[0]
 
-    def _guided(self, obs, start, generator, rec: ChunkRecord, history) -> torch.Tensor:
-        cfg, obj = self.cfg, self.objective
-        spent, moved = 0.0, False  # moved: some step changed the chunk
+    @torch.no_grad()
+    def sample_many(self, requests: list[Request]) -> list[tuple[torch.Tensor, ChunkRecord]]:
+        """One (chunk [H, A], record) per request, in order."""
+        t0 = time.perf_counter()
+        E = len(requests)
+        recs = [ChunkRecord() for _ in requests]
+        obs = torch.stack([r.obs for r in requests])
+        gens = requests[0].generator if E == 1 else [r.generator for r in requests]
+        if self.method == "base":
+            chunks = list(self.policy.sample(obs, generator=gens))
+        elif self.method == "rank":
+            chunks = self._rank(obs, gens, requests, recs)
+        else:
+            chunks = self._guided(obs, gens, requests, recs)
+        for rec in recs:
+            rec.chunk_ms = 1000 * (time.perf_counter() - t0) / E
+        return list(zip(chunks, recs))
+
+    @staticmethod
+    def _per_row(requests: list[Request], field: str, n: int = 1):
+        """The requests' starts (or histories) for a batch of ``n`` rows per request: the one
+        request's own when there is one (every backend takes that), else a list of one per row."""
+        if len(requests) == 1:
+            return getattr(requests[0], field)
+        if all(getattr(r, field) is None for r in requests):
+            return None
+        return [getattr(r, field) for r in requests for _ in range(n)]
+
+    def _rank(self, obs, gens, requests, recs) -> list[torch.Tensor]:
+        N = self.cfg.rank_samples
+        chunks = self.policy.sample(obs, generator=gens, num_samples=N)  # [E * N, H, A], episode by episode
+        tg = time.perf_counter()
+        J = self.objective(self._per_row(requests, "start", N), self.policy.action_normalizer.normalize(chunks),
+                           semantics="exact", history=self._per_row(requests, "history", N)).view(len(requests), N)
+        best = torch.argmax(torch.nan_to_num(J, nan=-math.inf), dim=1)
+        for e, rec in enumerate(recs):
+            rec.guidance_ms = 1000 * (time.perf_counter() - tg) / len(requests)
+            rec.rho_first, rec.rho_final = float(J[e, 0]), float(J[e, best[e]])
+        return [chunks[e * N + int(best[e])] for e in range(len(requests))]
+
+    def _guided(self, obs, gens, requests, recs) -> list[torch.Tensor]:
+        cfg, obj, E = self.cfg, self.objective, len(requests)
+        start, history = self._per_row(requests, "start"), self._per_row(requests, "history")
+        spent = 0.0
+        moved = torch.zeros(E, dtype=torch.bool)  # moved: some step changed the episode's chunk
         num_steps = self.policy.num_reverse_steps()
         first = 0 if cfg.last_k is None else max(0, num_steps - cfg.last_k)
 
@@ -200,45 +281,59 @@ class Sampler:
                 return None
             t = time.perf_counter()
             x = info.sample if cfg.target == "sample" else info.pred_x0
-            g, _, J_exact = obj.grad(start, x[:1], history)
-            if rec.guided_steps == 0 and not cfg.decline:
-                rho = J_exact if cfg.target == "pred_x0" else obj(start, info.pred_x0[:1], "exact", history)
-                rec.rho_first = float(rho[0])
-            rec.guided_steps += 1
+            g, _, J_exact, finite = obj.grad(start, x[:E], history)
+            if recs[0].guided_steps == 0 and not cfg.decline:
+                rho = J_exact if cfg.target == "pred_x0" else obj(start, info.pred_x0[:E], "exact", history)
+                for e, rec in enumerate(recs):
+                    rec.rho_first = float(rho[e])
+            for e, rec in enumerate(recs):
+                rec.guided_steps += 1
+                rec.skipped_nonfinite += int(not finite[e])
             spent += time.perf_counter() - t
             if g is None:
-                rec.skipped_nonfinite += 1
                 return None
-            moved = moved or bool(torch.any(g))
-            return torch.cat([cfg.scale * g, torch.zeros_like(x[1:])])  # the reference row is not guided
+            moved = moved | g.flatten(1).any(1)
+            return torch.cat([cfg.scale * g, torch.zeros_like(x[E:])])  # the reference rows are not guided
 
-        a = self.policy.sample(obs, generator=generator, guide=guide, branch_at=first if cfg.decline else None)
+        a = self.policy.sample(obs, generator=gens, guide=guide, branch_at=first if cfg.decline else None)
         t = time.perf_counter()
-        a_norm = self.policy.action_normalizer.normalize(a[:1])
-        rho = None  # exact robustness of the current a_norm, once known
+        a_norm = self.policy.action_normalizer.normalize(a[:E])
+        rho = torch.full((E,), math.nan)  # exact robustness of each row's current a_norm, once known
+        known = torch.zeros(E, dtype=torch.bool)
+        live = list(range(E))  # rows still taking ascent steps
         for i in range(cfg.final_steps):
-            g, _, rho = obj.grad(start, a_norm, history)
+            if not live:
+                break
+            g, _, r, finite = obj.grad(_rows(start, live), a_norm[live], _rows(history, live))
+            rho[live], known[live] = r, True
             if i == 0:
-                rec.rho_denoised = float(rho[0])
-            if g is None:
-                rec.skipped_nonfinite += 1
-                break  # the same chunk would give the same gradient again
-            if not torch.any(g):
-                break  # above the margin (or a flat objective): further steps change nothing
-            a_norm = (a_norm + cfg.final_lr * g).clamp(-1.0, 1.0)
-            rho, moved = None, True
-        if rho is None:
-            rho = obj(start, a_norm, "exact", history)
-        if cfg.final_steps == 0:
-            rec.rho_denoised = float(rho[0])
-        rec.rho_final = float(rho[0])
-        chunk = self.policy.action_normalizer.unnormalize(a_norm)[0]
+                for e in live:
+                    recs[e].rho_denoised = float(rho[e])
+            still = []
+            for n, e in enumerate(live):
+                if not finite[n]:
+                    recs[e].skipped_nonfinite += 1  # the same chunk would give the same gradient again
+                elif bool(g[n].any()):  # else above the margin (or a flat objective): nothing changes
+                    a_norm[e] = (a_norm[e] + cfg.final_lr * g[n]).clamp(-1.0, 1.0)
+                    known[e], moved[e] = False, True
+                    still.append(e)
+            live = still
+        unknown = (~known).nonzero().flatten().tolist()
+        if unknown:
+            rho[unknown] = obj(_rows(start, unknown), a_norm[unknown], "exact", _rows(history, unknown))
+        chunks = list(self.policy.action_normalizer.unnormalize(a_norm))
+        for e, rec in enumerate(recs):
+            if cfg.final_steps == 0:
+                rec.rho_denoised = float(rho[e])
+            rec.rho_final = float(rho[e])
         if cfg.decline:  # the policy's own chunk, unless the guided one predicts better
-            own = a[1]
-            rho_own = obj(start, self.policy.action_normalizer.normalize(own[None]), "exact", history)
-            rec.rho_first = float(rho_own[0])
-            if not moved or not bool(rho[0] > rho_own[0]):
-                chunk, rec.declined, rec.rho_final = own, moved, rec.rho_first
+            own = a[E:]
+            rho_own = obj(start, self.policy.action_normalizer.normalize(own), "exact", history)
+            for e, rec in enumerate(recs):
+                rec.rho_first = float(rho_own[e])
+                if not moved[e] or not bool(rho[e] > rho_own[e]):
+                    chunks[e], rec.declined, rec.rho_final = own[e], bool(moved[e]), rec.rho_first
         spent += time.perf_counter() - t
-        rec.guidance_ms = 1000 * spent
-        return chunk
+        for rec in recs:
+            rec.guidance_ms = 1000 * spent / E
+        return chunks

@@ -175,7 +175,11 @@ class Dynamics(Protocol):
     ``begin_episode(env)`` is called once per episode, after ``reset`` (the simulator takes the
     episode's scene there). ``gradient_in_forward``: the backend estimates its Jacobian in the
     forward pass itself (the simulators), so a sampler checks with a plain rollout first
-    whether a chunk needs a gradient at all."""
+    whether a chunk needs a gradient at all.
+
+    Lockstep evaluation keeps several episodes live in one process: ``begin_episode`` and
+    ``start`` are called for each environment, and ``rollout`` then gets a list of starts, one
+    per action row (rows of one episode repeat the same start object)."""
 
     name: str
     horizon: int

@@ -310,13 +310,15 @@ def cmd_eval(args) -> int:
     config = _eval_config(args, task)
     seeds = _seeds(args, task)
     _at_least("--workers", args.workers)
+    _at_least("--lockstep", args.lockstep)
     out = Path(args.out)
     if args.spec_file:
         return _eval_suite(args, task, config, methods, seeds, out)
     _check_run(task, config, methods, out, args.resume)
     t0 = time.time()
     episodes = run_evaluation(task, config, methods, seeds, out, workers=args.workers, resume=args.resume,
-                              ray_address=args.ray, time_limit=args.time_limit, setup=_provenance(config.policy, config.wm))
+                              ray_address=args.ray, time_limit=args.time_limit, lockstep=args.lockstep,
+                              setup={**_provenance(config.policy, config.wm), "lockstep": args.lockstep})
     mine = [e for e in episodes if e["method"] in methods and e["seed"] in seeds]
     summary = write_report(mine, task, out, spec=config.spec) if mine else {}
     print(markdown_table(summary, task) if summary else "no episode finished")
@@ -349,7 +351,8 @@ def _eval_suite(args, task, config, methods, seeds, out: Path) -> int:
 
     def run(cfg, ms, run_out):
         eps = run_evaluation(task, cfg, ms, seeds, run_out, workers=args.workers, resume=args.resume,
-                             ray_address=args.ray, time_limit=args.time_limit, setup=_provenance(cfg.policy, cfg.wm))
+                             ray_address=args.ray, time_limit=args.time_limit, lockstep=args.lockstep,
+                             setup={**_provenance(cfg.policy, cfg.wm), "lockstep": args.lockstep})
         mine = [e for e in eps if e["seed"] in seeds]  # every method of the folder: a later one joins the table
         if mine:
             write_report(mine, task, run_out, spec=cfg.spec)
@@ -628,6 +631,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_run_options(v)
     v.add_argument("--workers", type=int, default=1,
                    help="parallel processes on this machine (with --ray: Ray actors; the result does not depend on it)")
+    v.add_argument("--lockstep", type=int, default=1, metavar="B",
+                   help="B episodes of a method advance together in each process: their chunks are sampled in one "
+                   "batch (one denoiser call per reverse step, one dynamics call per gradient). A seed gives the same "
+                   "episode whatever B is, up to the batch's rounding (contact can amplify it). Default 1")
     v.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                    help="run the episodes as Ray actors (pip install -e '.[ray]'): no ADDRESS starts Ray here, 'auto' "
                    "joins the running cluster, or ray://host:port; every node needs this checkout and its checkpoints")

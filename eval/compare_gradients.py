@@ -61,12 +61,12 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
         sim.begin_episode(env)
         for a in ep.actions[:t]:
             env.step(a)
-        s_start, l_start = sim.start(env), learned.start(env)
+        s_start, l_start = env.get_state(), learned.start(env)
         keys = policy.config.obs_keys
         obs = torch.as_tensor(np.stack([np.concatenate([ep.obs[k][j] for k in keys]) for j in (t - 1, t)]), dtype=torch.float32)
         chunk = policy.sample(obs, generator=torch.Generator().manual_seed(seed + i))
         a_norm = policy.action_normalizer.normalize(chunk)
-        g_l, J_l, _ = obj_l.grad(l_start, a_norm)
+        g_l, J_l, _, _ = obj_l.grad(l_start, a_norm)
         g_l = g_l[0].numpy()
         raw = chunk[0].double().numpy()[: obj_l.horizon]
         scale = policy.action_normalizer.half_range.double().numpy()  # d raw / d normalized

@@ -56,6 +56,7 @@ class Runner:
         self.scales = {s.name: s.scale for s in task.signal_table}  # robustness is counted in these
         self.scored = {text: stl.parse(text) for text in dict.fromkeys((config.spec, *config.score))}
         self.env = task.make_env()
+        self.envs = [self.env]  # one per lockstep slot
         self._dynamics: dict = {}
 
     def scores(self, states: np.ndarray, success_at: int | None) -> dict:
@@ -85,13 +86,66 @@ class Runner:
         g = self.config.guidance
         return Sampler(self.policy, kind, Objective(self.policy, d, self.formula, g, self.scales), g), d
 
+    def slot_env(self, slot: int):
+        """The environment of lockstep slot ``slot`` (slot 0 is ``self.env``)."""
+        while len(self.envs) <= slot:
+            self.envs.append(self.task.make_env())
+        return self.envs[slot]
+
     def run(self, method: str, seed: int) -> dict:
+        return self.run_many(method, [seed])[0]
+
+    def run_many(self, method: str, seeds: list[int]) -> list[dict]:
+        """The episodes of ``seeds`` in lockstep, one environment each: at every chunk boundary
+        the episodes that need a chunk are sampled in one batch (``Sampler.sample_many``). Each
+        episode draws from its own generator, so a seed gives the same episode, up to the
+        batched arithmetic's rounding, whichever episodes share its batch. An episode that
+        fails gives its error and the others go on; a failed batch fails its episodes."""
         from diffsim_guide.guidance import Sampler
 
-        cfg, task = self.config, self.task
         sampler, dyn = self.sampler(method)
         base = Sampler(self.policy, "base")
-        env, pol = self.env, self.policy
+        live = {}  # slot -> (episode coroutine, its pending Request and whether guided)
+        out: list[dict | None] = [None] * len(seeds)
+
+        def advance(i, reply=None):
+            try:
+                live[i] = (live[i][0], live[i][0].send(reply)) if reply is not None else (live[i][0], next(live[i][0]))
+            except StopIteration as e:
+                out[i] = e.value
+                del live[i]
+            except Exception as e:  # noqa: BLE001 - one bad episode must not lose the others
+                log.exception("episode %s seed %d failed", method, seeds[i])
+                out[i] = {"method": method, "seed": seeds[i], "error": f"{type(e).__name__}: {e}"}
+                del live[i]
+
+        for i, seed in enumerate(seeds):
+            live[i] = (self._episode(method, seed, self.slot_env(i), dyn), None)
+            advance(i)
+        while live:
+            for s, guided in ((sampler, True), (base, False)):
+                slots = [i for i, (_, (req, active)) in live.items() if active == guided]
+                if not slots:
+                    continue
+                try:
+                    replies = s.sample_many([live[i][1][0] for i in slots])
+                except Exception as e:  # noqa: BLE001
+                    log.exception("a batch of %s failed", method)
+                    for i in slots:
+                        out[i] = {"method": method, "seed": seeds[i], "error": f"{type(e).__name__}: {e}"}
+                        del live[i]
+                    continue
+                for i, reply in zip(slots, replies):
+                    advance(i, reply)
+        return out
+
+    def _episode(self, method: str, seed: int, env, dyn):
+        """One episode as a coroutine: it yields ``(Request, guided)`` at every chunk boundary,
+        is sent ``(chunk, record)`` back, and returns the episode's record."""
+        from diffsim_guide.guidance import Request
+
+        cfg, task = self.config, self.task
+        pol = self.policy
         keys = pol.config.obs_keys
         gen = torch.Generator().manual_seed(seed)
         state = env.reset(seed)
@@ -113,7 +167,7 @@ class Runner:
                 if active and episode_anchor:  # the executed trace s_0 .. s_t, without gradient
                     history = {k: torch.as_tensor(v, dtype=torch.float32)
                                for k, v in task.signals(np.array(states)).items() if k in self.formula.signals}
-                chunk, rec = (sampler if active else base).sample(obs, start, gen, history)
+                chunk, rec = yield Request(obs, gen, start, history), active
                 queue = list(chunk[: pol.config.n_action_steps].numpy())
                 chunks.append({"t": t, "guided": active, **rec.as_dict()})
             action = queue.pop(0)
@@ -152,13 +206,14 @@ def _init(task: Task, config: EvalConfig):
     _runner = Runner(task, config)
 
 
-def _run(job):
-    method, seed = job
+def _run(job) -> list[dict]:
+    """A job is (method, seeds): one episode, or a lockstep group."""
+    method, seeds = job
     try:
-        return _runner.run(method, seed)
+        return [_runner.run(method, seeds[0])] if len(seeds) == 1 else _runner.run_many(method, list(seeds))
     except Exception as e:  # one bad episode must not lose the others
-        log.exception("episode %s seed %d failed", method, seed)
-        return {"method": method, "seed": seed, "error": f"{type(e).__name__}: {e}"}
+        log.exception("episodes %s seeds %s failed", method, seeds)
+        return [{"method": method, "seed": s, "error": f"{type(e).__name__}: {e}"} for s in seeds]
 
 
 def _records(path: Path):
@@ -203,7 +258,7 @@ def read_episodes(path: Path) -> list[dict]:
 
 def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: list[int], out_dir, workers: int = 1,
                    resume: bool = False, ray_address: str | None = None, time_limit: float | None = None,
-                   setup: dict | None = None) -> list[dict]:
+                   setup: dict | None = None, lockstep: int = 1) -> list[dict]:
     """Run every (method, seed) not yet in ``out_dir/episodes.jsonl``; returns all episodes.
 
     ``workers > 1``: that many local processes. ``ray_address``: Ray actors instead ('local'
@@ -213,7 +268,11 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
     no episode starts after it; those running finish, and ``resume`` continues later. Jobs
     start in order (every seed of the first method, then the next method's), so that a cut run
     holds a prefix of the seeds. ``setup``: what else ``setup.json`` records (commit, checkpoints'
-    sha256), beside the whole configuration, the methods and the seeds."""
+    sha256), beside the whole configuration, the methods and the seeds. ``lockstep``: each job is
+    that many consecutive seeds of one method, run together in one process (``Runner.run_many``);
+    an interruption then loses at most the groups in flight."""
+    if lockstep < 1:
+        raise ValueError(f"lockstep must be at least 1, got {lockstep}")
     out_dir = Path(out_dir)
     path = out_dir / "episodes.jsonl"
     if path.exists() and not resume:
@@ -228,11 +287,13 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
     out_dir.mkdir(parents=True, exist_ok=True)
     _drop_torn_line(path)
     done = done_jobs(path)
-    jobs = [(m, s) for m in methods for s in seeds if (m, s) not in done]
+    todo = [(m, [s for s in seeds if (m, s) not in done]) for m in methods]
+    jobs = [(m, tuple(left[i:i + lockstep])) for m, left in todo for i in range(0, len(left), lockstep)]
+    n_todo = sum(len(group) for _, group in jobs)
     if jobs or not (out_dir / "setup.json").exists():  # a finished run resumed keeps the setup it ran with
         (out_dir / "setup.json").write_text(jsonio.dumps(record, indent=1))
     deadline = None if time_limit is None else _clock() + time_limit
-    bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - len(jobs), desc="eval", unit="ep")
+    bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - n_todo, desc="eval", unit="ep")
     with open(path, "a") as f:
         if ray_address is not None:
             results = _ray_results((task, config), jobs, ray_address, workers, deadline)
@@ -241,12 +302,13 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
         else:
             results = _local_results((task, config), jobs, deadline)
         written = 0
-        for r in results:  # every job started yields its episode (or its error) once
-            _write(f, r, bar)
-            written += 1
+        for group in results:  # every job started yields its episodes (or their errors) once
+            for r in group:
+                _write(f, r, bar)
+                written += 1
     bar.close()
-    if written < len(jobs):
-        tqdm.write(f"time limit of {time_limit:.0f} s reached: {len(jobs) - written} episodes not started "
+    if written < n_todo:
+        tqdm.write(f"time limit of {time_limit:.0f} s reached: {n_todo - written} episodes not started "
                    "(run again with --resume to continue)")
     return read_episodes(path)
 

@@ -1,7 +1,7 @@
 """The ``learned`` backend: the MLP world model behind the ``Dynamics`` protocol.
 
-``start``: the live episode's state vector [D] (or [B, D]); the prediction goes through the
-task's signal function, as every backend's does."""
+``start``: the live episode's state vector [D] (or [B, D], or a list of one [D] per row); the
+prediction goes through the task's signal function, as every backend's does."""
 
 from __future__ import annotations
 
@@ -30,6 +30,8 @@ class LearnedDynamics:
         return torch.as_tensor(env.state(), dtype=torch.float32)
 
     def rollout(self, start, actions: torch.Tensor) -> dict:
+        if isinstance(start, list):  # one per row: a batch of several episodes
+            start = torch.stack([torch.as_tensor(s) for s in start])
         start = torch.as_tensor(start, dtype=actions.dtype)
         if start.ndim == 1:
             start = start[None]

@@ -104,7 +104,7 @@ class DiffusionPolicy(nn.Module):
         self,
         obs: torch.Tensor,
         *,
-        generator: torch.Generator | None = None,
+        generator: torch.Generator | list[torch.Generator] | None = None,
         num_samples: int = 1,
         guide: Callable[[StepInfo], torch.Tensor | None] | None = None,
         sampler: str | None = None,
@@ -119,16 +119,23 @@ class DiffusionPolicy(nn.Module):
         ``[2B, H, A]``, the guided samples first, and the first B rows are exactly what the call
         without ``branch_at`` returns (the generator is drawn from the same way). The copies are
         what the policy itself would have sampled: the guided chunk's reference.
+
+        ``generator``: one generator for the whole batch, or a list of one per observation row
+        (lockstep evaluation: many episodes in one call). With a list, row i's noise is drawn
+        from generator i exactly as a call on row i alone draws it, so each row's samples equal
+        that call's up to the batched network's rounding.
         """
         c = self.config
         if obs.ndim == 2:
             obs = obs[None]
         if obs.shape[1:] != (c.obs_horizon, c.obs_dim):
             raise ValueError(f"obs must be [B, {c.obs_horizon}, {c.obs_dim}], got {list(obs.shape)}")
+        if isinstance(generator, (list, tuple)) and len(generator) != obs.shape[0]:
+            raise ValueError(f"one generator per observation row: {len(generator)} for {obs.shape[0]} rows")
         obs = obs.repeat_interleave(num_samples, 0)
         cond = self.obs_normalizer.normalize(obs.to(self.action_normalizer.center)).flatten(1)
         B = cond.shape[0]
-        x = torch.randn((B, c.horizon, c.action_dim), generator=generator, device=cond.device)
+        x = _randn((B, c.horizon, c.action_dim), generator, cond.device)
         for info in self.reverse_steps(x, cond, sampler=sampler, num_inference_steps=num_inference_steps,
                                        branch_at=branch_at):
             mean = info.mean
@@ -136,7 +143,7 @@ class DiffusionPolicy(nn.Module):
                 delta = guide(info)
                 if delta is not None:
                     mean = mean + delta
-            noise = torch.randn((B, *mean.shape[1:]), generator=generator, device=mean.device) if info.std > 0 else 0.0
+            noise = _randn((B, *mean.shape[1:]), generator, mean.device) if info.std > 0 else 0.0
             if info.std > 0 and mean.shape[0] > B:  # the unguided copies share the noise
                 noise = noise.repeat(mean.shape[0] // B, 1, 1)
             x = mean + info.std * noise
@@ -164,6 +171,15 @@ class DiffusionPolicy(nn.Module):
             info = StepInfo(i, len(steps), int(k), x, x0, mean, std)
             yield info
             x = info.next_sample
+
+
+def _randn(shape: tuple, generator, device) -> torch.Tensor:
+    """Standard normal noise of ``shape``; with a list of generators, block i of the first axis
+    (of ``shape[0] // len(generators)`` rows) is drawn from generator i."""
+    if not isinstance(generator, (list, tuple)):
+        return torch.randn(shape, generator=generator, device=device)
+    rows = shape[0] // len(generator)
+    return torch.cat([torch.randn((rows, *shape[1:]), generator=g, device=device) for g in generator])
 
 
 def make_scheduler(c: PolicyConfig, kind: str, num_inference_steps: int | None = None):

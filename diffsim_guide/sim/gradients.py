@@ -68,9 +68,10 @@ class SimRollout(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, actions: torch.Tensor, estimate):
+        """``estimate(a [H, A]) -> (states, jacobian)``, or a list of one per row."""
         states, jacs = [], []
-        for a in actions.detach().double().numpy():  # [H, A] per chunk
-            s, j = estimate(a)
+        for i, a in enumerate(actions.detach().double().numpy()):  # [H, A] per chunk
+            s, j = (estimate[i] if isinstance(estimate, list) else estimate)(a)
             states.append(s)
             jacs.append(j)
         ctx.save_for_backward(torch.as_tensor(np.stack(jacs), dtype=actions.dtype))

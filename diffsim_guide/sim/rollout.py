@@ -7,7 +7,9 @@ different engines; the gradient estimators and everything above them are shared.
 from __future__ import annotations
 
 from functools import partial
-from typing import Callable
+from typing import Callable, NamedTuple
+
+import numpy as np
 
 import torch
 
@@ -15,16 +17,26 @@ from diffsim_guide.sim.gradients import SimRollout, jacobian_fd, jacobian_smooth
 from diffsim_guide.types import Engine, Scene, SimConfig, SimState, Task, TaskEnv
 
 
+class SimStart(NamedTuple):
+    """What ``SimDynamics.start`` returns: the live episode's state and the engine of its scene."""
+
+    state: SimState
+    engine: Engine
+
+
 class SimDynamics:
-    """``start``: the live episode's SimState; ``rollout`` is differentiable through the chosen
-    estimator when the actions require grad, a plain batched rollout otherwise."""
+    """``start``: the live episode's SimState with its engine; ``rollout`` is differentiable
+    through the chosen estimator when the actions require grad, a plain batched rollout
+    otherwise. Several live episodes (lockstep) each keep their own engine, made for their
+    environment's scene."""
 
     gradient_in_forward = True  # the Jacobian is estimated in the forward pass: check margins without grad
 
     def __init__(self, name: str, make_engine: Callable[[Scene], Engine], task: Task, sim: SimConfig, horizon: int = 16):
         self.name = name
         self._make_engine = make_engine
-        self.engine: Engine | None = None
+        self._engines: dict[int, Engine] = {}  # id(env) -> the engine of its scene
+        self.engine: Engine | None = None  # the engine of the episode begun last
         self.task, self.sim = task, sim
         self.signals = tuple(s.name for s in task.signal_table)
         self.horizon = horizon
@@ -34,29 +46,46 @@ class SimDynamics:
         """The episode's scene, once: a new engine when the model was rebuilt (robosuite's hard
         reset), else the same engine with the episode's controller parameters."""
         scene = env.scene()
-        if self.engine is None or scene.model is not self.engine.scene.model:
-            self.engine = self._make_engine(scene)
+        engine = self._engines.get(id(env))
+        if engine is None or scene.model is not engine.scene.model:
+            engine = self._make_engine(scene)
         else:
-            self.engine.set_scene(scene)
+            engine.set_scene(scene)
+        self._engines[id(env)] = self.engine = engine
 
-    def start(self, env: TaskEnv) -> SimState:
-        return env.get_state()
-
-    def states(self, start: SimState, actions: torch.Tensor) -> torch.Tensor:
-        """actions [B, H, A] -> states [B, H, D]."""
-        if self.engine is None:
+    def start(self, env: TaskEnv) -> SimStart:
+        if id(env) not in self._engines:
             raise RuntimeError("begin_episode(env) must be called before the first rollout")
-        if actions.requires_grad:
+        return SimStart(env.get_state(), self._engines[id(env)])
+
+    def states(self, start: SimStart | list, actions: torch.Tensor) -> torch.Tensor:
+        """actions [B, H, A] -> states [B, H, D]; ``start`` one for every row or a list of one per row."""
+        starts = start if isinstance(start, list) else [start] * actions.shape[0]
+        if actions.requires_grad:  # one estimate per row, from its own start
             if self.sim.estimator == "fd":
-                est = partial(jacobian_fd, self.engine, start, step=self.sim.step, frozen=self.frozen)
+                est = [partial(jacobian_fd, s.engine, s.state, step=self.sim.step, frozen=self.frozen) for s in starts]
             else:
-                est = partial(jacobian_smooth, self.engine, start, sigma=self.sim.step, samples=self.sim.samples,
-                              frozen=self.frozen)
+                est = [partial(jacobian_smooth, s.engine, s.state, sigma=self.sim.step, samples=self.sim.samples,
+                               frozen=self.frozen) for s in starts]
             return SimRollout.apply(actions, est)
-        out = self.engine.rollout(start, actions.detach().double().numpy())
+        a = actions.detach().double().numpy()
+        out = np.empty((*a.shape[:2], self.task.state_dim))
+        for rows in _groups(starts):  # the rows of one episode in one batch of its engine
+            out[rows] = starts[rows[0]].engine.rollout(starts[rows[0]].state, a[rows])
         return torch.as_tensor(out, dtype=actions.dtype)
 
-    def rollout(self, start: SimState, actions: torch.Tensor) -> dict:
+    def rollout(self, start: SimStart | list, actions: torch.Tensor) -> dict:
         states = self.states(start, actions)
-        prev = None if start.vector is None else torch.as_tensor(start.vector, dtype=states.dtype)
-        return self.task.signals(states, prev=prev)
+        starts = start if isinstance(start, list) else [start]
+        if any(s.state.vector is None for s in starts):
+            return self.task.signals(states)
+        prev = torch.stack([torch.as_tensor(s.state.vector, dtype=states.dtype) for s in starts])
+        return self.task.signals(states, prev=prev if len(starts) > 1 else prev[0])
+
+
+def _groups(starts: list) -> list[list[int]]:
+    """Row indices grouped by start object, in order of first appearance."""
+    groups: dict[int, list[int]] = {}
+    for i, s in enumerate(starts):
+        groups.setdefault(id(s), []).append(i)
+    return list(groups.values())

@@ -8,7 +8,7 @@ import torch
 import stl
 from diffsim_guide.dynamics import available, make_dynamics
 from diffsim_guide.dynamics.learned import LearnedDynamics
-from diffsim_guide.guidance import Objective, Sampler
+from diffsim_guide.guidance import Objective, Request, Sampler
 from diffsim_guide.policy import DiffusionPolicy, PolicyConfig
 from diffsim_guide.types import Dynamics, EvalConfig, GuidanceConfig
 from eval.tasks.toy import TASK as TOY
@@ -32,7 +32,8 @@ class Integrator:
         return 0.0
 
     def rollout(self, start, actions):
-        x = float(start) + 0.1 * torch.cumsum(actions[..., 0], -1)
+        x0 = torch.tensor(start, dtype=actions.dtype)[:, None] if isinstance(start, list) else float(start)
+        x = x0 + 0.1 * torch.cumsum(actions[..., 0], -1)
         if self.poison:
             x = x * torch.tensor(float("nan"))
         return {"x": x, "y": actions[..., 1]}
@@ -155,11 +156,11 @@ def test_frozen_dims_and_margin(policy):
     cfg = GuidanceConfig(frozen_dims=(1,))
     obj = Objective(policy, Integrator(), phi, cfg)
     a = torch.randn(3, 16, 2)
-    g, _, _ = obj.grad(0.0, a)
+    g, _, _, _ = obj.grad(0.0, a)
     assert torch.all(g[..., 1] == 0) and torch.any(g[..., 0] != 0)
     easy = stl.parse("G(x > -100)")
     cfg = GuidanceConfig(margin=1.0)
-    g, J, _ = Objective(policy, Integrator(), easy, cfg).grad(0.0, a)
+    g, J, _, _ = Objective(policy, Integrator(), easy, cfg).grad(0.0, a)
     assert torch.all(J > 1.0) and torch.all(g == 0)  # satisfied by more than the margin: left alone
 
 
@@ -232,6 +233,50 @@ def test_decline_executes_the_policys_chunk_where_guidance_does_not_help(policy)
                 assert rec.rho_final == rec.rho_first
             else:
                 assert not rec.declined and _rho(phi, 0.0, chunk) < _rho(phi, 0.0, own)
+
+
+@pytest.fixture
+def float64():
+    before = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(before)
+
+
+@pytest.mark.parametrize("method, cfg", [
+    ("base", GuidanceConfig()),
+    ("rank", GuidanceConfig(rank_samples=6)),
+    ("guided", GuidanceConfig(final_steps=3, margin=0.5)),  # some episodes start above the margin
+    ("guided", GuidanceConfig(decline=False, last_k=3, final_steps=2, margin=None)),
+    ("guided", GuidanceConfig(anchor="episode", final_steps=2)),  # histories of different lengths
+])
+def test_a_batch_of_episodes_samples_what_each_alone_does(policy, method, cfg, float64):
+    """Lockstep: five episodes (their own observations, starts, histories and generators) in
+    one sample_many call give each the chunk and the record that sample gives it alone. In
+    float64, so that the batched network's rounding (float32: up to 3e-5 after guidance's
+    unit steps) does not hide a difference of logic."""
+    import copy
+
+    policy = copy.deepcopy(policy).double()
+    phi = stl.parse("F[0,30](x > 0.6) & G(y < 0.5)" if cfg.anchor == "episode" else "F[0,15](x > 0.6) & G(y < 0.5)")
+    obj = Objective(policy, Integrator(), phi, cfg, {"x": 0.1, "y": 0.1}) if method != "base" else None
+    s = Sampler(policy, method, obj, cfg)
+    g = torch.Generator().manual_seed(7)
+    starts = [0.0, 0.55, -0.2, 0.9, 0.3]
+    hist = [{"x": torch.rand(n, generator=g) * 0.5, "y": torch.zeros(n)} if cfg.anchor == "episode" else None
+            for n in (3, 8, 1, 12, 5)]
+    obs = [torch.randn(2, 3, generator=g) for _ in starts]
+    alone = [s.sample(o, x, torch.Generator().manual_seed(100 + e), h) for e, (o, x, h) in enumerate(zip(obs, starts, hist))]
+    requests = [Request(o, torch.Generator().manual_seed(100 + e), x, h) for e, (o, x, h) in enumerate(zip(obs, starts, hist))]
+    together = s.sample_many(requests)
+    for (c1, r1), (c2, r2) in zip(alone, together):
+        torch.testing.assert_close(c2, c1, atol=1e-10, rtol=0)
+        for field in ("rho_first", "rho_denoised", "rho_final"):
+            a, b = getattr(r1, field), getattr(r2, field)
+            assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, abs=1e-10), field
+        assert (r1.guided_steps, r1.skipped_nonfinite, r1.declined) == (r2.guided_steps, r2.skipped_nonfinite, r2.declined)
+    if method == "guided" and cfg.margin == 0.5:
+        assert len({r.rho_denoised > 0.5 for _, r in alone}) == 2  # the batch mixes rows above and below the margin
 
 
 rtamt = pytest.importorskip("rtamt")

@@ -118,6 +118,46 @@ def test_the_real_runner_runs_a_toy_episode_deterministically(toy_run):
     assert base["guidance_ms"] == 0 and not any(c["guided"] for c in base["chunks"])
 
 
+@pytest.mark.parametrize("method", ["base", "rank-learned", "guided-learned", "guided-mujoco"])
+def test_lockstep_gives_every_seed_its_own_episode(toy_run, method):
+    """Four episodes in lockstep: each seed's first chunk equals the one it gets alone within
+    1e-5, and so does the whole episode on this contact-free task."""
+    import numpy as np
+
+    config = EvalConfig(task="toy", policy=str(toy_run / "policy.pt"), wm=str(toy_run / "wm.pt"), spec="G(hand_y < 0)",
+                        horizon_steps=24, record=True)
+    r = runner.Runner(TOY, config)
+    seeds = [3, 4, 5, 6]
+    together = r.run_many(method, seeds)
+    for seed, b in zip(seeds, together):
+        a = r.run(method, seed)
+        assert b["seed"] == seed and b["steps"] == a["steps"]
+        np.testing.assert_allclose(b["actions"][:8], a["actions"][:8], atol=1e-5, rtol=0)
+        np.testing.assert_allclose(b["states"], a["states"], atol=1e-4, rtol=0)
+        assert [c["guided"] for c in b["chunks"]] == [c["guided"] for c in a["chunks"]]
+
+
+def test_lockstep_groups_write_every_episode_once_and_resume(tmp_path, monkeypatch):
+    class GroupRunner(FakeRunner):
+        groups = []
+
+        def run_many(self, method, seeds):
+            GroupRunner.groups.append((method, tuple(seeds)))
+            return [self.run(method, s) for s in seeds]
+
+    monkeypatch.setattr(runner, "Runner", GroupRunner)
+    FakeRunner.crash = False
+    runner.run_evaluation(TOY, CONFIG, ["base", "guided-learned"], [1, 2, 3, 4, 5], tmp_path, lockstep=3)
+    assert GroupRunner.groups == [("base", (1, 2, 3)), ("base", (4, 5)), ("guided-learned", (1, 2, 3)),
+                                  ("guided-learned", (4, 5))]
+    eps = runner.run_evaluation(TOY, CONFIG, ["base", "guided-learned"], [1, 2, 3, 4, 5, 6, 7], tmp_path, resume=True,
+                                lockstep=3)
+    assert len(eps) == 14 and len({(e["method"], e["seed"]) for e in eps}) == 14
+    assert GroupRunner.groups[4:] == [("base", (6, 7)), ("guided-learned", (6, 7))]
+    with pytest.raises(ValueError, match="lockstep must be at least 1"):
+        runner.run_evaluation(TOY, CONFIG, ["base"], [1], tmp_path / "other", lockstep=0)
+
+
 @pytest.mark.slow  # Ray's start and two actors: minutes on 2 cores
 def test_ray_actors_give_the_same_episodes_as_one_process(tmp_path, toy_run):
     pytest.importorskip("ray")
