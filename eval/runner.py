@@ -157,7 +157,7 @@ class Runner:
         noisy = [j for j in range(task.action_dim) if j not in task.frozen_action_dims]
         success_at = None
         episode_anchor = cfg.guidance.anchor == "episode"
-        t0 = time.perf_counter()
+        t0, env_s = time.perf_counter(), 0.0
         for t in range(cfg.horizon_steps or task.horizon_steps):
             if not queue:
                 obs = torch.as_tensor(np.stack(obs_hist[-pol.config.obs_horizon:]), dtype=torch.float32)
@@ -176,7 +176,9 @@ class Runner:
                 noise = torch.randn(len(noisy), generator=gen).numpy() * cfg.action_noise
                 action[noisy] = np.clip(action[noisy] + noise, -1.0, 1.0)
             executed.append(np.asarray(action, np.float32))
+            ts = time.perf_counter()
             state, ok = env.step(action)
+            env_s += time.perf_counter() - ts
             states.append(state)
             obs_hist.append(policy_obs())
             if ok and success_at is None:
@@ -192,7 +194,9 @@ class Runner:
             "skipped_nonfinite": int(sum(c["skipped_nonfinite"] for c in chunks)),
             "declined": int(sum(c["declined"] for c in chunks)),
             "scores": self.scores(np.array(states), success_at),
-            "wall_s": round(time.perf_counter() - t0, 2),
+            "wall_s": round(time.perf_counter() - t0, 2),  # in lockstep: while the whole group ran
+            "env_step_s": round(env_s, 3),  # the environment's own steps: the floor of the episode's cost
+            "first_actions": executed[: pol.config.n_action_steps],  # the first chunk's: compares lockstep runs
             "chunks": chunks,
             **recorded,
         }
