@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+from eval.cli import eval_config
 from eval.report import summarize
 from eval.runner import run_evaluation
-from eval.tasks import get_task
 
 METHODS = ["base", "rank-learned", "guided-learned"]
 
@@ -36,8 +36,6 @@ def run(task, config, seeds, out: Path, workers: int, lockstep: int) -> tuple[fl
 
 
 def main():
-    from diffsim_guide.types import EvalConfig
-
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", default="can")
     p.add_argument("--episodes", type=int, default=50)
@@ -45,8 +43,7 @@ def main():
     p.add_argument("--lockstep", type=int, default=25)
     p.add_argument("--out", help="keep the two runs here (OUT/unbatched, OUT/lockstep-B)")
     args = p.parse_args()
-    task = get_task(args.task)
-    config = EvalConfig(task=task.name, policy=task.default_policy, wm=task.default_wm, spec=task.default_spec)
+    task, config = eval_config(["--task", args.task])  # what 'diffsim-guide eval' runs
     seeds = [task.eval_seed_base + i for i in range(args.episodes)]
     root = Path(args.out) if args.out else Path(tempfile.mkdtemp(prefix="lockstep-bench-"))
     runs = {}

@@ -216,6 +216,14 @@ def _eval_config(args, task, **extra):
                       guide_during=args.guide_during, **extra)
 
 
+def eval_config(argv: list[str] = ()):
+    """(task, EvalConfig) of the command line ``diffsim-guide eval ARGV``: the configuration a
+    script runs to get what the command runs (the task's frozen action dimensions included)."""
+    args = build_parser().parse_args(["eval", *argv])
+    task = _task(args)
+    return task, _eval_config(args, task)
+
+
 def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> None:
     """Everything a run needs, checked before any episode and before anything is written:
     methods and their backends, the checkpoints, the formula against the backends' signals."""

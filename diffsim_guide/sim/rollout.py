@@ -13,22 +13,28 @@ import numpy as np
 
 import torch
 
-from diffsim_guide.sim.gradients import SimRollout, jacobian_fd, jacobian_smooth
+from diffsim_guide.sim.gradients import SimRollout, jacobian_fd, jacobian_fd_batch, jacobian_smooth, per_row
 from diffsim_guide.types import Engine, Scene, SimConfig, SimState, Task, TaskEnv
 
 
 class SimStart(NamedTuple):
-    """What ``SimDynamics.start`` returns: the live episode's state and the engine of its scene."""
+    """What ``SimDynamics.start`` returns: the live episode's state, the engine of its scene and
+    its controller's nullspace posture (per world on an engine shared by several episodes)."""
 
     state: SimState
     engine: Engine
+    posture: np.ndarray | None = None
 
 
 class SimDynamics:
     """``start``: the live episode's SimState with its engine; ``rollout`` is differentiable
     through the chosen estimator when the actions require grad, a plain batched rollout
-    otherwise. Several live episodes (lockstep) each keep their own engine, made for their
-    environment's scene."""
+    otherwise.
+
+    Several live episodes (lockstep) each get an engine for their environment's scene, except
+    on a ``one_batch`` engine (the Warp engine on a GPU): there every episode of the same
+    physics (the same compiled model, the same controller but for its posture) shares one
+    engine, and the finite differences of all their chunks run in one batch of worlds."""
 
     gradient_in_forward = True  # the Jacobian is estimated in the forward pass: check margins without grad
 
@@ -36,6 +42,8 @@ class SimDynamics:
         self.name = name
         self._make_engine = make_engine
         self._engines: dict[int, Engine] = {}  # id(env) -> the engine of its scene
+        self._postures: dict[int, np.ndarray] = {}  # id(env) -> its episode's posture, on a shared engine
+        self._shared: dict[str, Engine] = {}  # physics signature -> a one_batch engine every such episode uses
         self.engine: Engine | None = None  # the engine of the episode begun last
         self.task, self.sim = task, sim
         self.signals = tuple(s.name for s in task.signal_table)
@@ -44,35 +52,56 @@ class SimDynamics:
 
     def begin_episode(self, env: TaskEnv) -> None:
         """The episode's scene, once: a new engine when the model was rebuilt (robosuite's hard
-        reset), else the same engine with the episode's controller parameters."""
+        reset), else the same engine with the episode's controller parameters; a one_batch
+        engine of the same physics whenever there is one."""
         scene = env.scene()
-        engine = self._engines.get(id(env))
-        if engine is None or scene.model is not engine.scene.model:
-            engine = self._make_engine(scene)
+        key = _physics_signature(scene) if self._shared else None  # a digest only where an engine is shared
+        engine = self._shared.get(key)
+        if engine is None:
+            engine = self._engines.get(id(env))
+            if engine is None or scene.model is not engine.scene.model:
+                engine = self._make_engine(scene)
+            else:
+                engine.set_scene(scene)
+            if getattr(engine, "one_batch", False):
+                key = key or _physics_signature(scene)
+                if key is not None:
+                    self._shared[key] = engine
+        if engine in self._shared.values():
+            self._postures[id(env)] = np.asarray(scene.controller.initial_joint, float)
         else:
-            engine.set_scene(scene)
+            self._postures.pop(id(env), None)
         self._engines[id(env)] = self.engine = engine
 
     def start(self, env: TaskEnv) -> SimStart:
         if id(env) not in self._engines:
             raise RuntimeError("begin_episode(env) must be called before the first rollout")
-        return SimStart(env.get_state(), self._engines[id(env)])
+        return SimStart(env.get_state(), self._engines[id(env)], self._postures.get(id(env)))
 
     def states(self, start: SimStart | list, actions: torch.Tensor) -> torch.Tensor:
         """actions [B, H, A] -> states [B, H, D]; ``start`` one for every row or a list of one per row."""
         starts = start if isinstance(start, list) else [start] * actions.shape[0]
-        if actions.requires_grad:  # one estimate per row, from its own start
-            if self.sim.estimator == "fd":
-                est = [partial(jacobian_fd, s.engine, s.state, step=self.sim.step, frozen=self.frozen) for s in starts]
-            else:
-                est = [partial(jacobian_smooth, s.engine, s.state, sigma=self.sim.step, samples=self.sim.samples,
-                               frozen=self.frozen) for s in starts]
-            return SimRollout.apply(actions, est)
+        if actions.requires_grad:
+            return SimRollout.apply(actions, self._estimate(starts))
         a = actions.detach().double().numpy()
         out = np.empty((*a.shape[:2], self.task.state_dim))
-        for rows in _groups(starts):  # the rows of one episode in one batch of its engine
-            out[rows] = starts[rows[0]].engine.rollout(starts[rows[0]].state, a[rows])
+        for rows in _groups([s.engine for s in starts]):  # one batch of worlds per engine
+            kw = _postures([starts[i] for i in rows])
+            out[rows] = starts[rows[0]].engine.rollout([starts[i].state for i in rows], a[rows], **kw)
         return torch.as_tensor(out, dtype=actions.dtype)
+
+    def _estimate(self, starts: list):
+        """The batch's Jacobian estimate: on one shared one_batch engine with finite differences,
+        every row's perturbations in one batch of worlds; otherwise row by row."""
+        engines = {id(s.engine) for s in starts}
+        if self.sim.estimator == "fd" and len(engines) == 1 and starts[0].engine.one_batch:
+            return partial(_fd_batch, starts[0].engine, [s.state for s in starts], step=self.sim.step,
+                           frozen=self.frozen, **_postures(starts))
+        if self.sim.estimator == "fd":
+            return per_row([partial(jacobian_fd, s.engine, s.state, step=self.sim.step, frozen=self.frozen)
+                            for s in starts])
+        return per_row([partial(jacobian_smooth, s.engine, s.state, sigma=self.sim.step, samples=self.sim.samples,
+                                frozen=self.frozen) for s in starts])
 
     def rollout(self, start: SimStart | list, actions: torch.Tensor) -> dict:
         states = self.states(start, actions)
@@ -83,9 +112,42 @@ class SimDynamics:
         return self.task.signals(states, prev=prev if len(starts) > 1 else prev[0])
 
 
-def _groups(starts: list) -> list[list[int]]:
-    """Row indices grouped by start object, in order of first appearance."""
+def _fd_batch(engine, states, actions, step, frozen, postures=None):
+    return jacobian_fd_batch(engine, states, actions, step=step, frozen=frozen, postures=postures)
+
+
+def _postures(starts: list) -> dict:
+    """The rows' postures as ``rollout``'s keyword, when their engine is shared."""
+    if all(s.posture is None for s in starts):
+        return {}
+    return {"postures": np.stack([s.posture for s in starts])}
+
+
+def _physics_signature(scene: Scene) -> str | None:
+    """A digest of everything the physics depends on but the nullspace posture: the compiled
+    model (MuJoCo's binary model) and the other controller parameters. Equal digests: one
+    engine steps both scenes' episodes. None for a controller without a posture."""
+    import dataclasses
+    import hashlib
+
+    import mujoco
+
+    p = scene.controller
+    if not hasattr(p, "initial_joint"):
+        return None
+    buf = np.empty(mujoco.mj_sizeModel(scene.model), np.uint8)
+    mujoco.mj_saveModel(scene.model, None, buf)
+    h = hashlib.sha1(buf.tobytes())
+    for f in dataclasses.fields(p):
+        if f.name != "initial_joint":
+            h.update(f.name.encode() + np.asarray(getattr(p, f.name), float).tobytes())
+    h.update(repr((scene.substeps, scene.state_dim, scene.parked_bodies)).encode())
+    return h.hexdigest()
+
+
+def _groups(items: list) -> list[list[int]]:
+    """Row indices grouped by object identity, in order of first appearance."""
     groups: dict[int, list[int]] = {}
-    for i, s in enumerate(starts):
-        groups.setdefault(id(s), []).append(i)
+    for i, x in enumerate(items):
+        groups.setdefault(id(x), []).append(i)
     return list(groups.values())

@@ -106,7 +106,7 @@ else:
         M: wp.array2d(dtype=float),
         nv: int, site: int, site_body: int, qpos_idx: wp.array(dtype=int), qvel_idx: wp.array(dtype=int),
         m_idx: wp.array2d(dtype=int), kp: wp.array(dtype=float), kd: wp.array(dtype=float),
-        initial_joint: wp.array(dtype=float), nullspace_kp: float, uncoupling: int,
+        initial_joint: wp.array2d(dtype=float), nullspace_kp: float, uncoupling: int,
         arm_act: wp.array(dtype=int), arm_lo: wp.array(dtype=float), arm_hi: wp.array(dtype=float),
         grip_act: wp.array(dtype=int), grip_ctrl: wp.array2d(dtype=float),
         goal_pos: wp.array(dtype=wp.vec3), goal_ori: wp.array(dtype=wp.mat33),
@@ -174,7 +174,7 @@ else:
         kv = wp.sqrt(nullspace_kp) * 2.0
         pose_err = vec7()
         for j in range(7):
-            pose_err[j] = nullspace_kp * (initial_joint[j] - q[j]) - kv * qd[j]
+            pose_err[j] = nullspace_kp * (initial_joint[w, j] - q[j]) - kv * qd[j]
         tau = tau + wp.transpose(null) * (Ma * pose_err)
         for j in range(7):
             ctrl[w, arm_act[j]] = wp.clamp(tau[j], arm_lo[j], arm_hi[j])
@@ -225,6 +225,13 @@ class WarpEngine:
     ``one_batch = True`` tells the gradient estimators to roll the nominal chunk and every
     perturbation together from the first step: on a GPU, one batch of 2*96+1 worlds costs
     about as much as one world.
+
+    One engine serves every episode of its model (lockstep evaluation): ``rollout``'s
+    ``postures`` give each world its episode's nullspace posture (``initial_joint``, the one
+    controller parameter that differs between episodes). Worlds are allocated in batches of a
+    power of two, each with its own CUDA graph, and a rollout of N worlds runs in the smallest
+    that holds N (the spare worlds repeat the last one), so that batches of varying size do
+    not capture a graph each.
     """
 
     one_batch = True
@@ -257,6 +264,7 @@ class WarpEngine:
                 self.mw.opt.iterations = int(iterations)
             self.c = self._controller_arrays(p)
         self.n = 0
+        self._pools: dict[int, dict] = {}  # batch size (a power of two) -> its worlds and graph
         self._graph = None
         self.scratch = mujoco.MjData(self.m)
 
@@ -267,7 +275,7 @@ class WarpEngine:
             nv=self.m.nv, site=int(p.eef_site), site_body=int(self.m.site_bodyid[p.eef_site]),
             qpos_idx=i32(p.qpos_idx), qvel_idx=i32(p.qvel_idx),
             m_idx=wp.array(_arm_mass_index(self.m, p.qvel_idx), dtype=int), kp=f32(p.kp), kd=f32(p.kd),
-            initial_joint=f32(p.initial_joint), nullspace_kp=float(p.nullspace_kp), uncoupling=int(p.uncoupling),
+            nullspace_kp=float(p.nullspace_kp), uncoupling=int(p.uncoupling),
             arm_act=i32(p.arm_actuators), arm_lo=f32(p.arm_ctrl_range[:, 0]), arm_hi=f32(p.arm_ctrl_range[:, 1]),
             grip_act=i32(p.grip_actuators),
         )
@@ -288,24 +296,34 @@ class WarpEngine:
 
     # -- worlds ---------------------------------------------------------------------------------------
     def _ensure(self, n: int, start: SimState):
-        """(Re)allocate n worlds when the batch size changes, and capture their action step."""
-        if n == self.n:
+        """Select (allocating it the first time) the batch of worlds that holds n: the next power
+        of two, with its action step captured as a graph."""
+        cap = 1 << max(0, int(n) - 1).bit_length()
+        if cap == self.n:
             return
-        with wp.ScopedDevice(self.device):
-            self.d = mjw.put_data(self.physics, start.data, nworld=n, nconmax=self.nconmax, njmax=self.njmax)
-            self.dpos = wp.zeros(n, dtype=wp.vec3)
-            self.drot = wp.zeros(n, dtype=wp.mat33)
-            self.grip = wp.zeros((n, 2), dtype=float)
-            self.goal_pos = wp.zeros(n, dtype=wp.vec3)
-            self.goal_ori = wp.zeros(n, dtype=wp.mat33)
-            self.n, self._graph = n, None
-            if self.graph:
-                # a first, uncaptured run loads every kernel; it steps the worlds, which is harmless:
-                # every rollout loads its worlds' states before their first step
-                self._substeps()
-                with wp.ScopedCapture(device=self.device) as cap:
+        if cap not in self._pools:
+            with wp.ScopedDevice(self.device):
+                pool = dict(
+                    d=mjw.put_data(self.physics, start.data, nworld=cap, nconmax=self.nconmax, njmax=self.njmax),
+                    dpos=wp.zeros(cap, dtype=wp.vec3), drot=wp.zeros(cap, dtype=wp.mat33),
+                    grip=wp.zeros((cap, 2), dtype=float), goal_pos=wp.zeros(cap, dtype=wp.vec3),
+                    goal_ori=wp.zeros(cap, dtype=wp.mat33), posture=wp.zeros((cap, 7), dtype=float), graph=None)
+                self._pools[cap] = pool
+                self._use(cap)
+                if self.graph:
+                    # a first, uncaptured run loads every kernel; it steps the worlds, which is harmless:
+                    # every rollout loads its worlds' states before their first step
                     self._substeps()
-                self._graph = cap.graph
+                    with wp.ScopedCapture(device=self.device) as cap_:
+                        self._substeps()
+                    pool["graph"] = cap_.graph
+        self._use(cap)
+
+    def _use(self, cap: int):
+        pool = self._pools[cap]
+        self.n = cap
+        self.d, self.dpos, self.drot, self.grip = pool["d"], pool["dpos"], pool["drot"], pool["grip"]
+        self.goal_pos, self.goal_ori, self.posture, self._graph = pool["goal_pos"], pool["goal_ori"], pool["posture"], pool["graph"]
 
     def _substeps(self):
         m, d, c = self.mw, self.d, self.c
@@ -318,7 +336,7 @@ class WarpEngine:
                 m.body_parentid, m.body_rootid, m.dof_bodyid, m.body_isdofancestor, d.subtree_com, d.cdof,
                 d.site_xpos, d.site_xmat, d.qpos, d.qvel, d.qfrc_bias, d.M,
                 c["nv"], c["site"], c["site_body"], c["qpos_idx"], c["qvel_idx"], c["m_idx"], c["kp"], c["kd"],
-                c["initial_joint"], c["nullspace_kp"], c["uncoupling"], c["arm_act"], c["arm_lo"], c["arm_hi"],
+                self.posture, c["nullspace_kp"], c["uncoupling"], c["arm_act"], c["arm_lo"], c["arm_hi"],
                 c["grip_act"], self.grip, self.goal_pos, self.goal_ori, d.ctrl])
             mjw.step2(m, d)
 
@@ -338,13 +356,26 @@ class WarpEngine:
                       self.d.qpos, self.d.qvel, self.d.qacc_warmstart])
 
     # -- the rollout ----------------------------------------------------------------------------------
-    def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False):
+    def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False, postures=None):
         """Roll N worlds: actions [N, H, A] -> states [N, H, D] after each action (see
-        ``MujocoEngine.rollout``; entries before ``t0[i]`` are NaN)."""
+        ``MujocoEngine.rollout``; entries before ``t0[i]`` are NaN). ``postures`` [N, 7]: each
+        world's nullspace posture (default: this engine's scene's)."""
         N, H, _ = actions.shape
         starts = [starts] * N if isinstance(starts, SimState) else list(starts)
         t0 = np.zeros(N, int) if t0 is None else np.asarray(t0, int)
+        postures = np.broadcast_to(self.p.initial_joint if postures is None else postures, (N, 7))
         self._ensure(N, starts[0])
+        pad = self.n - N  # the batch's spare worlds repeat the last one; their results are dropped
+        if pad:
+            starts = starts + [starts[-1]] * pad
+            actions = np.concatenate([actions, np.repeat(actions[-1:], pad, 0)])
+            t0 = np.concatenate([t0, np.repeat(t0[-1:], pad)])
+            postures = np.concatenate([postures, np.repeat(postures[-1:], pad, 0)])
+        out = self._rollout(starts, actions, t0, snapshots, postures)
+        return (out[0][:N], out[1]) if snapshots else out[:N]
+
+    def _rollout(self, starts, actions, t0, snapshots, postures):
+        N, H, _ = actions.shape
         p = self.p
         # per action, on the host in float64: the goal's deltas in the world frame, the gripper's ctrl
         Ro = p.origin_ori
@@ -362,6 +393,7 @@ class WarpEngine:
             inputs = [(self.dpos, wp.array(dpos.transpose(1, 0, 2).astype(np.float32), dtype=wp.vec3)),
                       (self.drot, wp.array(drot.transpose(1, 0, 2, 3).astype(np.float32), dtype=wp.mat33)),
                       (self.grip, wp.array(grip_ctrl.transpose(1, 0, 2).astype(np.float32), dtype=float))]
+            self.posture.assign(wp.array(np.ascontiguousarray(postures, np.float32), dtype=float))
             sources = {"qpos": self.d.qpos, "qvel": self.d.qvel, "qacc": self.d.qacc_warmstart}
             dev_hist = {k: wp.empty((H, N, n), dtype=float) for k, n in (("qpos", nq), ("qvel", nv), ("qacc", nv))}
             for t in range(T0, H):

@@ -265,3 +265,37 @@ def test_physics_model_switches_off_only_the_parked_bodies(env):
     assert m.geom_contype[parked].any()  # the scene's own model is left as it was
     assert physics_model(scene, prune_parked=False) is m
     assert MujocoEngine(scene, threads=1, prune_parked=False).m is m
+
+
+@pytest.mark.slow
+def test_warp_lockstep_shares_one_engine_and_batches_every_gradient():
+    """Lockstep on the Warp engine (CPU device, a tiny batch): two episodes of the same physics
+    share one engine, each world gets its episode's posture, and the finite differences of both
+    chunks in one batch of worlds equal each chunk's alone (float32 tolerance)."""
+    pytest.importorskip("mujoco_warp")
+    import torch
+
+    from diffsim_guide.dynamics import make_dynamics
+    from diffsim_guide.types import EvalConfig, SimConfig
+
+    dyn = make_dynamics("warp", TASK, EvalConfig(task="can", sim=SimConfig(device="cpu")))
+    envs = [TASK.make_env() for _ in range(2)]
+    for seed, env in enumerate(envs):
+        env.reset(20 + seed)
+        dyn.begin_episode(env)
+    starts = [dyn.start(env) for env in envs]
+    assert starts[0].engine is starts[1].engine
+    assert not np.array_equal(starts[0].posture, starts[1].posture)  # robosuite's initial joint noise
+    a = torch.as_tensor(np.random.default_rng(9).uniform(-0.5, 0.5, (2, 4, 7)), dtype=torch.float32)
+
+    def grad(rows):
+        x = a[rows].clone().requires_grad_(True)
+        sig = dyn.rollout([starts[i] for i in rows], x)
+        (sig["can_tilt_deg"].sum() + sig["eef_height"].sum()).backward()
+        return torch.stack([sig["eef_height"][..., -1]]).detach(), x.grad
+
+    both_h, both_g = grad([0, 1])
+    for i in range(2):
+        h, g = grad([i])
+        torch.testing.assert_close(both_h[:, i], h[:, 0], atol=1e-4, rtol=0)
+        torch.testing.assert_close(both_g[i], g[0], atol=2e-2 * float(g.abs().max()) + 1e-4, rtol=0)

@@ -1,0 +1,71 @@
+"""The simulator's guidance gradient amortized over a lockstep batch of episodes.
+
+    python benchmarks/sim_batch.py [--engine warp] [--device cuda:0] [--batches 1 8 16 50] [--repeats 3]
+
+B live episodes of the task (B environments, each reset with its own seed and stepped 40
+random actions into the episode), one simulator backend through the public ``Dynamics``
+API: ``start(env)`` per episode, then one differentiable ``rollout`` of B chunks (one per
+episode) and its backward pass, the gradient every guided reverse step asks for. On the
+Warp engine all B episodes share one engine and the finite differences of all B chunks run
+in one batch of B x 193 worlds; on the C engine each episode's run on its own. Prints, per
+B, the median time of one batched gradient and that time divided by B (the amortized cost
+per episode), after one untimed call per B (the graph capture of that batch size).
+"""
+
+import argparse
+import time
+
+import numpy as np
+import torch
+
+from diffsim_guide.dynamics import make_dynamics
+from diffsim_guide.types import EvalConfig, SimConfig
+from eval.tasks import get_task
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="can")
+    p.add_argument("--engine", default="mujoco", help="the simulator backend: mujoco or warp")
+    p.add_argument("--device", help="the Warp device (cuda:0, cpu)")
+    p.add_argument("--batches", type=int, nargs="+", default=[1, 8, 16, 50])
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--threads", type=int, default=1, help="the C engine's threads")
+    args = p.parse_args()
+    task = get_task(args.task)
+    sim = SimConfig(threads=args.threads, **({"device": args.device} if args.device else {}))
+    dyn = make_dynamics(args.engine, task, EvalConfig(task=task.name, sim=sim))
+    rng = np.random.default_rng(0)
+    envs = []
+    for b in range(max(args.batches)):
+        env = task.make_env()
+        env.reset(task.eval_seed_base + b)
+        for _ in range(40):
+            env.step(rng.uniform(-1, 1, task.action_dim))
+        dyn.begin_episode(env)
+        envs.append(env)
+    starts = [dyn.start(env) for env in envs]
+    actions = torch.as_tensor(rng.uniform(-1, 1, (len(envs), 16, task.action_dim)), dtype=torch.float32)
+
+    def gradient(B: int) -> float:
+        a = actions[:B].clone().requires_grad_(True)
+        t = time.perf_counter()
+        sig = dyn.rollout(starts[:B], a)
+        sum(v.sum() for v in sig.values()).backward()
+        elapsed = time.perf_counter() - t
+        assert torch.isfinite(a.grad).all()
+        return elapsed
+
+    shared = len({id(s.engine) for s in starts}) == 1
+    print(f"{task.name}, {args.engine} engine{' on ' + args.device if args.device else ''}: "
+          f"{'one engine shared by all episodes' if shared else 'one engine per episode'}; "
+          f"{args.repeats} repeats per batch, medians")
+    print(f"{'B':>4s} {'one batched gradient s':>23s} {'per episode s':>14s}")
+    for B in args.batches:
+        gradient(B)  # untimed: allocates and captures this batch size
+        t = float(np.median([gradient(B) for _ in range(args.repeats)]))
+        print(f"{B:4d} {t:23.3f} {t / B:14.4f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
