@@ -47,13 +47,16 @@ def main():
     starts = [dyn.start(env) for env in envs]
     actions = torch.as_tensor(rng.uniform(-1, 1, (len(envs), 16, task.action_dim)), dtype=torch.float32)
 
+    grads = {}
+
     def gradient(B: int) -> float:
         a = actions[:B].clone().requires_grad_(True)
         t = time.perf_counter()
         sig = dyn.rollout(starts[:B], a)
-        sum(v.sum() for v in sig.values()).backward()
+        (sig["can_tilt_deg"].sum() + sig["eef_height"].sum()).backward()
         elapsed = time.perf_counter() - t
         assert torch.isfinite(a.grad).all()
+        grads.setdefault(B, []).append(a.grad)
         return elapsed
 
     shared = len({id(s.engine) for s in starts}) == 1
@@ -65,6 +68,13 @@ def main():
         gradient(B)  # untimed: allocates and captures this batch size
         t = float(np.median([gradient(B) for _ in range(args.repeats)]))
         print(f"{B:4d} {t:23.3f} {t / B:14.4f}", flush=True)
+    # run to run: the same gradient again (atomic accumulation and contact order may differ)
+    for B, gs in grads.items():
+        spread = max(float((g - gs[0]).abs().max()) for g in gs[1:]) / float(gs[0].abs().max())
+        first = max(float((g[0] - grads[1][0][0]).abs().max()) for g in gs) / float(grads[1][0][0].abs().max()) \
+            if 1 in grads else float("nan")
+        print(f"B={B}: {len(gs)} runs of the same gradient differ by at most {spread:.2e} of its largest entry; "
+              f"episode 0's row differs from its gradient alone (B=1) by at most {first:.2e}")
 
 
 if __name__ == "__main__":
