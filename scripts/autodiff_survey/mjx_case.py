@@ -1,0 +1,102 @@
+"""MJX (MuJoCo XLA, JAX on the CPU) on the survey's cases: does it load the Can scene, replay
+the recorded controls as MuJoCo C does, give a finite gradient, and at what cost.
+
+    python scripts/autodiff_survey/mjx_case.py runs/survey [--cases 5] [--x64]
+
+Runs in its own environment (mujoco==3.9.0 mujoco-mjx==3.9.0, which bring JAX): the pinned
+stack does not hold JAX. Prints one line per measurement, or the error that stopped it.
+"""
+
+import argparse
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+
+def quat_angle(a, b):
+    d = np.abs(np.sum(a * b, -1)).clip(0, 1)
+    return 2 * np.arccos(d)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("folder")
+    p.add_argument("--cases", type=int, default=5)
+    p.add_argument("--x64", action="store_true", help="JAX in float64 (default float32)")
+    args = p.parse_args()
+    import jax
+
+    jax.config.update("jax_enable_x64", args.x64)
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    folder = Path(args.folder)
+    m = mujoco.MjModel.from_binary_path(str(folder / "can.mjb"))
+    cases = np.load(folder / "cases.npz")
+    print(f"jax {jax.__version__}, mujoco {mujoco.__version__}, devices {jax.devices()}, x64={args.x64}")
+    print(f"model: nq {m.nq} nv {m.nv} ngeom {m.ngeom} solver {m.opt.solver} cone {m.opt.cone} integrator {m.opt.integrator}")
+    try:
+        mx = mjx.put_model(m)
+    except Exception as e:  # noqa: BLE001
+        print(f"put_model failed: {type(e).__name__}: {e}")
+        return
+    print("put_model: loaded")
+    can = m.joint("Can_joint0").qposadr[0] if "Can_joint0" in [m.joint(i).name for i in range(m.njnt)] else None
+    arm = [m.joint(f"robot0_joint{i}").qposadr[0] for i in range(1, 8)]
+
+    def rollout(qpos0, qvel0, ctrl):
+        d = mjx.make_data(mx).replace(qpos=qpos0, qvel=qvel0)
+
+        def step(d, c):
+            d = mjx.step(mx, d.replace(ctrl=c))
+            return d, d.qpos
+
+        _, qs = jax.lax.scan(step, d, ctrl)
+        return qs
+
+    roll = jax.jit(rollout)
+    dtype = jnp.float64 if args.x64 else jnp.float32
+    worst = {"arm_rad": 0.0, "can_pos_m": 0.0, "can_rot_rad": 0.0}
+    for i in range(min(args.cases, len(cases["seed"]))):
+        q0, v0, ctrl, ref = (jnp.asarray(cases[k][i], dtype) for k in ("qpos0", "qvel0", "ctrl", "qpos"))
+        t = time.perf_counter()
+        try:
+            qs = np.asarray(roll(q0, v0, ctrl))
+        except Exception as e:  # noqa: BLE001
+            print(f"rollout failed: {type(e).__name__}: {str(e)[:400]}")
+            return
+        el = time.perf_counter() - t
+        ref = np.asarray(ref)
+        worst["arm_rad"] = max(worst["arm_rad"], float(np.abs(qs[:, arm] - ref[:, arm]).max()))
+        if can is not None:
+            worst["can_pos_m"] = max(worst["can_pos_m"], float(np.abs(qs[:, can:can + 3] - ref[:, can:can + 3]).max()))
+            worst["can_rot_rad"] = max(worst["can_rot_rad"], float(quat_angle(qs[:, can + 3:can + 7], ref[:, can + 3:can + 7]).max()))
+        print(f"case {i} (seed {int(cases['seed'][i])}, step {int(cases['t'][i])}): {len(ctrl)} substeps in {el:.2f} s"
+              f"{' (with compile)' if i == 0 else ''}; largest deviation so far {worst}")
+    if can is None:
+        print("no Can joint found: can deviations not measured")
+
+    def objective(ctrl, q0, v0):
+        qs = rollout(q0, v0, ctrl)
+        return qs[-1, can + 2] if can is not None else qs[-1].sum()
+
+    grad = jax.jit(jax.grad(objective))
+    q0, v0, ctrl = (jnp.asarray(cases[k][0], dtype) for k in ("qpos0", "qvel0", "ctrl"))
+    t = time.perf_counter()
+    try:
+        g = np.asarray(grad(ctrl, q0, v0))
+    except Exception as e:  # noqa: BLE001
+        print(f"gradient failed: {type(e).__name__}: {str(e)[:400]}")
+        return
+    t1 = time.perf_counter() - t
+    t = time.perf_counter()
+    g = np.asarray(grad(ctrl, q0, v0))
+    t2 = time.perf_counter() - t
+    print(f"gradient of the can's final height w.r.t. {ctrl.shape} controls: finite {bool(np.isfinite(g).all())}, "
+          f"norm {float(np.linalg.norm(g)):.3e}; first call {t1:.1f} s (compile), then {t2:.2f} s per gradient")
+
+
+if __name__ == "__main__":
+    main()
