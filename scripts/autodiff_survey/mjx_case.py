@@ -13,6 +13,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from common import c_replay, drop_cylinders
 
 
 def quat_angle(a, b):
@@ -25,6 +26,8 @@ def main():
     p.add_argument("folder")
     p.add_argument("--cases", type=int, default=5)
     p.add_argument("--x64", action="store_true", help="JAX in float64 (default float32)")
+    p.add_argument("--keep-pedestal", action="store_true",
+                   help="keep the mount pedestal's collisions (MJX has no cylinder-mesh or cylinder-box pair)")
     args = p.parse_args()
     import jax
 
@@ -35,6 +38,10 @@ def main():
     folder = Path(args.folder)
     m = mujoco.MjModel.from_binary_path(str(folder / "can.mjb"))
     cases = np.load(folder / "cases.npz")
+    if not args.keep_pedestal:
+        print(f"switched off the collisions of the cylinders of {drop_cylinders(m)}")
+        c_dev = c_replay(m, cases, args.cases)
+        print(f"MuJoCo C on the model without it, the recorded controls: largest qpos deviation {c_dev:.1e}")
     print(f"jax {jax.__version__}, mujoco {mujoco.__version__}, devices {jax.devices()}, x64={args.x64}")
     print(f"model: nq {m.nq} nv {m.nv} ngeom {m.ngeom} solver {m.opt.solver} cone {m.opt.cone} integrator {m.opt.integrator}")
     try:

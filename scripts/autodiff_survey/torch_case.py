@@ -15,6 +15,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import torch
+from common import c_replay, drop_cylinders
 
 
 def main():
@@ -34,6 +35,8 @@ def main():
         print(f"the scene does not compile: {type(e).__name__}: {e}")
         return
     print(f"model: nq {m.nq} nv {m.nv} ngeom {m.ngeom} solver {m.opt.solver}")
+    print(f"switched off the collisions of the cylinders of {drop_cylinders(m)}; MuJoCo C then replays the "
+          f"recorded controls within {c_replay(m, cases, args.cases):.1e} (qpos)")
     try:
         mx = mt.device_put(m, dtype=torch.float64)
     except Exception as e:  # noqa: BLE001

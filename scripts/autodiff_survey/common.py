@@ -1,0 +1,31 @@
+"""What both survey scripts do to the scene before a candidate engine loads it."""
+
+import mujoco
+import numpy as np
+
+
+def drop_cylinders(m: mujoco.MjModel) -> list[str]:
+    """Switch off the collisions of the scene's cylinders (its one cylinder is the robot mount's
+    pedestal, under the table; MJX and its ports have no cylinder-mesh or cylinder-box pair).
+    Returns the bodies touched."""
+    out = []
+    for g in range(m.ngeom):
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            m.geom_contype[g] = m.geom_conaffinity[g] = 0
+            out.append(m.body(m.geom_bodyid[g]).name)
+    return out
+
+
+def c_replay(m: mujoco.MjModel, cases, n: int) -> float:
+    """MuJoCo C replaying the recorded controls on ``m``: its largest qpos deviation from the
+    recording (zero when ``m``'s changes do not matter to these cases)."""
+    d = mujoco.MjData(m)
+    worst = 0.0
+    for i in range(min(n, len(cases["seed"]))):
+        mujoco.mj_resetData(m, d)
+        d.qpos[:], d.qvel[:], d.qacc_warmstart[:] = cases["qpos0"][i], cases["qvel0"][i], cases["qacc0"][i]
+        for c, ref in zip(cases["ctrl"][i], cases["qpos"][i]):
+            d.ctrl[:] = c
+            mujoco.mj_step(m, d)
+            worst = max(worst, float(np.abs(d.qpos - ref).max()))
+    return worst
