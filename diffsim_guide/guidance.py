@@ -262,8 +262,9 @@ class Sampler:
         J = self.objective(self._per_row(requests, "start", N), self.policy.action_normalizer.normalize(chunks),
                            semantics="exact", history=self._per_row(requests, "history", N)).view(len(requests), N)
         best = torch.argmax(torch.nan_to_num(J, nan=-math.inf), dim=1)
+        spent_ms = 1000 * (time.perf_counter() - tg) / len(requests)
         for e, rec in enumerate(recs):
-            rec.guidance_ms = 1000 * (time.perf_counter() - tg) / len(requests)
+            rec.guidance_ms = spent_ms
             rec.rho_first, rec.rho_final = float(J[e, 0]), float(J[e, best[e]])
         return [chunks[e * N + int(best[e])] for e in range(len(requests))]
 

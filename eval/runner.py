@@ -105,35 +105,37 @@ class Runner:
 
         sampler, dyn = self.sampler(method)
         base = Sampler(self.policy, "base")
-        live = {}  # slot -> (episode coroutine, its pending Request and whether guided)
+        episodes = {i: self._episode(method, seed, self.slot_env(i), dyn) for i, seed in enumerate(seeds)}
+        pending = {}  # slot -> (its episode's Request, whether it is guided)
         out: list[dict | None] = [None] * len(seeds)
 
-        def advance(i, reply=None):
+        def end(i, record):
+            out[i] = record
+            del episodes[i]
+            pending.pop(i, None)
+
+        def advance(i, reply=None):  # send(None) starts a fresh coroutine
             try:
-                live[i] = (live[i][0], live[i][0].send(reply)) if reply is not None else (live[i][0], next(live[i][0]))
+                pending[i] = episodes[i].send(reply)
             except StopIteration as e:
-                out[i] = e.value
-                del live[i]
+                end(i, e.value)
             except Exception as e:  # noqa: BLE001 - one bad episode must not lose the others
                 log.exception("episode %s seed %d failed", method, seeds[i])
-                out[i] = {"method": method, "seed": seeds[i], "error": f"{type(e).__name__}: {e}"}
-                del live[i]
+                end(i, _failed(method, seeds[i], e))
 
-        for i, seed in enumerate(seeds):
-            live[i] = (self._episode(method, seed, self.slot_env(i), dyn), None)
+        for i in list(episodes):
             advance(i)
-        while live:
+        while pending:
             for s, guided in ((sampler, True), (base, False)):
-                slots = [i for i, (_, (req, active)) in live.items() if active == guided]
+                slots = [i for i, (_, active) in pending.items() if active == guided]
                 if not slots:
                     continue
                 try:
-                    replies = s.sample_many([live[i][1][0] for i in slots])
+                    replies = s.sample_many([pending[i][0] for i in slots])
                 except Exception as e:  # noqa: BLE001
                     log.exception("a batch of %s failed", method)
                     for i in slots:
-                        out[i] = {"method": method, "seed": seeds[i], "error": f"{type(e).__name__}: {e}"}
-                        del live[i]
+                        end(i, _failed(method, seeds[i], e))
                     continue
                 for i, reply in zip(slots, replies):
                     advance(i, reply)
@@ -210,6 +212,11 @@ def _init(task: Task, config: EvalConfig):
     _runner = Runner(task, config)
 
 
+def _failed(method: str, seed: int, e: Exception) -> dict:
+    """The record of an episode that failed with ``e``."""
+    return {"method": method, "seed": seed, "error": f"{type(e).__name__}: {e}"}
+
+
 def _run(job) -> list[dict]:
     """A job is (method, seeds): one episode, or a lockstep group."""
     method, seeds = job
@@ -217,7 +224,7 @@ def _run(job) -> list[dict]:
         return [_runner.run(method, seeds[0])] if len(seeds) == 1 else _runner.run_many(method, list(seeds))
     except Exception as e:  # one bad episode must not lose the others
         log.exception("episodes %s seeds %s failed", method, seeds)
-        return [{"method": method, "seed": s, "error": f"{type(e).__name__}: {e}"} for s in seeds]
+        return [_failed(method, s, e) for s in seeds]
 
 
 def _records(path: Path):

@@ -95,7 +95,7 @@ class SimDynamics:
         every row's perturbations in one batch of worlds; otherwise row by row."""
         engines = {id(s.engine) for s in starts}
         if self.sim.estimator == "fd" and len(engines) == 1 and starts[0].engine.one_batch:
-            return partial(_fd_batch, starts[0].engine, [s.state for s in starts], step=self.sim.step,
+            return partial(jacobian_fd_batch, starts[0].engine, [s.state for s in starts], step=self.sim.step,
                            frozen=self.frozen, **_postures(starts))
         if self.sim.estimator == "fd":
             return per_row([partial(jacobian_fd, s.engine, s.state, step=self.sim.step, frozen=self.frozen)
@@ -110,10 +110,6 @@ class SimDynamics:
             return self.task.signals(states)
         prev = torch.stack([torch.as_tensor(s.state.vector, dtype=states.dtype) for s in starts])
         return self.task.signals(states, prev=prev if len(starts) > 1 else prev[0])
-
-
-def _fd_batch(engine, states, actions, step, frozen, postures=None):
-    return jacobian_fd_batch(engine, states, actions, step=step, frozen=frozen, postures=postures)
 
 
 def _postures(starts: list) -> dict:
