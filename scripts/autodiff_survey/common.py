@@ -29,3 +29,13 @@ def c_replay(m: mujoco.MjModel, cases, n: int) -> float:
             mujoco.mj_step(m, d)
             worst = max(worst, float(np.abs(d.qpos - ref).max()))
     return worst
+
+
+def attempt(stage: str, fn):
+    """(True, fn()), or (False, None) after printing the error that stopped ``stage``: each
+    survey cell is the measurement or the message that stopped it."""
+    try:
+        return True, fn()
+    except Exception as e:  # noqa: BLE001 - any failure is the cell's answer
+        print(f"{stage} failed: {type(e).__name__}: {str(e)[:400]}")
+        return False, None

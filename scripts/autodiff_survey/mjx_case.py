@@ -13,7 +13,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from common import c_replay, drop_cylinders
+from common import attempt, c_replay, drop_cylinders
 
 
 def quat_angle(a, b):
@@ -44,13 +44,11 @@ def main():
         print(f"MuJoCo C on the model without it, the recorded controls: largest qpos deviation {c_dev:.1e}")
     print(f"jax {jax.__version__}, mujoco {mujoco.__version__}, devices {jax.devices()}, x64={args.x64}")
     print(f"model: nq {m.nq} nv {m.nv} ngeom {m.ngeom} solver {m.opt.solver} cone {m.opt.cone} integrator {m.opt.integrator}")
-    try:
-        mx = mjx.put_model(m)
-    except Exception as e:  # noqa: BLE001
-        print(f"put_model failed: {type(e).__name__}: {e}")
+    ok, mx = attempt("put_model", lambda: mjx.put_model(m))
+    if not ok:
         return
     print("put_model: loaded")
-    can = m.joint("Can_joint0").qposadr[0] if "Can_joint0" in [m.joint(i).name for i in range(m.njnt)] else None
+    can = m.joint("Can_joint0").qposadr[0]
     arm = [m.joint(f"robot0_joint{i}").qposadr[0] for i in range(1, 8)]
 
     def rollout(qpos0, qvel0, ctrl):
@@ -69,33 +67,26 @@ def main():
     for i in range(min(args.cases, len(cases["seed"]))):
         q0, v0, ctrl, ref = (jnp.asarray(cases[k][i], dtype) for k in ("qpos0", "qvel0", "ctrl", "qpos"))
         t = time.perf_counter()
-        try:
-            qs = np.asarray(roll(q0, v0, ctrl))
-        except Exception as e:  # noqa: BLE001
-            print(f"rollout failed: {type(e).__name__}: {str(e)[:400]}")
+        ok, qs = attempt("rollout", lambda: np.asarray(roll(q0, v0, ctrl)))
+        if not ok:
             return
         el = time.perf_counter() - t
         ref = np.asarray(ref)
         worst["arm_rad"] = max(worst["arm_rad"], float(np.abs(qs[:, arm] - ref[:, arm]).max()))
-        if can is not None:
-            worst["can_pos_m"] = max(worst["can_pos_m"], float(np.abs(qs[:, can:can + 3] - ref[:, can:can + 3]).max()))
-            worst["can_rot_rad"] = max(worst["can_rot_rad"], float(quat_angle(qs[:, can + 3:can + 7], ref[:, can + 3:can + 7]).max()))
+        worst["can_pos_m"] = max(worst["can_pos_m"], float(np.abs(qs[:, can:can + 3] - ref[:, can:can + 3]).max()))
+        worst["can_rot_rad"] = max(worst["can_rot_rad"], float(quat_angle(qs[:, can + 3:can + 7], ref[:, can + 3:can + 7]).max()))
         print(f"case {i} (seed {int(cases['seed'][i])}, step {int(cases['t'][i])}): {len(ctrl)} substeps in {el:.2f} s"
               f"{' (with compile)' if i == 0 else ''}; largest deviation so far {worst}")
-    if can is None:
-        print("no Can joint found: can deviations not measured")
 
     def objective(ctrl, q0, v0):
         qs = rollout(q0, v0, ctrl)
-        return qs[-1, can + 2] if can is not None else qs[-1].sum()
+        return qs[-1, can + 2]
 
     grad = jax.jit(jax.grad(objective))
     q0, v0, ctrl = (jnp.asarray(cases[k][0], dtype) for k in ("qpos0", "qvel0", "ctrl"))
     t = time.perf_counter()
-    try:
-        g = np.asarray(grad(ctrl, q0, v0))
-    except Exception as e:  # noqa: BLE001
-        print(f"gradient failed: {type(e).__name__}: {str(e)[:400]}")
+    ok, g = attempt("gradient", lambda: np.asarray(grad(ctrl, q0, v0)))
+    if not ok:
         return
     t1 = time.perf_counter() - t
     t = time.perf_counter()

@@ -15,7 +15,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import torch
-from common import c_replay, drop_cylinders
+from common import attempt, c_replay, drop_cylinders
 
 
 def main():
@@ -29,18 +29,14 @@ def main():
     folder = Path(args.folder)
     cases = np.load(folder / "cases.npz")
     print(f"mujoco-torch, mujoco {mujoco.__version__}, torch {torch.__version__}")
-    try:
-        m = mujoco.MjModel.from_xml_string((folder / "can.xml").read_text())
-    except Exception as e:  # noqa: BLE001
-        print(f"the scene does not compile: {type(e).__name__}: {e}")
+    ok, m = attempt("compiling the scene", lambda: mujoco.MjModel.from_xml_string((folder / "can.xml").read_text()))
+    if not ok:
         return
     print(f"model: nq {m.nq} nv {m.nv} ngeom {m.ngeom} solver {m.opt.solver}")
     print(f"switched off the collisions of the cylinders of {drop_cylinders(m)}; MuJoCo C then replays the "
           f"recorded controls within {c_replay(m, cases, args.cases):.1e} (qpos)")
-    try:
-        mx = mt.device_put(m, dtype=torch.float64)
-    except Exception as e:  # noqa: BLE001
-        print(f"device_put(model) failed: {type(e).__name__}: {str(e)[:400]}")
+    ok, mx = attempt("device_put(model)", lambda: mt.device_put(m, dtype=torch.float64))
+    if not ok:
         return
     print("device_put(model): loaded")
     can = m.joint("Can_joint0").qposadr[0]
@@ -60,11 +56,9 @@ def main():
     for i in range(min(args.cases, len(cases["seed"]))):
         ctrl = torch.as_tensor(cases["ctrl"][i], dtype=torch.float64)
         t = time.perf_counter()
-        try:
-            with torch.no_grad():
-                qs = rollout(i, ctrl).numpy()
-        except Exception as e:  # noqa: BLE001
-            print(f"rollout failed: {type(e).__name__}: {str(e)[:400]}")
+        with torch.no_grad():
+            ok, qs = attempt("rollout", lambda: rollout(i, ctrl).numpy())
+        if not ok:
             return
         el = time.perf_counter() - t
         ref = cases["qpos"][i]
@@ -73,12 +67,9 @@ def main():
         print(f"case {i}: {len(ctrl)} substeps in {el:.1f} s; largest deviation so far {worst}", flush=True)
     ctrl = torch.as_tensor(cases["ctrl"][0], dtype=torch.float64).requires_grad_(True)
     t = time.perf_counter()
-    try:
-        ctx = mt.differentiable_mode() if args.smooth else torch.enable_grad()
-        with ctx:
-            rollout(0, ctrl)[-1, can + 2].backward()
-    except Exception as e:  # noqa: BLE001
-        print(f"gradient failed: {type(e).__name__}: {str(e)[:400]}")
+    with mt.differentiable_mode() if args.smooth else torch.enable_grad():
+        ok, _ = attempt("gradient", lambda: rollout(0, ctrl)[-1, can + 2].backward())
+    if not ok:
         return
     g = ctrl.grad.numpy()
     print(f"gradient of the can's final height w.r.t. {tuple(ctrl.shape)} controls{' (differentiable mode)' if args.smooth else ''}: "
