@@ -31,9 +31,11 @@ def main():
     p.add_argument("--batches", type=int, nargs="+", default=[1, 8, 16, 50])
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--threads", type=int, default=1, help="the C engine's threads")
+    p.add_argument("--prune-parked", action=argparse.BooleanOptionalAction, default=None,
+                   help="without the parked objects' collisions (default: the engine's)")
     args = p.parse_args()
     task = get_task(args.task)
-    sim = SimConfig(threads=args.threads, **({"device": args.device} if args.device else {}))
+    sim = SimConfig(threads=args.threads, prune_parked=args.prune_parked, **({"device": args.device} if args.device else {}))
     dyn = make_dynamics(args.engine, task, EvalConfig(task=task.name, sim=sim))
     rng = np.random.default_rng(0)
     envs = []
@@ -62,6 +64,7 @@ def main():
     shared = len({id(s.engine) for s in starts}) == 1
     print(f"{task.name}, {args.engine} engine{' on ' + args.device if args.device else ''}: "
           f"{'one engine shared by all episodes' if shared else 'one engine per episode'}; "
+          f"parked objects {'default' if args.prune_parked is None else ('pruned' if args.prune_parked else 'kept')}; "
           f"{args.repeats} repeats per batch, medians")
     print(f"{'B':>4s} {'one batched gradient s':>23s} {'per episode s':>14s}")
     for B in args.batches:

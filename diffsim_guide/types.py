@@ -294,6 +294,9 @@ class SimConfig:
     samples: int = 32  # antithetic pairs of the smoothing estimator
     threads: int = 2  # threads stepping the C engine's worlds
     device: str | None = None  # Warp device of the warp engine (None: Warp's default)
+    # step the scene without the parked objects' collisions (None: the engine's default, on for
+    # the C engine, off for the Warp engine; ``mujoco_engine.physics_model``)
+    prune_parked: bool | None = None
 
     def __post_init__(self):
         if self.estimator not in ("fd", "smooth"):

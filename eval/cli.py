@@ -210,7 +210,7 @@ def _eval_config(args, task, **extra):
                               normalize=args.normalize, unit_step=args.unit_step, decline=args.decline,
                               anchor=args.anchor, future=args.future, frozen_dims=task.frozen_action_dims)
     sim = SimConfig(estimator=args.sim_estimator, step=args.sim_step, samples=args.sim_samples, threads=args.sim_threads,
-                    device=args.sim_device)
+                    device=args.sim_device, prune_parked=args.sim_prune_parked)
     return EvalConfig(task=task.name, policy=args.policy or task.default_policy, wm=args.wm or task.default_wm,
                       spec=args.spec or task.default_spec, guidance=guidance, sim=sim, sampler=args.sampler,
                       guide_during=args.guide_during, **extra)
@@ -501,6 +501,9 @@ def _add_run_options(v) -> None:
     v.add_argument("--sim-samples", type=int, default=32, help="antithetic pairs of the smoothing estimator")
     v.add_argument("--sim-threads", type=int, default=2, help="threads stepping the simulator's worlds")
     v.add_argument("--sim-device", help="Warp device of the warp dynamics (cuda:0, cpu; default Warp's)")
+    v.add_argument("--sim-prune-parked", action=argparse.BooleanOptionalAction, default=None,
+                   help="step the scene without the parked objects' collisions (default: on for the mujoco "
+                        "engine, off for warp)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -7,6 +7,20 @@ first 10 steps), "lowering/drop" (its last 15 steps) or "carry" (between). A fai
 "never lifted", "tipped over" (final tilt above 45 deg) or "not in bin, upright". For guided
 methods it also counts the chunks that took gradients (predicted robustness below the 1-deg
 margin at a guided step or at the end) and their time.
+
+    python scripts/violation_phases.py runs/eval/episodes.jsonl --explain
+
+``--explain`` adds, for every guided method, each seed on which it violates or fails while the
+base policy on the same seed does not, with the chunk that executed the first step over 5 deg:
+its predicted robustness (normalized: 0 is the 5-deg limit) for the policy's own chunk and for
+the executed one, whether guidance was declined, and a cause:
+
+- "predicted, not fixed": the dynamics predicted the executed chunk's violation (robustness
+  below 0) and guidance did not lift it (a local gradient too weak, or pointing nowhere);
+- "declined": guidance moved the chunk but predicted no better than the policy's own, which ran;
+- "not predicted": the executed chunk was predicted to satisfy the formula and did not: the
+  dynamics' prediction was wrong over those steps (the model's error, or contact the simulator
+  resolved otherwise).
 """
 
 import collections
@@ -14,6 +28,47 @@ import json
 import sys
 
 import numpy as np
+
+
+def _first_violation(r) -> int | None:
+    """The first step over 5 deg in the transport window, or None."""
+    t = np.array(r["tilt_deg"])
+    w0, w1 = r["window"]
+    over = np.nonzero(t[w0:w1] > 5)[0]
+    return int(w0 + over[0]) if len(over) else None
+
+
+def explain(rows):
+    base = {r["seed"]: r for r in rows if r["method"] == "base" and "error" not in r}
+    for m in sorted({r["method"] for r in rows if r["method"].startswith("guided")}):
+        causes = collections.Counter()
+        lines = []
+        for r in sorted((r for r in rows if r["method"] == m and "error" not in r), key=lambda r: r["seed"]):
+            b = base.get(r["seed"])
+            if b is None:
+                continue
+            worse = (r["violation"] and not b["violation"]) or (b["success"] and not r["success"])
+            if not worse:
+                continue
+            s = _first_violation(r)
+            what = ("violates" if r["violation"] else "") + (" and fails" if not r["success"] else "")
+            if s is None:
+                lines.append(f"  seed {r['seed']}: fails without a violation ({r['steps']} steps)")
+                causes["failure without violation"] += 1
+                continue
+            c = max((c for c in r["chunks"] if c["t"] <= s), key=lambda c: c["t"])
+            if c["declined"]:
+                cause = "declined"
+            elif c["rho_final"] < 0:
+                cause = "predicted, not fixed"
+            else:
+                cause = "not predicted"
+            causes[cause] += 1
+            lines.append(f"  seed {r['seed']}: {what.strip()}; first over 5 deg at step {s} ({r['tilt_deg'][s]:.1f} deg), "
+                         f"chunk from step {c['t']}: predicted {c['rho_first']:+.3f} (own) -> {c['rho_final']:+.3f} "
+                         f"(executed){', declined' if c['declined'] else ''}: {cause}")
+        print(f"{m}: {sum(causes.values())} seeds worse than base: {dict(causes)}")
+        print("\n".join(lines))
 
 
 def main(paths):
@@ -41,4 +96,7 @@ def main(paths):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    args = [a for a in sys.argv[1:] if a != "--explain"]
+    main(args)
+    if "--explain" in sys.argv[1:]:
+        explain([json.loads(line) for p in args for line in open(p) if line.strip()])

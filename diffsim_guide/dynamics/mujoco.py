@@ -9,7 +9,10 @@ from diffsim_guide.types import EvalConfig, Task
 
 
 def _make(task: Task, config: EvalConfig) -> SimDynamics:
-    return SimDynamics("mujoco", lambda scene: MujocoEngine(scene, threads=config.sim.threads), task, config.sim)
+    options = {"threads": config.sim.threads}
+    if config.sim.prune_parked is not None:
+        options["prune_parked"] = config.sim.prune_parked
+    return SimDynamics("mujoco", lambda scene: MujocoEngine(scene, **options), task, config.sim)
 
 
 register("mujoco", _make, engine=MujocoEngine)

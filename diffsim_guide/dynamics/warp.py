@@ -23,6 +23,8 @@ def _engine(scene, **options):
 
 def _make(task: Task, config: EvalConfig) -> SimDynamics:
     options = {"device": config.sim.device} if config.sim.device else {}
+    if config.sim.prune_parked is not None:
+        options["prune_parked"] = config.sim.prune_parked
     return SimDynamics("warp", lambda scene: _engine(scene, **options), task, config.sim)
 
 
