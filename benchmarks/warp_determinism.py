@@ -14,7 +14,10 @@ B live episodes of the task (each reset with its own seed and stepped 40 random 
   start from the same bits, so any spread is the engine's order of operations, not the scene),
   and the first copy against the chunk alone (the batch's size, not its content);
 - the scene's own sensitivity: every start velocity nudged by ``--nudge`` (float32 rounding's
-  size), rolled by MuJoCo C in float64 and by the Warp engine, against the same start unnudged.
+  size), rolled by MuJoCo C in float64 and by the Warp engine, against the same start unnudged;
+- with ``--gradients``, what that does to guidance: each chunk's FD gradient (of the summed
+  tilt and end-effector height, as in ``sim_batch.py``) from the Warp engine alone, from the
+  Warp engine in the batch, and from MuJoCo C; the cosines between them.
 
 State differences are in the task's state layout; the largest entries are named. A chaotic
 phase (contact) grows any difference of rounding, so a nonzero number is not a bug by itself:
@@ -55,6 +58,7 @@ def main():
     p.add_argument("--warmup", type=int, default=40, help="random actions each episode is stepped before its chunk")
     p.add_argument("--tol", type=float, default=1e-5)
     p.add_argument("--nudge", type=float, default=1e-6, help="rad/s or m/s added to every start velocity")
+    p.add_argument("--gradients", action="store_true", help="also compare the chunks' FD gradients (minutes on a CPU)")
     args = p.parse_args()
     if args.episodes < 2 or args.repeats < 2:
         p.error("--episodes and --repeats must be at least 2")
@@ -120,6 +124,29 @@ def main():
                 worst[k] = (float(d.max()), i, d)
     for k, (v, i, d) in worst.items():
         print(f"{k}: largest {v:.2e} (episode {i}): {_largest(d, names)}")
+    if args.gradients:
+        _gradients(args, dyn, ref, starts, ref_starts, actions)
+
+
+def _gradient(dynamics, starts, actions) -> torch.Tensor:
+    a = actions.clone().requires_grad_(True)
+    sig = dynamics.rollout(starts, a)
+    (sig["can_tilt_deg"].sum() + sig["eef_height"].sum()).backward()
+    return a.grad
+
+
+def _gradients(args, dyn, ref, starts, ref_starts, actions):
+    B = len(starts)
+    batch = _gradient(dyn, starts, actions)
+    cos = lambda x, y: float(torch.nn.functional.cosine_similarity(x.flatten(), y.flatten(), dim=0))  # noqa: E731
+    print(f"FD gradients (step {dyn.sim.step:g}): cosine between estimates of the same chunk's gradient")
+    print(f"{'episode':>8s} {'warp alone vs batch':>20s} {'warp alone vs C':>16s} {'warp batch vs C':>16s} "
+          f"{'|warp| / |C|':>13s}")
+    for i in range(B):
+        alone = _gradient(dyn, [starts[i]], actions[i:i + 1])[0]
+        c = _gradient(ref, [ref_starts[i]], actions[i:i + 1])[0]
+        print(f"{i:8d} {cos(alone, batch[i]):20.3f} {cos(alone, c):16.3f} {cos(batch[i], c):16.3f} "
+              f"{float(alone.norm() / c.norm()):13.2f}", flush=True)
 
 
 if __name__ == "__main__":

@@ -301,12 +301,16 @@ class Sampler:
         a_norm = self.policy.action_normalizer.normalize(a[:E])
         rho = torch.full((E,), math.nan)  # exact robustness of each row's current a_norm, once known
         known = torch.zeros(E, dtype=torch.bool)
+        best, best_rho = a_norm.clone(), torch.full((E,), -math.inf)  # the ascent's best iterate per row
         live = list(range(E))  # rows still taking ascent steps
         for i in range(cfg.final_steps):
             if not live:
                 break
             g, _, r, finite = obj.grad(_rows(start, live), a_norm[live], _rows(history, live))
             rho[live], known[live] = r, True
+            for n, e in enumerate(live):
+                if bool(r[n] > best_rho[e]):
+                    best[e], best_rho[e] = a_norm[e], r[n]
             if i == 0:
                 for e in live:
                     recs[e].rho_denoised = float(rho[e])
@@ -322,6 +326,9 @@ class Sampler:
         unknown = (~known).nonzero().flatten().tolist()
         if unknown:
             rho[unknown] = obj(_rows(start, unknown), a_norm[unknown], "exact", _rows(history, unknown))
+        if cfg.final_keep_best:  # the last step's chunk only where it predicts at least the best before it
+            back = best_rho > torch.nan_to_num(rho, nan=-math.inf)
+            a_norm[back], rho[back] = best[back], best_rho[back]
         chunks = list(self.policy.action_normalizer.unnormalize(a_norm))
         for e, rec in enumerate(recs):
             if cfg.final_steps == 0:

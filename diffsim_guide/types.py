@@ -238,6 +238,9 @@ class GuidanceConfig:
     target: str = "pred_x0"  # roll the dynamics over the noisy chunk ('sample') or the predicted clean one
     final_steps: int = 5  # plain gradient-ascent steps on a^0
     final_lr: float = 0.5
+    # return the final ascent's iterate of highest predicted (exact) robustness instead of its last:
+    # a step of fixed size on the smooth objective can lower the exact one
+    final_keep_best: bool = False
     semantics: str = "smooth"  # robustness the gradient is taken of: 'smooth' | 'exact'
     temperature: float = 0.1  # of the smooth min/max, in signal scales (with normalize)
     normalize: bool = True  # robustness in the signals' scales (False: in the formula's own units)

@@ -204,7 +204,8 @@ def _eval_config(args, task, **extra):
 
     if args.last_k < 0:
         raise ValueError(f"--last-k must be 0 (every step) or a positive count, got {args.last_k}")
-    guidance = GuidanceConfig(scale=args.scale, final_steps=args.final_steps, final_lr=args.final_lr, semantics=args.semantics,
+    guidance = GuidanceConfig(scale=args.scale, final_steps=args.final_steps, final_lr=args.final_lr,
+                              final_keep_best=args.final_keep_best, semantics=args.semantics,
                               temperature=args.temperature, rank_samples=args.rank_samples, target=args.target,
                               last_k=args.last_k or None, truncate=args.truncate, margin=args.margin,
                               normalize=args.normalize, unit_step=args.unit_step, decline=args.decline,
@@ -472,6 +473,8 @@ def _add_run_options(v) -> None:
                    help=f"guidance scale lambda: the norm of each guidance step, normalized action units (default {d.scale})")
     v.add_argument("--final-steps", type=int, default=d.final_steps)
     v.add_argument("--final-lr", type=float, default=d.final_lr)
+    v.add_argument("--final-keep-best", action="store_true",
+                   help="return the final ascent's chunk of highest predicted robustness, not its last step's")
     v.add_argument("--semantics", choices=["exact", "smooth"], default=d.semantics)
     v.add_argument("--temperature", type=float, default=d.temperature,
                    help=f"of the smooth min/max, in signal scales (default {d.temperature})")

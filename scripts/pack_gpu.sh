@@ -6,6 +6,8 @@
 # On the GPU machine, with every part of both packs copied into /tmp/gpu (DEVELOPERS.md):
 #   cat /tmp/gpu/part-* | xz -d | tar -C /tmp -xf -; cat /tmp/gpu/extra-* | xz -d | tar -C /tmp -xf -
 #   export PYTHONPATH=/tmp/site:$PWD:$PYTHONPATH
+# If scripts/warp_aot.py has compiled the GPU kernels here, they go too, as .gpu/warpcache.tar.xz
+# (about 2 MB); there: mkdir -p ~/.cache/warp && tar -C ~/.cache/warp -xJf .gpu/warpcache.tar.xz
 set -eu
 out=.gpu
 grep -qx '/.gpu/' .git/info/exclude 2>/dev/null || echo '/.gpu/' >> .git/info/exclude
@@ -19,4 +21,9 @@ python -m pip download -q --no-deps --only-binary=:all: -d "$out/extra/whl" \
 for w in "$out"/extra/whl/*.whl; do python -m zipfile -e "$w" "$out/extra/site"; done
 tar -C "$out/extra" -cf - site | xz -T2 -6 | split -b "${PART:-40M}" - "$out/extra-"
 rm -rf "$out/extra"
+cache=$(python -c 'import warp as wp; wp.config.quiet = True; wp.init(); print(wp.config.kernel_cache_dir)' 2>/dev/null | tail -1)
+if [ -n "$cache" ] && ls "$cache"/*/*.sm*.cubin >/dev/null 2>&1; then
+  (cd "$(dirname "$cache")" && find "$(basename "$cache")" \( -name '*.sm*.cubin' -o -name '*.meta' \) \
+    | tar -cf - -T - | xz -T2 -6) > "$out/warpcache.tar.xz"
+fi
 ls -la "$out"

@@ -5,13 +5,13 @@
 A violation is placed at the first step over 5 deg in the transport window: "at lift" (its
 first 10 steps), "lowering/drop" (its last 15 steps) or "carry" (between). A failure is
 "never lifted", "tipped over" (final tilt above 45 deg) or "not in bin, upright". For guided
-methods it also counts the chunks that took gradients (predicted robustness below the 1-deg
-margin at a guided step or at the end) and their time.
+methods it also counts the chunks that took gradients (predicted robustness below the default
+margin, 1.0 in the signals' scales, at a guided step or at the end) and their time.
 
     python scripts/violation_phases.py runs/eval/episodes.jsonl --explain
 
-``--explain`` adds, for every guided method, each seed on which it violates or fails while the
-base policy on the same seed does not, with the chunk that executed the first step over 5 deg:
+``--explain`` adds, for every guided method, each seed on which it violates while the base
+policy on the same seed succeeds without violating, or fails where base succeeds, with the chunk that executed the first step over 5 deg:
 its predicted robustness (normalized: 0 is the 5-deg limit) for the policy's own chunk and for
 the executed one, whether guidance was declined, and a cause:
 
@@ -47,8 +47,12 @@ def explain(rows):
             b = base.get(r["seed"])
             if b is None:
                 continue
-            worse = (r["violation"] and not b["violation"]) or (b["success"] and not r["success"])
+            # base's violations are counted in its transport window: a base episode that never
+            # lifts the can has none, so a guided violation is worse only against a base success
+            worse = (r["violation"] and not b["violation"] and b["success"]) or (b["success"] and not r["success"])
             if not worse:
+                if r["violation"] and not b["success"]:
+                    lines.append(f"  seed {r['seed']}: violates where base failed (never scored): not counted")
                 continue
             s = _first_violation(r)
             what = ("violates" if r["violation"] else "") + (" and fails" if not r["success"] else "")

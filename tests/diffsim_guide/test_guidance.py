@@ -115,6 +115,26 @@ def test_records_match_the_returned_chunk(policy):
             assert rec.rho_denoised == rec.rho_final
 
 
+def test_final_keep_best_returns_the_ascents_best_chunk(policy):
+    """Steps far too long for a narrow band overshoot it: the last iterate can predict worse than
+    the denoised chunk; with ``final_keep_best`` the returned chunk is the best iterate's."""
+    phi = stl.parse("G(x < 0.05) & G(x > -0.05)")
+    overshot = 0
+    for seed in range(6):
+        recs = {}
+        for keep in (False, True):
+            cfg = GuidanceConfig(final_steps=4, final_lr=3.0, margin=None, decline=False, last_k=1, final_keep_best=keep)
+            obj = Objective(policy, Integrator(), phi, cfg)
+            chunk, recs[keep] = Sampler(policy, "guided", obj, cfg).sample(OBS, 0.0, torch.Generator().manual_seed(seed))
+            fresh = float(obj(0.0, policy.action_normalizer.normalize(chunk[None]), semantics="exact")[0])
+            assert recs[keep].rho_final == pytest.approx(fresh, abs=1e-5)
+        assert recs[True].rho_denoised == recs[False].rho_denoised  # the same chunk before the ascent
+        assert recs[True].rho_final >= recs[True].rho_denoised
+        assert recs[True].rho_final >= recs[False].rho_final - 1e-6
+        overshot += recs[False].rho_final < recs[False].rho_denoised
+    assert overshot > 0  # the case the option is for happened
+
+
 def test_formula_checks(policy):
     with pytest.raises(stl.MissingSignalError, match="can_tilt_deg.*known signals: \\['x', 'y'\\]"):
         Objective(policy, Integrator(), stl.parse("G(can_tilt_deg < 5)"), GuidanceConfig())
