@@ -5,7 +5,7 @@
 The episodes of ``benchmarks/warp_determinism.py`` (the task's evaluation seeds, each stepped 40
 random actions, then one random 16-action chunk; the same random draws), each rolled by a fresh
 Warp engine from its start and from the start with every velocity nudged by 1e-6, under each
-variant: the default; multi-contact CCD off; 4x the CCD iterations at 1/100 the CCD tolerance;
+variant: the default; the constraint solver run to its iteration cap; multi-contact CCD off; 4x the CCD iterations at 1/100 the CCD tolerance;
 the parked objects' collisions pruned. Prints the largest state difference and the first
 action step above 1e-5 per episode. (MuJoCo C, float64, keeps the same nudge below 1.1e-5 on
 all these episodes: ``warp_determinism.py``'s "C engine, nudged" column.)
@@ -23,6 +23,7 @@ from eval.tasks import get_task
 
 VARIANTS = {
     "default": {},
+    "solver to its 100 iterations (tolerance 0)": {"tolerance_zero": True},
     "multi-contact CCD off": {"no_multiccd": True},
     "CCD iterations x4, tolerance / 100": {"ccd": True},
     "parked objects pruned": {"prune_parked": True},
@@ -41,6 +42,8 @@ def engine(scene, device, variant: dict) -> WarpEngine:
         scene = dataclasses.replace(scene, model=copy.copy(scene.model))
         scene.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MULTICCD)
     eng = WarpEngine(scene, device=device, prune_parked=variant.get("prune_parked", False))
+    if variant.get("tolerance_zero"):
+        eng.mw.opt.tolerance.fill_(0.0)
     if variant.get("ccd"):
         eng.mw.opt.ccd_iterations = eng.mw.opt.ccd_iterations * 4
         eng.mw.opt.ccd_tolerance.fill_(float(eng.mw.opt.ccd_tolerance.numpy()[0]) / 100)
@@ -76,7 +79,7 @@ def main():
             d = np.abs(a - b).max(-1)
             first = int(np.argmax(d > 1e-5)) if (d > 1e-5).any() else None
             cells.append(f"episode {i}: {d.max():.2e} (from step {first})")
-        print(f"{name:36s} " + "; ".join(cells), flush=True)
+        print(f"{name:44s} " + "; ".join(cells), flush=True)
 
 
 if __name__ == "__main__":
