@@ -301,16 +301,18 @@ class Sampler:
         a_norm = self.policy.action_normalizer.normalize(a[:E])
         rho = torch.full((E,), math.nan)  # exact robustness of each row's current a_norm, once known
         known = torch.zeros(E, dtype=torch.bool)
-        best, best_rho = a_norm.clone(), torch.full((E,), -math.inf)  # the ascent's best iterate per row
+        if cfg.final_keep_best:  # the ascent's best iterate per row
+            best, best_rho = a_norm.clone(), torch.full((E,), -math.inf)
         live = list(range(E))  # rows still taking ascent steps
         for i in range(cfg.final_steps):
             if not live:
                 break
             g, _, r, finite = obj.grad(_rows(start, live), a_norm[live], _rows(history, live))
             rho[live], known[live] = r, True
-            for n, e in enumerate(live):
-                if bool(r[n] > best_rho[e]):
-                    best[e], best_rho[e] = a_norm[e], r[n]
+            if cfg.final_keep_best:
+                for n, e in enumerate(live):
+                    if bool(r[n] > best_rho[e]):
+                        best[e], best_rho[e] = a_norm[e], r[n]
             if i == 0:
                 for e in live:
                     recs[e].rho_denoised = float(rho[e])

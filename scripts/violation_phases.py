@@ -75,8 +75,7 @@ def explain(rows):
         print("\n".join(lines))
 
 
-def main(paths):
-    rows = [json.loads(line) for p in paths for line in open(p) if line.strip()]
+def main(rows):
     for m in sorted({r["method"] for r in rows}):
         R = [r for r in rows if r["method"] == m and "error" not in r]
         where, fails = collections.Counter(), collections.Counter()
@@ -86,9 +85,9 @@ def main(paths):
             if not r["success"]:
                 fails["never lifted" if w1 == 0 else ("tipped over" if t[-1] > 45 else "not in bin, upright")] += 1
             if r["violation"]:
-                win = t[w0:w1]
-                i = int(np.argmax(win > 5))
-                where["at lift" if i < 10 else ("lowering/drop" if i >= len(win) - 15 else "carry")] += 1
+                s = _first_violation(r)
+                i = 0 if s is None else s - w0
+                where["at lift" if i < 10 else ("lowering/drop" if i >= w1 - w0 - 15 else "carry")] += 1
         print(f"{m}: {len(R)} episodes, {sum(r['success'] for r in R)} successes; "
               f"failures {dict(fails)}; violations {dict(where)}")
         # chunks that took gradients: below the guidance margin (1 deg) at a guided step or at the end
@@ -100,7 +99,7 @@ def main(paths):
 
 
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if a != "--explain"]
-    main(args)
+    rows = [json.loads(line) for p in sys.argv[1:] if p != "--explain" for line in open(p) if line.strip()]
+    main(rows)
     if "--explain" in sys.argv[1:]:
-        explain([json.loads(line) for p in args for line in open(p) if line.strip()])
+        explain(rows)
