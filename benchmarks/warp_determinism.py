@@ -15,6 +15,10 @@ B live episodes of the task (each reset with its own seed and stepped 40 random 
   and the first copy against the chunk alone (the batch's size, not its content);
 - the scene's own sensitivity: every start velocity nudged by ``--nudge`` (float32 rounding's
   size), rolled by MuJoCo C in float64 and by the Warp engine, against the same start unnudged;
+- with ``--variants EP ...``, whether an engine option removes that growth on those episodes: a
+  fresh Warp engine per option (the default; the constraint solver run to its iteration cap;
+  multi-contact CCD off; 4x the CCD iterations at 1/100 the CCD tolerance; the parked objects'
+  collisions pruned), each chunk rolled from its start and from the nudged start;
 - with ``--gradients``, what that does to guidance: each chunk's FD gradient (of the summed
   tilt and end-effector height, as in ``sim_batch.py``) from the Warp engine alone, from the
   Warp engine in the batch, and from MuJoCo C; the cosines between them.
@@ -25,6 +29,7 @@ the copies line separates a rounding source from a batch-composition one.
 """
 
 import argparse
+import copy
 import dataclasses
 
 import mujoco
@@ -59,9 +64,13 @@ def main():
     p.add_argument("--tol", type=float, default=1e-5)
     p.add_argument("--nudge", type=float, default=1e-6, help="rad/s or m/s added to every start velocity")
     p.add_argument("--gradients", action="store_true", help="also compare the chunks' FD gradients (minutes on a CPU)")
+    p.add_argument("--variants", type=int, nargs="+", metavar="EP",
+                   help="also try engine options against the nudge's growth on these episodes")
     args = p.parse_args()
     if args.episodes < 2 or args.repeats < 2:
         p.error("--episodes and --repeats must be at least 2")
+    if args.variants and not all(0 <= i < args.episodes for i in args.variants):
+        p.error(f"--variants are episodes 0 to {args.episodes - 1}")
     task = get_task(args.task)
     sim = SimConfig(**({"device": args.device} if args.device else {}))
     dyn = make_dynamics("warp", task, EvalConfig(task=task.name, sim=sim))
@@ -90,10 +99,7 @@ def main():
         return dynamics.states(at, actions[rows]).double().numpy()
 
     def nudged(start, model):
-        data = mujoco.MjData(model)
-        mujoco.mj_copyData(data, model, start.state.data)
-        data.qvel[:] += args.nudge
-        return start._replace(state=dataclasses.replace(start.state, data=data))
+        return start._replace(state=_nudged(start.state, model, args.nudge))
 
     roll(list(range(B)))  # untimed: compiles and captures
     batch = np.stack([roll(list(range(B))) for _ in range(args.repeats)])  # [R, B, H, D]
@@ -126,6 +132,54 @@ def main():
         print(f"{k}: largest {v:.2e} (episode {i}): {_largest(d, names)}")
     if args.gradients:
         _gradients(args, dyn, ref, starts, ref_starts, actions)
+    if args.variants:
+        _variants(args, envs, actions.double().numpy())
+
+
+def _nudged(state, model, by: float):
+    """A copy of the SimState with every velocity raised by ``by``."""
+    data = mujoco.MjData(model)
+    mujoco.mj_copyData(data, model, state.data)
+    data.qvel[:] += by
+    return dataclasses.replace(state, data=data)
+
+
+VARIANTS = {
+    "default": {},
+    "solver to its 100 iterations (tolerance 0)": {"tolerance_zero": True},
+    "multi-contact CCD off": {"no_multiccd": True},
+    "CCD iterations x4, tolerance / 100": {"ccd": True},
+    "parked objects pruned": {"prune_parked": True},
+}
+
+
+def _variant_engine(scene, device, variant: dict):
+    from diffsim_guide.sim.warp_engine import WarpEngine
+
+    if variant.get("no_multiccd"):
+        scene = dataclasses.replace(scene, model=copy.copy(scene.model))
+        scene.model.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_MULTICCD)
+    eng = WarpEngine(scene, device=device, prune_parked=variant.get("prune_parked", False))
+    if variant.get("tolerance_zero"):
+        eng.mw.opt.tolerance.fill_(0.0)
+    if variant.get("ccd"):
+        eng.mw.opt.ccd_iterations = eng.mw.opt.ccd_iterations * 4
+        eng.mw.opt.ccd_tolerance.fill_(float(eng.mw.opt.ccd_tolerance.numpy()[0]) / 100)
+    return eng
+
+
+def _variants(args, envs, actions: np.ndarray):
+    print(f"engine options against the growth of a {args.nudge:g} nudge: largest state difference (first step above 1e-5)")
+    for name, variant in VARIANTS.items():
+        cells = []
+        for i in args.variants:
+            scene, start = envs[i].scene(), envs[i].get_state()
+            eng = _variant_engine(scene, args.device, variant)
+            a = eng.rollout(start, actions[i:i + 1])[0]
+            b = eng.rollout(_nudged(start, scene.model, args.nudge), actions[i:i + 1])[0]
+            d = np.abs(a - b)
+            cells.append(f"episode {i}: {d.max():.2e} (from step {_first_above(d, 1e-5)})")
+        print(f"{name:44s} " + "; ".join(cells), flush=True)
 
 
 def _gradient(dynamics, starts, actions) -> torch.Tensor:
