@@ -10,6 +10,9 @@ Warp engine all B episodes share one engine and the finite differences of all B 
 in one batch of B x 193 worlds; on the C engine each episode's run on its own. Prints, per
 B, the median time of one batched gradient and that time divided by B (the amortized cost
 per episode), after one untimed call per B (the graph capture of that batch size).
+``--previous`` (Warp engine) first times the same engine as it was before its batches grew by
+1,024 worlds above 1,024 and its states came from the device's kinematics all at once: batches
+of a power of two, each world's states observed on the host one at a time.
 """
 
 import argparse
@@ -33,7 +36,11 @@ def main():
     p.add_argument("--threads", type=int, default=1, help="the C engine's threads")
     p.add_argument("--prune-parked", action=argparse.BooleanOptionalAction, default=None,
                    help="without the parked objects' collisions (default: the engine's)")
+    p.add_argument("--previous", action="store_true",
+                   help="Warp engine: also time it with power-of-two batches and the states observed on the host")
     args = p.parse_args()
+    if args.previous and args.engine != "warp":
+        p.error("--previous times the Warp engine's batches and observer: use it with --engine warp")
     task = get_task(args.task)
     sim = SimConfig(threads=args.threads, prune_parked=args.prune_parked, **({"device": args.device} if args.device else {}))
     dyn = make_dynamics(args.engine, task, EvalConfig(task=task.name, sim=sim))
@@ -51,14 +58,14 @@ def main():
 
     grads = {}
 
-    def gradient(B: int) -> float:
+    def gradient(B: int, variant: str = "current") -> float:
         a = actions[:B].clone().requires_grad_(True)
         t = time.perf_counter()
         sig = dyn.rollout(starts[:B], a)
         (sig["can_tilt_deg"].sum() + sig["eef_height"].sum()).backward()
         elapsed = time.perf_counter() - t
         assert torch.isfinite(a.grad).all()
-        grads.setdefault(B, []).append(a.grad)
+        grads.setdefault((B, variant), []).append(a.grad)
         return elapsed
 
     shared = len({id(s.engine) for s in starts}) == 1
@@ -66,18 +73,27 @@ def main():
           f"{'one engine shared by all episodes' if shared else 'one engine per episode'}; "
           f"parked objects {'default' if args.prune_parked is None else ('pruned' if args.prune_parked else 'kept')}; "
           f"{args.repeats} repeats per batch, medians")
-    print(f"{'B':>4s} {'one batched gradient s':>23s} {'per episode s':>14s}")
+    engine = starts[0].engine
+    variants = (["previous"] if args.previous else []) + ["current"]
+    print(f"{'B':>4s} {'engine':>9s} {'worlds':>7s} {'one batched gradient s':>23s} {'per episode s':>14s}")
     for B in args.batches:
-        gradient(B)  # untimed: allocates and captures this batch size
-        t = float(np.median([gradient(B) for _ in range(args.repeats)]))
-        print(f"{B:4d} {t:23.3f} {t / B:14.4f}", flush=True)
+        for v in variants:
+            if args.previous:
+                engine.pool_granule = 1 << 40 if v == "previous" else 1024
+                engine.observe_on_host = v == "previous"
+            gradient(B, v)  # untimed: allocates and captures this batch size
+            t = float(np.median([gradient(B, v) for _ in range(args.repeats)]))
+            worlds = getattr(engine, "n", 0) if args.engine == "warp" else B * 193
+            print(f"{B:4d} {v:>9s} {worlds:7d} {t:23.3f} {t / B:14.4f}", flush=True)
     # run to run: the same gradient again (atomic accumulation and contact order may differ)
-    for B, gs in grads.items():
+    for (B, v), gs in grads.items():
         spread = max(float((g - gs[0]).abs().max()) for g in gs[1:]) / float(gs[0].abs().max())
-        first = max(float((g[0] - grads[1][0][0]).abs().max()) for g in gs) / float(grads[1][0][0].abs().max()) \
-            if 1 in grads else float("nan")
-        print(f"B={B}: {len(gs)} runs of the same gradient differ by at most {spread:.2e} of its largest entry; "
-              f"episode 0's row differs from its gradient alone (B=1) by at most {first:.2e}")
+        alone = grads.get((1, v))
+        first = max(float((g[0] - alone[0][0]).abs().max()) for g in gs) / float(alone[0][0].abs().max()) \
+            if alone else float("nan")
+        print(f"B={B}{' ' + v if args.previous else ''}: {len(gs)} runs of the same gradient differ by at most "
+              f"{spread:.2e} of its largest entry; episode 0's row differs from its gradient alone (B=1) by at most "
+              f"{first:.2e}")
 
 
 if __name__ == "__main__":

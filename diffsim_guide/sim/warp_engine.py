@@ -209,6 +209,14 @@ def _arm_mass_index(m, qvel_idx) -> np.ndarray:
     return out
 
 
+def pool_size(n: int, granule: int = 1024) -> int:
+    """The batch of worlds a rollout of n worlds runs in: the next power of two up to
+    ``granule``, then the next multiple of it (50 episodes' 9,650 worlds run in 10,240, not
+    16,384: on a GPU that a batch this large fills, the spare worlds cost as much as real ones)."""
+    n = max(1, int(n))
+    return 1 << (n - 1).bit_length() if n <= granule else -(-n // granule) * granule
+
+
 class WarpEngine:
     """``rollout(starts, actions, t0, snapshots)`` as ``MujocoEngine``'s, over MuJoCo Warp worlds.
 
@@ -222,23 +230,27 @@ class WarpEngine:
     ``prune_parked``: step ``mujoco_engine.physics_model(scene)``, as the C engine does by
     default (off here: on 10 cases on the CPU it moved this engine's float32 deviations both
     ways, the largest end-effector one from 7.3e-4 to 1.1e-3 m, and the GPU has not run it).
-    ``one_batch = True`` tells the gradient estimators to roll the nominal chunk and every
+    ``pool_granule`` and ``observe_on_host`` (the states observed one world at a time, on the
+    host) choose the batch sizes and the observer below (``benchmarks/sim_batch.py --previous``
+    times both ways). ``one_batch = True`` tells the gradient estimators to roll the nominal chunk and every
     perturbation together from the first step: on a GPU, one batch of 2*96+1 worlds costs
     about as much as one world.
 
     One engine serves every episode of its model (lockstep evaluation): ``rollout``'s
     ``postures`` give each world its episode's nullspace posture (``initial_joint``, the one
     controller parameter that differs between episodes). Worlds are allocated in batches of a
-    power of two, each with its own CUDA graph, and a rollout of N worlds runs in the smallest
-    that holds N (the spare worlds repeat the last one), so that batches of varying size do
-    not capture a graph each.
+    power of two up to 1,024 and of a multiple of 1,024 above (``pool_size``), each with its own
+    CUDA graph, and a rollout of N worlds runs in the smallest that holds N (the spare worlds
+    repeat the last one), so that batches of varying size do not capture a graph each. The
+    states come back through the scene's observer: its ``batch`` form, where it has one, over
+    every world and step at once from the kinematics computed on the device.
     """
 
     one_batch = True
 
     def __init__(self, scene: Scene, device: str | None = None, nconmax: int = 64, njmax: int = 256, graph: bool = True,
                  threads: int | None = None, iterations: int | None = None, sensors: bool = False,
-                 prune_parked: bool = False):
+                 prune_parked: bool = False, pool_granule: int = 1024, observe_on_host: bool = False):
         if wp is None:
             raise RuntimeError(f"the warp engine needs warp-lang and mujoco-warp ({_IMPORT_ERROR}); "
                                "pip install 'diffsim-guide[warp]'")
@@ -251,6 +263,7 @@ class WarpEngine:
         self.device = wp.get_device(device)
         self.graph = graph and self.device.is_cuda
         self.nconmax, self.njmax = nconmax, njmax
+        self.pool_granule, self.observe_on_host = int(pool_granule), bool(observe_on_host)
         p = scene.controller
         self.p = p
         with wp.ScopedDevice(self.device):
@@ -296,9 +309,9 @@ class WarpEngine:
 
     # -- worlds ---------------------------------------------------------------------------------------
     def _ensure(self, n: int, start: SimState):
-        """Select (allocating it the first time) the batch of worlds that holds n: the next power
-        of two, with its action step captured as a graph."""
-        cap = 1 << max(0, int(n) - 1).bit_length()
+        """Select (allocating it the first time) the batch of worlds that holds n (``pool_size``),
+        with its action step captured as a graph."""
+        cap = pool_size(n, self.pool_granule)
         if cap == self.n:
             return
         if cap not in self._pools:
@@ -339,6 +352,8 @@ class WarpEngine:
                 self.posture, c["nullspace_kp"], c["uncoupling"], c["arm_act"], c["arm_lo"], c["arm_hi"],
                 c["grip_act"], self.grip, self.goal_pos, self.goal_ori, d.ctrl])
             mjw.step2(m, d)
+        # the end state's kinematics for the observer (the next step1 computes the same again)
+        mjw.kinematics(m, d)
 
     def _action_step(self):
         if self._graph is not None:
@@ -371,10 +386,9 @@ class WarpEngine:
             actions = np.concatenate([actions, np.repeat(actions[-1:], pad, 0)])
             t0 = np.concatenate([t0, np.repeat(t0[-1:], pad)])
             postures = np.concatenate([postures, np.repeat(postures[-1:], pad, 0)])
-        out = self._rollout(starts, actions, t0, snapshots, postures)
-        return (out[0][:N], out[1]) if snapshots else out[:N]
+        return self._rollout(starts, actions, t0, snapshots, postures, N)
 
-    def _rollout(self, starts, actions, t0, snapshots, postures):
+    def _rollout(self, starts, actions, t0, snapshots, postures, n_real):
         N, H, _ = actions.shape
         p = self.p
         # per action, on the host in float64: the goal's deltas in the world frame, the gripper's ctrl
@@ -387,6 +401,9 @@ class WarpEngine:
         grip_ctrl = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
         nq, nv = self.m.nq, self.m.nv
         T0 = int(t0.min())
+        # the observer's batched form reads the worlds' kinematics from the device; without one,
+        # each world's state is observed on the host from fresh kinematics, one at a time
+        observe_batch = None if self.observe_on_host else getattr(self.scene.observe, "batch", None)
         with wp.ScopedDevice(self.device):
             # every step's inputs go up once, and every step's state stays on the device until the
             # end: the loop only queues copies and graph launches, and the host waits once
@@ -395,7 +412,9 @@ class WarpEngine:
                       (self.grip, wp.array(grip_ctrl.transpose(1, 0, 2).astype(np.float32), dtype=float))]
             self.posture.assign(wp.array(np.ascontiguousarray(postures, np.float32), dtype=float))
             sources = {"qpos": self.d.qpos, "qvel": self.d.qvel, "qacc": self.d.qacc_warmstart}
-            dev_hist = {k: wp.empty((H, N, n), dtype=float) for k, n in (("qpos", nq), ("qvel", nv), ("qacc", nv))}
+            if observe_batch is not None:
+                sources.update(xpos=self.d.xpos, xquat=self.d.xquat, site_xpos=self.d.site_xpos)
+            dev_hist = {k: wp.empty((H, *src.shape), dtype=src.dtype) for k, src in sources.items()}
             for t in range(T0, H):
                 fresh = np.nonzero(t0 == t)[0]
                 if len(fresh):
@@ -406,10 +425,17 @@ class WarpEngine:
                 for k, src in sources.items():
                     wp.copy(dev_hist[k][t], src)
             hist = {k: v.numpy() for k, v in dev_hist.items()}  # the one wait for the device
-        out = np.full((N, H, self.scene.state_dim), np.nan)
-        for i in range(N):
-            for t in range(t0[i], H):
-                out[i, t] = fresh_state(self.scene, self.scratch, hist["qpos"][t, i], hist["qvel"][t, i])
+        out = np.full((n_real, H, self.scene.state_dim), np.nan)
+        if observe_batch is not None:  # every step of every real world at once
+            k = H - T0
+            flat = {key: v[T0:, :n_real].astype(np.float64).reshape(k * n_real, *v.shape[2:]) for key, v in hist.items()}
+            states = observe_batch(flat["xpos"], flat["xquat"], flat["site_xpos"], flat["qpos"], flat["qvel"])
+            out[:, T0:] = states.reshape(k, n_real, -1).transpose(1, 0, 2)
+            out[np.arange(H)[None, :] < t0[:n_real, None]] = np.nan
+        else:
+            for i in range(n_real):
+                for t in range(t0[i], H):
+                    out[i, t] = fresh_state(self.scene, self.scratch, hist["qpos"][t, i], hist["qvel"][t, i])
         if not snapshots:
             return out
         snaps = [starts[0] if t == t0[0] else self._snapshot(starts[0], hist, grip_cur, t - 1) for t in range(t0[0], H)]

@@ -18,7 +18,22 @@ if TYPE_CHECKING:  # robosuite is imported only where an environment is built
 
 
 def _quat_xyzw(wxyz):
-    return np.asarray(wxyz)[[1, 2, 3, 0]]
+    return np.asarray(wxyz)[..., [1, 2, 3, 0]]
+
+
+def _quat_mul(a, b):
+    """Hamilton products of wxyz quaternions [..., 4] (MuJoCo's mju_mulQuat, batched)."""
+    aw, ax, ay, az = np.moveaxis(a, -1, 0)
+    bw, bx, by, bz = np.moveaxis(b, -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+
+
+def _rotate(v, q):
+    """Vectors [..., 3] rotated by unit wxyz quaternions [..., 4] (mju_rotVecQuat, batched)."""
+    w, u = q[..., :1], q[..., 1:]
+    t = 2 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
 
 
 @dataclass
@@ -50,6 +65,25 @@ class CanObserver:
         s[SLICES["robot0_gripper_qpos"]] = d.qpos[self.grip_qpos]
         s[SLICES["robot0_joint_pos"]] = d.qpos[self.arm_qpos]
         s[SLICES["robot0_joint_vel"]] = d.qvel[self.arm_qvel]
+        return s
+
+    def batch(self, xpos, xquat, site_xpos, qpos, qvel) -> np.ndarray:
+        """The state vectors [K, D] of K worlds from their fresh kinematics (``xpos`` [K, nbody,
+        3], ``xquat`` [K, nbody, 4], ``site_xpos`` [K, nsite, 3]) and physics state (``qpos``,
+        ``qvel``): ``__call__`` for many worlds at once, for engines that compute kinematics on
+        their device (a GPU batch of ten thousand worlds over 16 steps is 160,000 calls)."""
+        s = np.zeros((len(qpos), STATE_DIM))
+        can_pos, can_wxyz = xpos[:, self.can_body], xquat[:, self.can_body]
+        eef_pos, eef_wxyz = site_xpos[:, self.eef_site], xquat[:, self.eef_body]
+        inv_q = eef_wxyz * np.array([1.0, -1.0, -1.0, -1.0])  # mju_negQuat: the conjugate
+        rel_p = _rotate(can_pos - eef_pos, inv_q)
+        rel_q = _quat_mul(inv_q, can_wxyz)
+        s[:, SLICES["object"]] = np.concatenate([can_pos, _quat_xyzw(can_wxyz), rel_p, _quat_xyzw(rel_q)], 1)
+        s[:, SLICES["robot0_eef_pos"]] = eef_pos
+        s[:, SLICES["robot0_eef_quat"]] = _quat_xyzw(eef_wxyz)
+        s[:, SLICES["robot0_gripper_qpos"]] = qpos[:, self.grip_qpos]
+        s[:, SLICES["robot0_joint_pos"]] = qpos[:, self.arm_qpos]
+        s[:, SLICES["robot0_joint_vel"]] = qvel[:, self.arm_qvel]
         return s
 
 

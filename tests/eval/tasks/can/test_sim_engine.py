@@ -63,6 +63,33 @@ def test_batched_worlds_equal_single_worlds(env):
         np.testing.assert_allclose(batched[i], single[0], atol=1e-12)
 
 
+def test_batched_observer_equals_the_one_world_observer(env):
+    """The form the Warp engine uses (every world and step at once) gives the same states as
+    the per-world observer, on states with the can tipped and turned in the gripper."""
+    import mujoco
+
+    env.reset(6)
+    scene = export_scene(env)
+    m, rng = scene.model, np.random.default_rng(3)
+    datas = []
+    for _ in range(5):
+        d = mujoco.MjData(m)
+        d.qpos[:] = env.get_state().data.qpos + rng.normal(0, 0.3, m.nq)
+        d.qvel[:] = rng.normal(0, 1, m.nv)
+        mujoco.mj_kinematics(m, d)
+        datas.append(d)
+    one = np.stack([scene.observe(m, d) for d in datas])
+    stack = lambda k: np.stack([getattr(d, k) for d in datas])  # noqa: E731
+    batch = scene.observe.batch(stack("xpos"), stack("xquat"), stack("site_xpos"), stack("qpos"), stack("qvel"))
+    np.testing.assert_allclose(batch, one, atol=1e-12)
+
+
+def test_warp_pools_grow_by_powers_of_two_then_by_1024():
+    from diffsim_guide.sim.warp_engine import pool_size
+
+    assert [pool_size(n) for n in (1, 2, 3, 193, 1024, 1025, 4825, 9650)] == [1, 2, 4, 256, 1024, 2048, 5120, 10240]
+
+
 def test_compiled_controller_equals_numpy_reference(env):
     """The compiled per-world controller (the default) and the batched numpy one agree, also
     across grasp contact and with worlds starting at different steps."""
