@@ -2,6 +2,11 @@
 the recorded controls as MuJoCo C does, give a finite gradient, and at what cost.
 
     python scripts/autodiff_survey/mjx_case.py runs/survey [--cases 5] [--x64] [--maxhullvert 32] [--robot-contacts-off]
+        [--safe-sqrt] [--solver-scan N] [--locate-nan]
+
+A gradient needs both patches of MJX's solver: ``--safe-sqrt`` (else NaN, forward and reverse
+mode alike; ``--locate-nan`` finds where) and ``--solver-scan`` (reverse mode refuses the
+solver's while loop). ``mjx_gradients.py`` compares the gradients with MuJoCo C's.
 
 Runs in its own environment (mujoco==3.9.0 mujoco-mjx==3.9.0, which bring JAX): the pinned
 stack does not hold JAX. Prints one line per measurement, or the error that stopped it.
@@ -45,8 +50,108 @@ def hull_model(folder: Path, like: mujoco.MjModel, maxhullvert: int) -> mujoco.M
     return m
 
 
-def main():
-    p = argparse.ArgumentParser(description=__doc__)
+def locate_nan(mx, cases, dtype):
+    """Which of one mjx.step's outputs have a non-finite tangent, along a direction in the
+    controls and one in the state (qpos, qvel). A step computes the kinematics, contacts and
+    constraint rows of its start state, then the solver's accelerations, then integrates: the
+    first stage whose fields turn non-finite is where the derivative breaks."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    q0, v0 = (jnp.asarray(cases[k][0], dtype) for k in ("qpos0", "qvel0"))
+    c0 = jnp.asarray(cases["ctrl"][0][0], dtype)
+    d0 = mjx.make_data(mx).replace(qpos=q0, qvel=v0, ctrl=c0)
+    d0 = jax.jit(mjx.forward)(mx, d0)  # a consistent start (warm start, kinematics)
+    rng = np.random.default_rng(1)
+    unit = lambda n: jnp.asarray(rng.normal(size=n) / np.sqrt(n), dtype)  # noqa: E731
+
+    def step(q, v, c):
+        return mjx.step(mx, d0.replace(qpos=q, qvel=v, ctrl=c))
+
+    along = {"the controls": (jnp.zeros_like(q0), jnp.zeros_like(v0), unit(c0.size)),
+             "the state": (unit(q0.size) * 1e-3, unit(v0.size), jnp.zeros_like(c0))}
+    jvp = jax.jit(lambda t: jax.jvp(step, (q0, v0, c0), t))
+    for name, tangent in along.items():
+        t = time.perf_counter()
+        primal, tan = jvp(tangent)
+        bad, fine = [], 0
+        for path, leaf in jax.tree_util.tree_flatten_with_path(tan)[0]:
+            leaf = np.asarray(leaf)
+            if not np.issubdtype(leaf.dtype, np.floating) or leaf.size == 0:
+                continue
+            n = int((~np.isfinite(leaf)).sum())
+            if n:
+                bad.append(f"{jax.tree_util.keystr(path)} ({n} of {leaf.size})")
+            else:
+                fine += 1
+        ncon = int(np.asarray(primal._impl.ncon)) if hasattr(primal._impl, "ncon") else -1
+        print(f"one step along {name} ({time.perf_counter() - t:.0f} s{', with compile' if name == 'the controls' else ''}): "
+              f"{fine} fields with finite tangents; not finite: {', '.join(bad) or 'none'}; contacts {ncon}", flush=True)
+
+
+def safe_sqrt_in_solver():
+    """MJX's solver module with ``jp.sqrt`` replaced by one of the same values whose derivative
+    at 0 is 0 (not infinite). Its one array sqrt is the line search's tangential force norm,
+    ``sqrt(|u + alpha v|^2)``, which is 0 on every padded or frictionless row."""
+    import jax.numpy as jnp
+    from mujoco.mjx._src import solver
+
+    def sqrt(x):
+        zero = x == 0
+        return jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, x)))
+
+    solver.jp = _Proxy(jnp, sqrt=sqrt)
+
+
+class _Proxy:
+    """A module as one of MJX's modules sees it, with some of its attributes replaced."""
+
+    def __init__(self, module, **replaced):
+        self._module = module
+        self.__dict__.update(replaced)
+
+    def __getattr__(self, name):
+        return getattr(self._module, name)
+
+
+def scan_solver(iterations: int):
+    """Make MJX's constraint solver run its loop as ``solver._while_loop_scan`` (a scan of
+    ``iterations`` steps that turn to no-ops once converged, the form MJX's line search uses
+    for reverse mode) instead of ``jax.lax.while_loop``, which reverse mode refuses. Only the
+    solver's loop changes: every other while loop is left to JAX."""
+    import jax
+    from mujoco.mjx._src import solver
+
+    plain = jax.lax.while_loop
+
+    def while_loop(cond, body, init):
+        if getattr(body, "__qualname__", "").startswith("solve."):
+            return solver._while_loop_scan(cond, body, init, iterations)
+        return plain(cond, body, init)
+
+    solver.jax = _Proxy(jax, lax=_Proxy(jax.lax, while_loop=while_loop))
+
+
+def mjx_rollout(mx, qpos0, qvel0, qacc0, ctrl):
+    """MJX from (qpos0, qvel0; the solver warm-started from qacc0 where given) under the controls
+    ctrl [substeps, nu]: qpos after every substep [substeps, nq]."""
+    import jax
+    from mujoco import mjx
+
+    d = mjx.make_data(mx).replace(qpos=qpos0, qvel=qvel0)
+    if qacc0 is not None:
+        d = d.replace(qacc_warmstart=qacc0)
+
+    def step(d, c):
+        d = mjx.step(mx, d.replace(ctrl=c))
+        return d, d.qpos
+
+    return jax.lax.scan(step, d, ctrl)[1]
+
+
+def scene_options(p: argparse.ArgumentParser):
+    """The options that prepare the scene and MJX's solver (``prepared_model``)."""
     p.add_argument("folder")
     p.add_argument("--cases", type=int, default=5)
     p.add_argument("--x64", action="store_true", help="JAX in float64 (default float32)")
@@ -57,18 +162,21 @@ def main():
                         "(the can's has 2868 vertices and the first arm link's 6260: MJX compiles every mesh pair)")
     p.add_argument("--robot-contacts-off", action="store_true",
                    help="switch off the arm links' and the mount's collisions (the fingers, the can, the bins stay)")
-    p.add_argument("--step-only", action="store_true", help="time the compile of one mjx.step, then stop")
     p.add_argument("--substeps", type=int, help="replay only each case's first N substeps (default: all 400)")
-    args = p.parse_args()
-    import jax
+    p.add_argument("--safe-sqrt", action="store_true",
+                   help="the solver's line search takes the tangential force's norm as sqrt with a zero "
+                        "derivative at zero (the same values; MJX's math.norm does the same): d sqrt(0) is "
+                        "infinite, and the padded contacts' zero rows turn the whole tangent into NaN")
+    p.add_argument("--solver-scan", type=int, metavar="N",
+                   help="run the constraint solver's loop as a scan of N iterations (MJX's own line-search "
+                        "form), so that reverse mode goes through it; MuJoCo C then runs N iterations too")
 
-    jax.config.update("jax_enable_x64", args.x64)
-    import jax.numpy as jnp
-    from mujoco import mjx
 
+def prepared_model(args, cases) -> mujoco.MjModel:
+    """The survey's scene with ``scene_options``' changes, each reported with MuJoCo C's replay
+    of the recorded controls on the changed model; MJX's solver patched as they ask."""
     folder = Path(args.folder)
     m = mujoco.MjModel.from_binary_path(str(folder / "can.mjb"))
-    cases = np.load(folder / "cases.npz")
     if args.maxhullvert:
         m = hull_model(folder, m, args.maxhullvert)
         print(f"rebuilt from can.xml with convex hulls of at most {args.maxhullvert} vertices")
@@ -83,6 +191,34 @@ def main():
         print(f"switched off the collisions of the cylinders of {drop_cylinders(m)}")
         c_dev = c_replay(m, cases, args.cases)
         print(f"MuJoCo C on the model without it, the recorded controls: largest qpos deviation {c_dev:.1e}")
+    if args.safe_sqrt:
+        safe_sqrt_in_solver()
+        print("the solver's line search with a sqrt whose derivative at 0 is 0")
+    if args.solver_scan:
+        scan_solver(args.solver_scan)
+        m.opt.iterations = args.solver_scan
+        print(f"the solver as a scan of {args.solver_scan} iterations (MuJoCo C too: opt.iterations = "
+              f"{args.solver_scan}); MuJoCo C on it, the recorded controls: largest qpos deviation "
+              f"{c_replay(m, cases, args.cases):.1e}")
+    return m
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__)
+    scene_options(p)
+    p.add_argument("--step-only", action="store_true", help="time the compile of one mjx.step, then stop")
+    p.add_argument("--locate-nan", action="store_true",
+                   help="forward mode through one mjx.step from case 0's start, along the controls and along "
+                        "the state: list the fields of Data whose tangent is not finite, then stop")
+    args = p.parse_args()
+    import jax
+
+    jax.config.update("jax_enable_x64", args.x64)
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    cases = np.load(Path(args.folder) / "cases.npz")
+    m = prepared_model(args, cases)
     print(f"jax {jax.__version__}, mujoco {mujoco.__version__}, devices {jax.devices()}, x64={args.x64}")
     print(f"model: nq {m.nq} nv {m.nv} ngeom {m.ngeom} solver {m.opt.solver} cone {m.opt.cone} integrator {m.opt.integrator}")
     ok, mx = attempt("put_model", lambda: mjx.put_model(m))
@@ -94,18 +230,14 @@ def main():
         ok, _ = attempt("step compile", lambda: jax.jit(mjx.step).lower(mx, mjx.make_data(mx)).compile())
         print(f"one mjx.step compiled in {time.perf_counter() - t:.0f} s" if ok else "", flush=True)
         return
+    if args.locate_nan:
+        locate_nan(mx, cases, jnp.float64 if args.x64 else jnp.float32)
+        return
     can = m.joint("Can_joint0").qposadr[0]
     arm = [m.joint(f"robot0_joint{i}").qposadr[0] for i in range(1, 8)]
 
     def rollout(qpos0, qvel0, ctrl):
-        d = mjx.make_data(mx).replace(qpos=qpos0, qvel=qvel0)
-
-        def step(d, c):
-            d = mjx.step(mx, d.replace(ctrl=c))
-            return d, d.qpos
-
-        _, qs = jax.lax.scan(step, d, ctrl)
-        return qs
+        return mjx_rollout(mx, qpos0, qvel0, None, ctrl)
 
     roll = jax.jit(rollout)
     dtype = jnp.float64 if args.x64 else jnp.float32
