@@ -69,6 +69,10 @@ def phase(m, case, can_body, lifted_z=0.870):
 
 
 def compare(a, b):
+    """(cosine, sign agreement, norm of b / norm of a); (1, 1, 1) where both are exactly zero
+    (the can untouched over the substeps: no control moves it)."""
+    if not a.any() and not b.any():
+        return 1.0, 1.0, 1.0
     cos = float(a.ravel() @ b.ravel() / max(np.linalg.norm(a) * np.linalg.norm(b), 1e-300))
     big = np.maximum(np.abs(a), np.abs(b)) > 0.01 * max(np.abs(a).max(), np.abs(b).max())
     sign = float((np.sign(a[big]) == np.sign(b[big])).mean()) if big.any() else float("nan")
@@ -125,7 +129,7 @@ def main():
                 check = (c_objectives(m, d, case, ctrl + CHECK * u, can)[j]
                          - c_objectives(m, d, case, ctrl - CHECK * u, can)[j])
                 cos, sign, ratio = compare(g[j], grad) if est != "autodiff" else (1.0, 1.0, 1.0)
-                finite = "" if np.isfinite(grad).all() else " (not finite)"
+                finite = ("" if np.isfinite(grad).all() else " (not finite)") + ("" if grad.any() else " (zero)")
                 print(f"{i:4d} {ph:>9s} {name:>9s} {est:>10s} {cos:7.3f} {sign:6.2f} {ratio:13.3g} {check:+10.2e}{finite}")
         print(f"case {i} (seed {int(cases['seed'][i])}, step {int(cases['t'][i])}): MJX gradient {t_ad:.1f} s"
               f"{' (with compile)' if i == 0 else ''}, MuJoCo C central differences {t_fd:.1f} s per step size",
