@@ -11,7 +11,7 @@ their gradients with respect to those N substeps' controls [N, nu]:
 - MuJoCo C's central differences on the same model and solver iterations, at steps 1e-6, 1e-4
   and 1e-2 (2 x N x nu rollouts each).
 Printed per pair: cosine, sign agreement (entries above 1% of the larger gradient's largest),
-norm ratio (the autodiff row: its own norm); and the directional check: MuJoCo C's objective one step of 1e-3 along each
+norm ratio; and the directional check: MuJoCo C's objective one step of 1e-3 along each
 gradient's unit direction minus one step against it (positive: the gradient points uphill).
 The case's phase: free (no finger touches the can), grasp (one does, the can not yet 1 cm up),
 transport (lifted). Runs in the survey's own environment (mujoco-mjx 3.9.0 and JAX).
@@ -109,7 +109,7 @@ def main():
     d = mujoco.MjData(m)
     names = ("height", "R_zz")
     print(f"{'case':>4s} {'phase':>9s} {'objective':>9s} {'estimator':>10s} {'cosine':>7s} {'signs':>6s} "
-          f"{'norm ratio':>13s} {'check':>10s}")
+          f"{'norm/autodiff':>13s} {'check':>10s}")
     for i in range(min(args.cases, len(cases["seed"]))):
         case = {k: cases[k][i] for k in ("qpos0", "qvel0", "qacc0")}
         ctrl = cases["ctrl"][i][:args.substeps]
@@ -128,7 +128,7 @@ def main():
                 u = grad / max(np.linalg.norm(grad), 1e-300)
                 check = (c_objectives(m, d, case, ctrl + CHECK * u, can)[j]
                          - c_objectives(m, d, case, ctrl - CHECK * u, can)[j])
-                cos, sign, ratio = compare(g[j], grad) if est != "autodiff" else (1.0, 1.0, float(np.linalg.norm(grad)))
+                cos, sign, ratio = compare(g[j], grad) if est != "autodiff" else (1.0, 1.0, 1.0)
                 finite = ("" if np.isfinite(grad).all() else " (not finite)") + ("" if grad.any() else " (zero)")
                 print(f"{i:4d} {ph:>9s} {name:>9s} {est:>10s} {cos:7.3f} {sign:6.2f} {ratio:13.3g} {check:+10.2e}{finite}")
         print(f"case {i} (seed {int(cases['seed'][i])}, step {int(cases['t'][i])}): MJX gradient {t_ad:.1f} s"
