@@ -162,6 +162,8 @@ def scene_options(p: argparse.ArgumentParser):
                         "(the can's has 2868 vertices and the first arm link's 6260: MJX compiles every mesh pair)")
     p.add_argument("--robot-contacts-off", action="store_true",
                    help="switch off the arm links' and the mount's collisions (the fingers, the can, the bins stay)")
+    p.add_argument("--can-contacts-only", action="store_true",
+                   help="keep only the contacts of the can with everything else (no finger-bin, no bin-table)")
     p.add_argument("--substeps", type=int, help="replay only each case's first N substeps (default: all 400)")
     p.add_argument("--safe-sqrt", action="store_true",
                    help="the solver's line search takes the tangential force's norm as sqrt with a zero "
@@ -184,7 +186,12 @@ def prepared_model(args, cases) -> mujoco.MjModel:
         off = [g for g in range(m.ngeom) if m.body(m.geom_bodyid[g]).name.startswith(("robot0_link", "fixed_mount0"))]
         m.geom_contype[off] = m.geom_conaffinity[off] = 0
         print(f"switched off the collisions of {len(off)} arm and mount geoms")
-    if args.maxhullvert or args.robot_contacts_off:
+    if args.can_contacts_only:
+        can = np.isin(m.geom_bodyid, [m.body("Can_main").id])
+        m.geom_contype[:] = np.where(can, 1, 0)
+        m.geom_conaffinity[:] = np.where(m.geom_conaffinity > 0, 1, 0) | can
+        print(f"only the can's {int(can.sum())} geoms collide with the others")
+    if args.maxhullvert or args.robot_contacts_off or args.can_contacts_only:
         print(f"MuJoCo C on the changed model, the recorded controls: largest qpos deviation "
               f"{c_replay(m, cases, args.cases):.1e}")
     if not args.keep_pedestal:
@@ -224,7 +231,7 @@ def main():
     ok, mx = attempt("put_model", lambda: mjx.put_model(m))
     if not ok:
         return
-    print("put_model: loaded", flush=True)
+    print(f"put_model: loaded; {mjx.make_data(mx)._impl.contact.dist.shape[0]} contact slots", flush=True)
     if args.step_only:
         t = time.perf_counter()
         ok, _ = attempt("step compile", lambda: jax.jit(mjx.step).lower(mx, mjx.make_data(mx)).compile())
