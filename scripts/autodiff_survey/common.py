@@ -16,19 +16,32 @@ def drop_cylinders(m: mujoco.MjModel) -> list[str]:
     return out
 
 
+def case_start(cases, i: int) -> dict:
+    """Case i's start: its qpos0, qvel0 and qacc0 (the solver's warm start)."""
+    return {k: cases[k][i] for k in ("qpos0", "qvel0", "qacc0")}
+
+
+def c_rollout(m: mujoco.MjModel, d: mujoco.MjData, start: dict, ctrl, each=None) -> mujoco.MjData:
+    """MuJoCo C from ``start`` (``case_start``) under ``ctrl`` [substeps, nu], on ``d``;
+    ``each(k, d)`` after every substep k. Returns ``d`` at the end."""
+    mujoco.mj_resetData(m, d)
+    d.qpos[:], d.qvel[:], d.qacc_warmstart[:] = start["qpos0"], start["qvel0"], start["qacc0"]
+    for k, c in enumerate(ctrl):
+        d.ctrl[:] = c
+        mujoco.mj_step(m, d)
+        if each is not None:
+            each(k, d)
+    return d
+
+
 def c_replay(m: mujoco.MjModel, cases, n: int) -> float:
     """MuJoCo C replaying the recorded controls on ``m``: its largest qpos deviation from the
     recording (zero when ``m``'s changes do not matter to these cases)."""
-    d = mujoco.MjData(m)
-    worst = 0.0
+    d, dev = mujoco.MjData(m), [0.0]
     for i in range(min(n, len(cases["seed"]))):
-        mujoco.mj_resetData(m, d)
-        d.qpos[:], d.qvel[:], d.qacc_warmstart[:] = cases["qpos0"][i], cases["qvel0"][i], cases["qacc0"][i]
-        for c, ref in zip(cases["ctrl"][i], cases["qpos"][i]):
-            d.ctrl[:] = c
-            mujoco.mj_step(m, d)
-            worst = max(worst, float(np.abs(d.qpos - ref).max()))
-    return worst
+        ref = cases["qpos"][i]
+        c_rollout(m, d, case_start(cases, i), cases["ctrl"][i], lambda k, d: dev.append(float(np.abs(d.qpos - ref[k]).max())))
+    return max(dev)
 
 
 def attempt(stage: str, fn):

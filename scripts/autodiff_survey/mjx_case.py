@@ -18,7 +18,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from common import attempt, c_replay, drop_cylinders
+from common import attempt, c_replay, c_rollout, case_start, drop_cylinders
 
 
 def quat_angle(a, b):
@@ -28,12 +28,7 @@ def quat_angle(a, b):
 
 def c_final_height(m: mujoco.MjModel, cases, ctrl: np.ndarray, can: int) -> float:
     """Case 0's start replayed by MuJoCo C with these controls: the can's final height."""
-    d = mujoco.MjData(m)
-    d.qpos[:], d.qvel[:], d.qacc_warmstart[:] = cases["qpos0"][0], cases["qvel0"][0], cases["qacc0"][0]
-    for c in ctrl:
-        d.ctrl[:] = c
-        mujoco.mj_step(m, d)
-    return float(d.qpos[can + 2])
+    return float(c_rollout(m, mujoco.MjData(m), case_start(cases, 0), ctrl).qpos[can + 2])
 
 
 def hull_model(folder: Path, like: mujoco.MjModel, maxhullvert: int) -> mujoco.MjModel:

@@ -25,7 +25,7 @@ import mujoco
 import numpy as np
 
 from mjx_case import mjx_rollout, prepared_model, scene_options
-from common import attempt
+from common import attempt, c_rollout, case_start
 
 STEPS = (1e-6, 1e-4, 1e-2)
 CHECK = 1e-3
@@ -33,13 +33,9 @@ CHECK = 1e-3
 
 def c_objectives(m, d, case, ctrl, can):
     """MuJoCo C from the case's start under ctrl: (the can's height, its R_zz) at the end."""
-    mujoco.mj_resetData(m, d)
-    d.qpos[:], d.qvel[:], d.qacc_warmstart[:] = case["qpos0"], case["qvel0"], case["qacc0"]
-    for c in ctrl:
-        d.ctrl[:] = c
-        mujoco.mj_step(m, d)
-    w, x, y, _ = d.qpos[can + 3:can + 7]
-    return np.array([d.qpos[can + 2], 1 - 2 * (x * x + y * y)])
+    q = c_rollout(m, d, case, ctrl).qpos
+    w, x, y, _ = q[can + 3:can + 7]
+    return np.array([q[can + 2], 1 - 2 * (x * x + y * y)])
 
 
 def c_central(m, d, case, ctrl, can, h):
@@ -111,7 +107,7 @@ def main():
     print(f"{'case':>4s} {'phase':>9s} {'objective':>9s} {'estimator':>10s} {'cosine':>7s} {'signs':>6s} "
           f"{'norm/autodiff':>13s} {'check':>10s}")
     for i in range(min(args.cases, len(cases["seed"]))):
-        case = {k: cases[k][i] for k in ("qpos0", "qvel0", "qacc0")}
+        case = case_start(cases, i)
         ctrl = cases["ctrl"][i][:args.substeps]
         t = time.perf_counter()
         ok, g = attempt("gradient (reverse mode)", lambda: np.asarray(jac(*(jnp.asarray(x, dtype) for x in (
