@@ -428,8 +428,9 @@ class WarpEngine:
         out = np.full((n_real, H, self.scene.state_dim), np.nan)
         if observe_batch is not None:  # every step of every real world at once
             k = H - T0
-            flat = {key: v[T0:, :n_real].astype(np.float64).reshape(k * n_real, *v.shape[2:]) for key, v in hist.items()}
-            states = observe_batch(flat["xpos"], flat["xquat"], flat["site_xpos"], flat["qpos"], flat["qvel"])
+            flat = [hist[key][T0:, :n_real].astype(np.float64).reshape(k * n_real, *hist[key].shape[2:])
+                    for key in ("xpos", "xquat", "site_xpos", "qpos", "qvel")]
+            states = observe_batch(*flat)
             out[:, T0:] = states.reshape(k, n_real, -1).transpose(1, 0, 2)
             out[np.arange(H)[None, :] < t0[:n_real, None]] = np.nan
         else:
