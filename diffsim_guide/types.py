@@ -72,6 +72,12 @@ class Scene:
     # bodies the task keeps out of play (PickPlaceCan's milk, bread and cereal, resting on the
     # floor far from the table): the engines may switch them off
     parked_bodies: tuple = ()
+    # for engines that rebuild the model (MJX: meshes with smaller convex hulls, fewer contacts):
+    # its MJCF, the bodies the task manipulates (Can: the can) and the robot's bodies that no
+    # object touches in the task (Can: the arm's links and its mount, not the gripper)
+    xml: str = ""
+    object_bodies: tuple = ()
+    arm_bodies: tuple = ()
 
 
 @dataclass(frozen=True)
@@ -290,9 +296,11 @@ class GuidanceConfig:
 
 @dataclass
 class SimConfig:
-    """The simulator backends' options (``mujoco``, ``warp``)."""
+    """The simulator backends' options (``mujoco``, ``warp``, ``mjx``)."""
 
-    estimator: str = "fd"  # the gradient: central differences ('fd') or Gaussian smoothing ('smooth')
+    # the gradient of an engine without an adjoint (mujoco, warp): central differences ('fd') or
+    # Gaussian smoothing ('smooth'); the mjx engine's is reverse-mode autodiff whatever this says
+    estimator: str = "fd"
     step: float = 1e-2  # finite-difference step / smoothing sigma, action units
     samples: int = 32  # antithetic pairs of the smoothing estimator
     threads: int = 2  # threads stepping the C engine's worlds

@@ -594,7 +594,7 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check-sim", help="fidelity of the simulator backend against robosuite's env.step",
                        description="From recorded demonstration states, apply random 16-step chunks with robosuite and "
                        "with the engine; report the largest position and rotation deviations per step.")
-    c.add_argument("--engine", default="mujoco", help="a simulator backend: mujoco (default) or warp")
+    c.add_argument("--engine", default="mujoco", help="a simulator backend: mujoco (default), warp or mjx")
     c.add_argument("--states", type=int, default=100)
     c.add_argument("--data", help="robomimic HDF5 of the demonstrations, for their seeds and actions (default: the task's; "
                    "on a clean clone the shipped validation demonstrations, data/can_valid.hdf5, which give the same starts)")

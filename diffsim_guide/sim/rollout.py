@@ -1,8 +1,9 @@
 """The simulator behind the ``Dynamics`` protocol: a batched rollout of the live scene, with
 its Jacobian estimated by perturbing actions (``gradients.py``).
 
-The ``mujoco`` and ``warp`` backends (``diffsim_guide/dynamics/``) are this class over
-different engines; the gradient estimators and everything above them are shared."""
+The ``mujoco``, ``warp`` and ``mjx`` backends (``diffsim_guide/dynamics/``) are this class over
+different engines; the gradient estimators and everything above them are shared. An engine
+with an adjoint (MJX) is differentiated through it instead of estimated."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import numpy as np
 
 import torch
 
-from diffsim_guide.sim.gradients import SimRollout, jacobian_fd, jacobian_fd_batch, jacobian_smooth, per_row
+from diffsim_guide.sim.gradients import SimAdjoint, SimRollout, jacobian_fd, jacobian_fd_batch, jacobian_smooth, per_row
 from diffsim_guide.types import Engine, Scene, SimConfig, SimState, Task, TaskEnv
 
 
@@ -81,6 +82,8 @@ class SimDynamics:
     def states(self, start: SimStart | list, actions: torch.Tensor) -> torch.Tensor:
         """actions [B, H, A] -> states [B, H, D]; ``start`` one for every row or a list of one per row."""
         starts = start if isinstance(start, list) else [start] * actions.shape[0]
+        if actions.requires_grad and hasattr(starts[0].engine, "adjoint"):  # MJX: autodiff, no estimate
+            return SimAdjoint.apply(actions, [partial(s.engine.adjoint, s.state, posture=s.posture) for s in starts])
         if actions.requires_grad:
             return SimRollout.apply(actions, self._estimate(starts))
         a = actions.detach().double().numpy()

@@ -11,29 +11,29 @@ import numpy as np
 
 from diffsim_guide.sim.controller import ControllerParams
 from diffsim_guide.types import Scene
-from eval.tasks.can.signals import SLICES, STATE_DIM
+from eval.tasks.can.signals import SLICES, STATE_DIM, STATE_LAYOUT
 
 if TYPE_CHECKING:  # robosuite is imported only where an environment is built
     from eval.tasks.can.env import CanEnv
 
 
 def _quat_xyzw(wxyz):
-    return np.asarray(wxyz)[..., [1, 2, 3, 0]]
+    return wxyz[..., [1, 2, 3, 0]]
 
 
-def _quat_mul(a, b):
+def _quat_mul(a, b, xp=np):
     """Hamilton products of wxyz quaternions [..., 4] (MuJoCo's mju_mulQuat, batched)."""
-    aw, ax, ay, az = np.moveaxis(a, -1, 0)
-    bw, bx, by, bz = np.moveaxis(b, -1, 0)
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+    aw, ax, ay, az = xp.moveaxis(a, -1, 0)
+    bw, bx, by, bz = xp.moveaxis(b, -1, 0)
+    return xp.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
                      aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
 
 
-def _rotate(v, q):
+def _rotate(v, q, xp=np):
     """Vectors [..., 3] rotated by unit wxyz quaternions [..., 4] (mju_rotVecQuat, batched)."""
     w, u = q[..., :1], q[..., 1:]
-    t = 2 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2 * xp.cross(u, v)
+    return v + w * t + xp.cross(u, t)
 
 
 @dataclass
@@ -67,24 +67,23 @@ class CanObserver:
         s[SLICES["robot0_joint_vel"]] = d.qvel[self.arm_qvel]
         return s
 
-    def batch(self, xpos, xquat, site_xpos, qpos, qvel) -> np.ndarray:
+    def batch(self, xpos, xquat, site_xpos, qpos, qvel, xp=np):
         """The state vectors [K, D] of K worlds from their fresh kinematics (``xpos`` [K, nbody,
         3], ``xquat`` [K, nbody, 4], ``site_xpos`` [K, nsite, 3]) and physics state (``qpos``,
         ``qvel``): ``__call__`` for many worlds at once, for engines that compute kinematics on
-        their device (a GPU batch of ten thousand worlds over 16 steps is 160,000 calls)."""
-        s = np.zeros((len(qpos), STATE_DIM))
+        their device (a GPU batch of ten thousand worlds over 16 steps is 160,000 calls).
+        ``xp``: the array module (numpy, or ``jax.numpy`` for an engine that differentiates
+        through it); the entries are concatenated in ``STATE_LAYOUT``'s order."""
         can_pos, can_wxyz = xpos[:, self.can_body], xquat[:, self.can_body]
         eef_pos, eef_wxyz = site_xpos[:, self.eef_site], xquat[:, self.eef_body]
-        inv_q = eef_wxyz * np.array([1.0, -1.0, -1.0, -1.0])  # mju_negQuat: the conjugate
-        rel_p = _rotate(can_pos - eef_pos, inv_q)
-        rel_q = _quat_mul(inv_q, can_wxyz)
-        s[:, SLICES["object"]] = np.concatenate([can_pos, _quat_xyzw(can_wxyz), rel_p, _quat_xyzw(rel_q)], 1)
-        s[:, SLICES["robot0_eef_pos"]] = eef_pos
-        s[:, SLICES["robot0_eef_quat"]] = _quat_xyzw(eef_wxyz)
-        s[:, SLICES["robot0_gripper_qpos"]] = qpos[:, self.grip_qpos]
-        s[:, SLICES["robot0_joint_pos"]] = qpos[:, self.arm_qpos]
-        s[:, SLICES["robot0_joint_vel"]] = qvel[:, self.arm_qvel]
-        return s
+        inv_q = eef_wxyz * xp.asarray([1.0, -1.0, -1.0, -1.0])  # mju_negQuat: the conjugate
+        rel_p = _rotate(can_pos - eef_pos, inv_q, xp)
+        rel_q = _quat_mul(inv_q, can_wxyz, xp)
+        parts = {"object": [can_pos, _quat_xyzw(can_wxyz), rel_p, _quat_xyzw(rel_q)],
+                 "robot0_eef_pos": [eef_pos], "robot0_eef_quat": [_quat_xyzw(eef_wxyz)],
+                 "robot0_gripper_qpos": [qpos[:, self.grip_qpos]], "robot0_joint_pos": [qpos[:, self.arm_qpos]],
+                 "robot0_joint_vel": [qvel[:, self.arm_qvel]]}
+        return xp.concatenate([x for key, _ in STATE_LAYOUT for x in parts[key]], 1)
 
 
 def export_scene(env: CanEnv) -> Scene:
@@ -114,5 +113,9 @@ def export_scene(env: CanEnv) -> Scene:
     # PickPlaceCan keeps the other three objects out of play: they drop from their perch far
     # from the table onto the floor and rest there
     parked = tuple(int(e.obj_body_id[name]) for name in e.obj_names if name != "Can")
+    # the robot's bodies but its gripper's (the arm's links, its base and the mount): the can
+    # touches the fingers, the bins and the table, never these
+    arm = tuple(b for b in range(m.nbody) if m.body(b).name.startswith((robot.robot_model.naming_prefix, "fixed_mount")))
     return Scene(model=m, controller=params, substeps=int(round(e.control_timestep / e.model_timestep)), observe=observe,
-                 state_dim=STATE_DIM, action_dim=7, parked_bodies=parked)
+                 state_dim=STATE_DIM, action_dim=7, parked_bodies=parked, xml=e.sim.model.get_xml(),
+                 object_bodies=(int(e.obj_body_id["Can"]),), arm_bodies=arm)

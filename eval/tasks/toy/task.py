@@ -68,6 +68,10 @@ class ToyObserver:
     def __call__(self, m, d) -> np.ndarray:
         return np.r_[d.qpos[:2], d.qvel[:2]]
 
+    def batch(self, xpos, xquat, site_xpos, qpos, qvel, xp=np):
+        """K worlds at once (``CanObserver.batch``'s form; ``xp``: numpy or jax.numpy)."""
+        return xp.concatenate([qpos[:, :2], qvel[:, :2]], 1)
+
 
 class ToyEnv:
     """The toy task's ``TaskEnv``: plain MuJoCo, no robosuite."""
