@@ -436,7 +436,25 @@ def cmd_compare_gradients(args) -> int:
     config = EvalConfig(task=task.name, policy=args.policy or task.default_policy, wm=args.wm or task.default_wm,
                         spec=args.spec or task.default_spec, sim=SimConfig(threads=args.threads))
     policy = load_policy(config.policy, expect={"action_dim": task.action_dim})
-    report = compare(task, policy, config, eps, args.states, args.full, steps=tuple(args.steps), seed=args.seed)
+    if args.autodiff:
+        from diffsim_guide.dynamics import check_available
+
+        check_available(args.autodiff)  # before minutes of work
+    out = Path(args.out)
+    rows = out / "rows.jsonl"
+    if rows.exists() and not args.resume:
+        raise FileExistsError(f"{rows} exists: pass --resume to continue it, or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    request = {"spec": config.spec, "states": args.states, "full": args.full, "steps": list(args.steps), "seed": args.seed,
+               "autodiff": args.autodiff, "policy": config.policy, "wm": config.wm}
+    if args.resume and (out / "request.json").exists():
+        old = json.loads((out / "request.json").read_text())
+        changed = sorted(k for k in request if old.get(k) != request[k] and k != "states")
+        if changed:
+            raise ValueError(f"--resume with other settings than {out / 'request.json'}: {', '.join(changed)}")
+    (out / "request.json").write_text(json.dumps(request, indent=1))
+    report = compare(task, policy, config, eps, args.states, args.full, steps=tuple(args.steps), seed=args.seed,
+                     autodiff=args.autodiff, rows_file=rows)
     write_report(report, args.out)
     print((Path(args.out) / "gradients.md").read_text())
     return 0
@@ -621,6 +639,11 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--wm", help="default: the task's shipped world model")
     g.add_argument("--threads", type=int, default=2)
     g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--autodiff", metavar="BACKEND",
+                   help="a third column: the gradient by reverse mode through a backend with an adjoint (mjx, the "
+                   "[mjx] extra; minutes a gradient on a CPU), against the learned one and each finite-difference step, "
+                   "with the directional check for every estimator")
+    g.add_argument("--resume", action="store_true", help="keep the rows of OUT/rows.jsonl and compute only the others")
     g.add_argument("--out", default="results/gradients")
     g.set_defaults(func=cmd_compare_gradients)
 

@@ -8,10 +8,16 @@ sign agreement, the norm ratio, the robustness each model predicts, and the phas
 space, grasped, transport for Can: ``Task.phase_of``). The cheap check needs two simulator rollouts: the simulator's
 directional derivative of J along the learned gradient, and whether a step along it raises
 the simulator's robustness.
+
+``autodiff`` names a backend with an adjoint (``mjx``): its gradient by reverse mode through its
+own rollout is the third column, compared with the learned one and with each finite-difference
+estimate, and every full estimator gets the directional check. Rows are appended to
+``rows.jsonl`` as they finish, so that a long comparison resumes where it stopped.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -40,9 +46,12 @@ def agreement(g_learned: np.ndarray, g_sim: np.ndarray, dims) -> dict:
 
 
 def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, full: int, steps=(1e-3, 1e-2, 5e-2),
-            h_dir: float = 1e-2, samples: int = 32, seed: int = 0) -> dict:
-    """The first ``full`` states also get full simulator gradients; all get the cheap check.
-    ``config``: the world model, the formula and the simulator's threads."""
+            h_dir: float = 1e-2, samples: int = 32, seed: int = 0, autodiff: str | None = None,
+            rows_file=None) -> dict:
+    """The first ``full`` states also get full simulator gradients (and ``autodiff``'s, a
+    backend with an adjoint); all get the cheap check. ``config``: the world model, the formula
+    and the simulator's threads. ``rows_file``: each finished row is appended there, and the
+    rows already there are kept, not recomputed (a resumed comparison must ask for the same)."""
     env = task.make_env()
     spec = config.spec
     cfg = GuidanceConfig(semantics="smooth", margin=None, clip=None, frozen_dims=task.frozen_action_dims)
@@ -51,12 +60,17 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
     obj_l = Objective(policy, learned, stl.parse(spec), cfg, {s.name: s.scale for s in task.signal_table})
     phi = obj_l.formula  # robustness in signal scales, as guidance takes it
     dims = [j for j in range(task.action_dim) if j not in task.frozen_action_dims]
+    adj = make_dynamics(autodiff, task, config) if autodiff else None
     rng = np.random.default_rng(seed)
+    done = _read_rows(rows_file)
     rows = []
     t0 = time.time()
     for i in tqdm(range(n_states), desc="compare-gradients", unit="state"):
         ep = episodes[int(rng.integers(len(episodes)))]
         t = int(rng.integers(2, max(3, ep.num_samples - 16)))
+        if i in done:  # the same draws, so that the states after it are the same too
+            rows.append(done[i])
+            continue
         env.reset(int(ep.attrs["seed"]))
         sim.begin_episode(env)
         for a in ep.actions[:t]:
@@ -90,21 +104,62 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
         row["errors"] = {k: (pl[k][0].double() - ps[k]).abs().tolist() for k in sorted(phi.signals)}
         if i < full:
             frozen = task.frozen_action_dims
-            for name, est in [(f"fd_{h:g}", lambda h=h: jacobian_fd(sim.engine, s_start, raw, step=h, frozen=frozen))
-                              for h in steps] + [
-                    ("smooth", lambda: jacobian_smooth(sim.engine, s_start, raw, sigma=1e-2, samples=samples, frozen=frozen))]:
-                tt = time.time()
-                states, jac = est()
+
+            def grad_of_states(states):  # d J / d states of a rollout [H, D]
                 s_t = torch.tensor(states, requires_grad=True)
                 sig = task.signals(s_t, prev=torch.as_tensor(s_start.vector))
                 J = phi.robustness({k: sig[k][None] for k in phi.signals}, semantics="smooth", temperature=cfg.temperature, bounds="weak")
-                (gs,) = torch.autograd.grad(J.sum(), s_t)
-                g_sim = np.einsum("hd,hdka->ka", gs.numpy(), jac) * scale  # w.r.t. normalized actions
+                return torch.autograd.grad(J.sum(), s_t)[0].numpy()
+
+            def jacobian_grad(est):  # an estimated Jacobian [H, D, H, A] -> d J / d actions [H, A]
+                states, jac = est()
+                return np.einsum("hd,hdka->ka", grad_of_states(states), jac)
+
+            estimators = [(f"fd_{h:g}", lambda h=h: jacobian_grad(lambda: jacobian_fd(sim.engine, s_start, raw, step=h, frozen=frozen)))
+                          for h in steps]
+            estimators.append(("smooth", lambda: jacobian_grad(
+                lambda: jacobian_smooth(sim.engine, s_start, raw, sigma=1e-2, samples=samples, frozen=frozen))))
+            if adj is not None:
+                estimators.append(("autodiff", lambda: _adjoint_grad(adj, env, raw, grad_of_states)))
+            grads = {}
+            for name, est in estimators:
+                tt = time.time()
+                g_sim = est() * scale  # w.r.t. normalized actions
                 g_sim[:, list(frozen)] = 0.0
-                gl = g_l[: obj_l.horizon]
-                row[name] = {**agreement(gl, g_sim, dims), "s": time.time() - tt}
+                secs = time.time() - tt
+                grads[name] = g_sim
+                u_s = g_sim / (np.linalg.norm(g_sim) + 1e-12)  # the directional check along this gradient
+                up_s, down_s = J_sim(raw + h_dir * u_s * scale), J_sim(raw - h_dir * u_s * scale)
+                row[name] = {**agreement(g_l[: obj_l.horizon], g_sim, dims), "s": secs,
+                             "dir_derivative_sim": (up_s - down_s) / (2 * h_dir), "step_raises_sim": bool(up_s > J0)}
+            if "autodiff" in grads:
+                row["autodiff"]["vs"] = {k: agreement(grads["autodiff"], g, dims) for k, g in grads.items() if k != "autodiff"}
         rows.append(row)
-    return {"spec": spec, "states": n_states, "full": full, "steps": list(steps), "h_dir": h_dir, "wall_s": time.time() - t0, "rows": rows}
+        if rows_file is not None:
+            with open(rows_file, "a") as f:
+                f.write(jsonio.dumps(row) + "\n")
+    return {"spec": spec, "states": n_states, "full": full, "steps": list(steps), "h_dir": h_dir, "autodiff": autodiff,
+            "wall_s": time.time() - t0, "rows": rows}
+
+
+def _adjoint_grad(dyn, env, raw, grad_of_states):
+    """d J / d actions [H, A] by reverse mode through the backend's own rollout (its adjoint)."""
+    dyn.begin_episode(env)
+    start = dyn.start(env)
+    states, pullback = start.engine.adjoint(start.state, raw, posture=start.posture)
+    return pullback(grad_of_states(states))
+
+
+def _read_rows(path) -> dict:
+    """The rows a previous run of the same comparison wrote, by state index."""
+    if path is None or not Path(path).exists():
+        return {}
+    return {r["state"]: r for r in map(json.loads, Path(path).read_text().splitlines()) if r}
+
+
+def _estimators(rows) -> list:
+    """The full-gradient columns present in the rows, in order (FD steps, smooth, autodiff)."""
+    return list(dict.fromkeys(k for r in rows for k in r if k.startswith("fd_") or k in ("smooth", "autodiff")))
 
 
 def _phases(rows) -> list:
@@ -123,11 +178,16 @@ def summarize(report: dict) -> dict:
              "dir_derivative_sim_median": float(np.median([r["dir_derivative_sim"] for r in rs])),
              "learned_grad_norm_median": float(np.median([r["learned_grad_norm"] for r in rs])),
              "error_at_H_median": {k: float(np.median([r["errors"][k][-1] for r in rs])) for k in rs[0]["errors"]}}
-        for name in [k for k in rs[0] if k.startswith("fd_") or k == "smooth"]:
+        for name in _estimators(rs):
             full = [r[name] for r in rs if name in r]
             if full:
                 d[name] = {k: float(np.nanmedian([f[k] for f in full])) for k in ("cos", "sign_agree", "norm_ratio", "s")}
                 d[name]["n"] = len(full)
+                if "step_raises_sim" in full[0]:
+                    d[name]["step_raises_sim"] = float(np.mean([f["step_raises_sim"] for f in full]))
+                if "vs" in full[0]:  # autodiff against each estimator
+                    d[name]["vs"] = {k: {m: float(np.nanmedian([f["vs"][k][m] for f in full])) for m in ("cos", "sign_agree", "norm_ratio")}
+                                     for k in full[0]["vs"]}
         out[ph] = d
     return out
 
@@ -143,7 +203,7 @@ def write_report(report: dict, out_dir) -> dict:
     summ = summarize(report)
     (out_dir / "gradients.json").write_text(jsonio.dumps({**report, "summary": summ}, indent=1))
     rows = report["rows"]
-    fd_keys = [k for k in rows[0] if k.startswith("fd_") or k == "smooth"] if rows else []
+    fd_keys = _estimators(rows)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     phases = _phases(rows)
     signal = sorted(rows[0]["errors"])[0] if rows else ""
@@ -173,6 +233,22 @@ def write_report(report: dict, out_dir) -> dict:
         cells = [f"{d[k]['cos']:.2f} / {d[k]['sign_agree']:.2f} / {d[k]['norm_ratio']:.2f} (n={d[k]['n']})" if k in d else "-" for k in fd_keys]
         err = ", ".join(f"{k} {v:.3g}" for k, v in d["error_at_H_median"].items())
         lines.append(f"| {ph} | {d['states']} | {100 * d['step_raises_sim']:.0f}% | {err} | " + " | ".join(cells) + " |")
+    if fd_keys:  # the directional check and the cost of each full estimator
+        lines += ["", "A step of 1e-2 along each gradient: the share of states where it raises the simulator's robustness "
+                  "(MuJoCo C on the live model), and the median seconds per gradient.", "",
+                  "| phase | learned | " + " | ".join(fd_keys) + " |", "|---" * (2 + len(fd_keys)) + "|"]
+        for ph, d in summ.items():
+            cells = [f"{100 * d[k]['step_raises_sim']:.0f}% of {d[k]['n']}, {d[k]['s']:.1f} s"
+                     if k in d and "step_raises_sim" in d[k] else "-" for k in fd_keys]
+            lines.append(f"| {ph} | {100 * d['step_raises_sim']:.0f}% of {d['states']} | " + " | ".join(cells) + " |")
+    vs = [k for k in fd_keys if k != "autodiff"]
+    if "autodiff" in fd_keys:
+        lines += ["", f"The autodiff gradient ({report.get('autodiff')}) against each estimator: cos / sign / norm ratio "
+                  "(medians).", "", "| phase | " + " | ".join(vs) + " |", "|---" * (1 + len(vs)) + "|"]
+        for ph, d in summ.items():
+            a = d.get("autodiff", {}).get("vs", {})
+            cells = [f"{a[k]['cos']:.2f} / {a[k]['sign_agree']:.2f} / {a[k]['norm_ratio']:.2f}" if k in a else "-" for k in vs]
+            lines.append(f"| {ph} | " + " | ".join(cells) + " |")
     lines += ["", "![](gradients.png)", ""]
     (out_dir / "gradients.md").write_text("\n".join(lines))
     return summ

@@ -4,6 +4,7 @@ evaluation with the real runner, the real sampler and the learned and mujoco bac
 import json
 
 import numpy as np
+import pytest
 
 from eval.cli import main
 
@@ -64,6 +65,32 @@ def test_gradient_comparison_over_the_toy_task(toy_run, tmp_path):
     summary = write_report(report, tmp_path)
     assert summary["all"]["states"] == 3 and -1 <= summary["all"]["fd_0.01"]["cos"] <= 1
     assert "| free | 3 |" in (tmp_path / "gradients.md").read_text()
+
+
+def test_gradient_comparison_with_the_autodiff_column_resumes(toy_run, tmp_path):
+    """The mjx backend's reverse-mode gradient as the third column: on the toy's smooth dynamics
+    it is the gradient that small-step central differences estimate; a second run keeps the rows."""
+    pytest.importorskip("mujoco.mjx")
+    from diffsim_guide.checkpoint import load_policy
+    from diffsim_guide.types import EvalConfig
+    from eval.compare_gradients import compare, write_report
+    from eval.robomimic import read_dataset
+    from eval.tasks.toy import TASK
+
+    eps, _ = read_dataset(toy_run / "toy.hdf5", TASK.state_layout)
+    config = EvalConfig(task="toy", policy=str(toy_run / "policy.pt"), wm=str(toy_run / "wm.pt"), spec="G(hand_y < 0)")
+    policy, rows = load_policy(config.policy), tmp_path / "rows.jsonl"
+    report = compare(TASK, policy, config, eps, n_states=2, full=2, steps=(1e-4,), autodiff="mjx", rows_file=rows)
+    for r in report["rows"]:
+        assert r["autodiff"]["vs"]["fd_0.0001"]["cos"] > 0.999
+        assert abs(r["autodiff"]["vs"]["fd_0.0001"]["norm_ratio"] - 1) < 1e-3
+        assert isinstance(r["autodiff"]["step_raises_sim"], bool) and r["autodiff"]["s"] > 0
+    again = compare(TASK, policy, config, eps, n_states=3, full=2, steps=(1e-4,), autodiff="mjx", rows_file=rows)
+    assert again["rows"][:2] == report["rows"] and "autodiff" not in again["rows"][2]
+    assert len(rows.read_text().splitlines()) == 3
+    write_report(again, tmp_path)
+    md = (tmp_path / "gradients.md").read_text()
+    assert "The autodiff gradient (mjx) against each estimator" in md and "| free |" in md
 
 
 def test_a_formula_suite_shares_the_base_episodes(toy_run, tmp_path, capsys):
