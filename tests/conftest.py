@@ -2,6 +2,7 @@ import os
 
 # as in the command line: one BLAS thread (see eval/cli.py), set before numpy loads
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("DIFFSIM_GUIDE_JAX_CACHE", "")  # the mjx engine compiles afresh in tests: nothing written to ~/.cache
 
 import pytest  # noqa: E402
 

@@ -8,8 +8,10 @@ A gradient needs both patches of MJX's solver: ``--safe-sqrt`` (else NaN, forwar
 mode alike; ``--locate-nan`` finds where) and ``--solver-scan`` (reverse mode refuses the
 solver's while loop). ``mjx_gradients.py`` compares the gradients with MuJoCo C's.
 
-Runs in its own environment (mujoco==3.9.0 mujoco-mjx==3.9.0, which bring JAX): the pinned
-stack does not hold JAX. Prints one line per measurement, or the error that stopped it.
+Runs in the project's environment with the ``[mjx]`` extra (the survey's numbers were measured
+in an environment of its own, JAX 0.10.2; the extra's JAX 0.6.2 replays the cases the same).
+The solver's two patches are the mjx engine's (``diffsim_guide.sim.mjx_engine``). Prints one
+line per measurement, or the error that stopped it.
 """
 
 import argparse
@@ -19,6 +21,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 from common import attempt, c_replay, c_rollout, case_start, drop_cylinders
+
+from diffsim_guide.sim.mjx_engine import safe_sqrt_in_solver, scan_solver
 
 
 def quat_angle(a, b):
@@ -83,49 +87,6 @@ def locate_nan(mx, cases, dtype):
         ncon = int(np.asarray(primal._impl.ncon)) if hasattr(primal._impl, "ncon") else -1
         print(f"one step along {name} ({time.perf_counter() - t:.0f} s{', with compile' if name == 'the controls' else ''}): "
               f"{fine} fields with finite tangents; not finite: {', '.join(bad) or 'none'}; contacts {ncon}", flush=True)
-
-
-def safe_sqrt_in_solver():
-    """MJX's solver module with ``jp.sqrt`` replaced by one of the same values whose derivative
-    at 0 is 0 (not infinite). Its one array sqrt is the line search's tangential force norm,
-    ``sqrt(|u + alpha v|^2)``, which is 0 on every padded or frictionless row."""
-    import jax.numpy as jnp
-    from mujoco.mjx._src import solver
-
-    def sqrt(x):
-        zero = x == 0
-        return jnp.where(zero, 0.0, jnp.sqrt(jnp.where(zero, 1.0, x)))
-
-    solver.jp = _Proxy(jnp, sqrt=sqrt)
-
-
-class _Proxy:
-    """A module as one of MJX's modules sees it, with some of its attributes replaced."""
-
-    def __init__(self, module, **replaced):
-        self._module = module
-        self.__dict__.update(replaced)
-
-    def __getattr__(self, name):
-        return getattr(self._module, name)
-
-
-def scan_solver(iterations: int):
-    """Make MJX's constraint solver run its loop as ``solver._while_loop_scan`` (a scan of
-    ``iterations`` steps that turn to no-ops once converged, the form MJX's line search uses
-    for reverse mode) instead of ``jax.lax.while_loop``, which reverse mode refuses. Only the
-    solver's loop changes: every other while loop is left to JAX."""
-    import jax
-    from mujoco.mjx._src import solver
-
-    plain = jax.lax.while_loop
-
-    def while_loop(cond, body, init):
-        if getattr(body, "__qualname__", "").startswith("solve."):
-            return solver._while_loop_scan(cond, body, init, iterations)
-        return plain(cond, body, init)
-
-    solver.jax = _Proxy(jax, lax=_Proxy(jax.lax, while_loop=while_loop))
 
 
 def mjx_rollout(mx, qpos0, qvel0, qacc0, ctrl):

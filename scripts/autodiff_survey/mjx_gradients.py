@@ -14,7 +14,7 @@ Printed per pair: cosine, sign agreement (entries above 1% of the larger gradien
 norm ratio; and the directional check: MuJoCo C's objective one step of 1e-3 along each
 gradient's unit direction minus one step against it (positive: the gradient points uphill).
 The case's phase: free (no finger touches the can), grasp (one does, the can not yet 1 cm up),
-transport (lifted). Runs in the survey's own environment (mujoco-mjx 3.9.0 and JAX).
+transport (lifted). Runs in the project's environment with the ``[mjx]`` extra.
 """
 
 import argparse
