@@ -192,6 +192,9 @@ def _osc_torques(m, p: ControllerParams, d, goal_pos, goal_ori, posture):
 
 # -- the engine -----------------------------------------------------------------------------------
 
+_SHARED: dict[str, dict] = {}  # physics digest -> the MJX model and compiled functions of engines of it
+
+
 def _pool(n: int) -> int:
     """Worlds are vmapped in batches of a power of two: each size compiles once."""
     return 1 << (max(1, n) - 1).bit_length()
@@ -230,11 +233,28 @@ class MjxEngine:
         self.scene, self.m = scene, scene.model
         self.physics = mjx_model(scene, maxhullvert, contacts, prune_parked, iterations) \
             if isinstance(scene.controller, ControllerParams) else self._direct_model(scene, iterations)
-        self.mx = mjx.put_model(self.physics)
         self._key = self._controller_key(scene)
-        self._roll = {}  # (worlds, horizon) -> the compiled rollout
-        self._adjoint = {}  # horizon -> the compiled forward pass with its pullback
-        self._pullback = jax.jit(lambda fn, g: fn(g)[0])
+        # robosuite rebuilds an equal model at every reset: engines of equal physics share one MJX
+        # model and its compiled functions (each compile holds gigabytes), which trace the first
+        # such engine's constants; everything that differs between episodes is an input
+        shared = _SHARED.setdefault(self._physics_key(), {})
+        if not shared:
+            shared.update(mx=mjx.put_model(self.physics), roll={}, adjoint={}, owner=self,
+                          pullback=jax.jit(lambda fn, g: fn(g)[0]))
+        self.mx, self._owner = shared["mx"], shared["owner"]
+        self._roll = shared["roll"]  # (worlds, horizon) -> the compiled rollout
+        self._adjoint = shared["adjoint"]  # horizon -> the compiled forward pass with its pullback
+        self._pullback = shared["pullback"]
+
+    def _physics_key(self) -> str:
+        """A digest of everything the compiled functions hold as constants."""
+        import hashlib
+
+        buf = np.empty(mujoco.mj_sizeModel(self.physics), np.uint8)
+        mujoco.mj_saveModel(self.physics, None, buf)
+        h = hashlib.sha1(buf.tobytes())
+        h.update(repr((self._key, self.scene.substeps, self.scene.observe, type(self.scene.controller).__name__)).encode())
+        return h.hexdigest()
 
     @staticmethod
     def _direct_model(scene, iterations):
@@ -344,7 +364,7 @@ class MjxEngine:
         args = [pad(x) for x in (qpos, qvel, qacc, np.asarray(actions, float), grip, load, postures)]
         key = (cap, H)
         if key not in self._roll:
-            self._roll[key] = jax.jit(jax.vmap(self._world))
+            self._roll[key] = jax.jit(jax.vmap(self._owner._world))
         states, qpos, qvel, qacc = (np.array(x[:N]) for x in self._roll[key](*args))
         states[np.arange(H)[None, :] < t0[:, None]] = np.nan
         if not snapshots:
@@ -368,8 +388,10 @@ class MjxEngine:
         qpos, qvel, qacc, grip, load = (x[0] for x in self._inputs([start], actions[None], np.zeros(1, int)))
         posture = self._posture() if posture is None else np.asarray(posture, float)
         if H not in self._adjoint:
+            world = self._owner._world
+
             def forward(a, qpos, qvel, qacc, grip, load, posture):
-                return jax.vjp(lambda a_: self._world(qpos, qvel, qacc, a_, grip, load, posture)[0], a)
+                return jax.vjp(lambda a_: world(qpos, qvel, qacc, a_, grip, load, posture)[0], a)
 
             self._adjoint[H] = jax.jit(forward)
         states, fn = self._adjoint[H](np.asarray(actions, float), qpos, qvel, qacc, grip, load, posture)

@@ -46,6 +46,19 @@ def test_mjx_restarts_from_snapshots_continue_the_rollout(toy, engines):
     assert np.abs(later[0, 4:] - nominal[0, 4:]).max() < 1e-12  # the same actions from step 4 on
 
 
+def test_mjx_engines_of_equal_models_share_their_compiled_functions(toy, engines):
+    """robosuite rebuilds an equal model at every reset: a second engine compiles nothing."""
+    import copy
+    import dataclasses
+
+    _, _, scene, start = toy
+    _, x = engines
+    other = make_engine("mjx", dataclasses.replace(scene, model=copy.copy(scene.model)), cache_dir="")
+    assert other.m is not x.m and other._roll is x._roll and other.mx is x.mx
+    acts = np.random.default_rng(6).uniform(-1, 1, (1, 16, 2))
+    assert np.array_equal(other.rollout(start, acts), x.rollout(start, acts))
+
+
 def test_mjx_adjoint_is_the_jacobian_that_central_differences_estimate(toy, engines):
     """Smooth dynamics (no contact): reverse mode and central differences at a small step agree."""
     _, _, _, start = toy
