@@ -38,6 +38,21 @@ def test_eval_runs_base_and_both_guided_methods(toy_run, tmp_path, capsys):
         assert (out / f).stat().st_size > 0, f
 
 
+def test_guidance_through_the_mjx_adjoint(toy_run, tmp_path, capsys):
+    """``guided-mjx``: the sampler backpropagates through MJX's reverse mode (no estimate) and
+    raises the robustness it predicts, as the mujoco backend's finite differences do."""
+    pytest.importorskip("mujoco.mjx")
+    out = tmp_path / "eval"
+    rc = main(["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
+               "--methods", "guided-mjx", "--episodes", "1", "--spec", "G(hand_y < 0)", "--last-k", "2",
+               "--final-steps", "1", "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    assert "| Guidance (mjx) | 1 |" in capsys.readouterr().out
+    (ep,) = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    chunks = [c for c in ep["chunks"] if c["guided"] and c["guided_steps"]]
+    assert chunks and np.mean([c["rho_final"] - c["rho_first"] for c in chunks]) > 0
+
+
 def test_fidelity_check_of_the_toy_scene_matches_to_rounding(toy_run):
     from eval.fidelity import compare_cases, demo_starts, record_cases
     from eval.robomimic import read_dataset
