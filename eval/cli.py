@@ -454,7 +454,7 @@ def cmd_compare_gradients(args) -> int:
             raise ValueError(f"--resume with other settings than {out / 'request.json'}: {', '.join(changed)}")
     (out / "request.json").write_text(json.dumps(request, indent=1))
     report = compare(task, policy, config, eps, args.states, args.full, steps=tuple(args.steps), seed=args.seed,
-                     autodiff=args.autodiff, rows_file=rows)
+                     autodiff=args.autodiff, rows_file=rows, first_state=args.first_state)
     write_report(report, args.out)
     print((Path(args.out) / "gradients.md").read_text())
     return 0
@@ -644,6 +644,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "[mjx] extra; minutes a gradient on a CPU), against the learned one and each finite-difference step, "
                    "with the directional check for every estimator")
     g.add_argument("--resume", action="store_true", help="keep the rows of OUT/rows.jsonl and compute only the others")
+    g.add_argument("--first-state", type=int, default=0,
+                   help="skip the states before this one (the same states as a whole run): split a long comparison "
+                   "over processes, each with its own --out; concatenate their rows.jsonl into one OUT and --resume")
     g.add_argument("--out", default="results/gradients")
     g.set_defaults(func=cmd_compare_gradients)
 

@@ -47,11 +47,14 @@ def agreement(g_learned: np.ndarray, g_sim: np.ndarray, dims) -> dict:
 
 def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, full: int, steps=(1e-3, 1e-2, 5e-2),
             h_dir: float = 1e-2, samples: int = 32, seed: int = 0, autodiff: str | None = None,
-            rows_file=None) -> dict:
+            rows_file=None, first_state: int = 0) -> dict:
     """The first ``full`` states also get full simulator gradients (and ``autodiff``'s, a
     backend with an adjoint); all get the cheap check. ``config``: the world model, the formula
     and the simulator's threads. ``rows_file``: each finished row is appended there, and the
-    rows already there are kept, not recomputed (a resumed comparison must ask for the same)."""
+    rows already there are kept, not recomputed (a resumed comparison must ask for the same).
+    ``first_state``: skip the states before it (drawn all the same, so that the states are the
+    ones a whole run has): processes that share a comparison each take a range, and their
+    ``rows.jsonl`` files, concatenated, resume as one."""
     env = task.make_env()
     spec = config.spec
     cfg = GuidanceConfig(semantics="smooth", margin=None, clip=None, frozen_dims=task.frozen_action_dims)
@@ -70,6 +73,8 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
         t = int(rng.integers(2, max(3, ep.num_samples - 16)))
         if i in done:  # the same draws, so that the states after it are the same too
             rows.append(done[i])
+            continue
+        if i < first_state:
             continue
         env.reset(int(ep.attrs["seed"]))
         sim.begin_episode(env)

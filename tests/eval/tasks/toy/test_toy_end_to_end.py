@@ -103,6 +103,9 @@ def test_gradient_comparison_with_the_autodiff_column_resumes(toy_run, tmp_path)
     again = compare(TASK, policy, config, eps, n_states=3, full=2, steps=(1e-4,), autodiff="mjx", rows_file=rows)
     assert again["rows"][:2] == report["rows"] and "autodiff" not in again["rows"][2]
     assert len(rows.read_text().splitlines()) == 3
+    part = compare(TASK, policy, config, eps, n_states=3, full=2, steps=(1e-4,), rows_file=tmp_path / "part.jsonl",
+                   first_state=2)  # another process's range: the same state 2
+    assert [r["state"] for r in part["rows"]] == [2] and part["rows"][0]["t"] == again["rows"][2]["t"]
     write_report(again, tmp_path)
     md = (tmp_path / "gradients.md").read_text()
     assert "The autodiff gradient (mjx) against each estimator" in md and "| free |" in md
