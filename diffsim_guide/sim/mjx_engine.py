@@ -332,23 +332,18 @@ class MjxEngine:
 
     # -- the host side ----------------------------------------------------------------------------
     def _inputs(self, starts, actions, t0):
-        """The per-world numpy inputs: starts, the gripper's commands [N, H, 2], the load masks."""
+        """The per-world numpy inputs: starts, the gripper's commands [N, H, 2], the load masks;
+        and the gripper controller's accumulated action after each step (for snapshots)."""
         N, H, _ = actions.shape
         p = self.scene.controller
         if isinstance(p, ControllerParams):
-            grip, _ = gripper_commands(p, [s.controller_state for s in starts], actions[..., 6], t0)
+            grip, after = gripper_commands(p, [s.controller_state for s in starts], actions[..., 6], t0)
             grip = np.clip(grip, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
         else:
-            grip = np.zeros((N, H, 0))
+            grip = after = np.zeros((N, H, 0))
         load = np.arange(H)[None, :] == np.asarray(t0)[:, None]
         qpos, qvel, qacc = (np.stack([getattr(s.data, k) for s in starts]) for k in ("qpos", "qvel", "qacc_warmstart"))
-        return qpos, qvel, qacc, grip, load
-
-    def _grip_state(self, starts, actions, t0):
-        p = self.scene.controller
-        if not isinstance(p, ControllerParams):
-            return np.zeros((len(starts), actions.shape[1], 0))
-        return gripper_commands(p, [s.controller_state for s in starts], actions[..., 6], t0)[1]
+        return (qpos, qvel, qacc, grip, load), after
 
     def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False, postures=None):
         """Roll N worlds: actions [N, H, A] -> states [N, H, D] after each action (see
@@ -360,7 +355,7 @@ class MjxEngine:
         postures = np.broadcast_to(self._posture() if postures is None else postures, (N, 7)).astype(float)
         cap = _pool(N)
         pad = lambda x: np.concatenate([x, np.repeat(x[-1:], cap - N, 0)]) if cap > N else x  # noqa: E731
-        qpos, qvel, qacc, grip, load = self._inputs(starts, actions, t0)
+        (qpos, qvel, qacc, grip, load), grip_cur = self._inputs(starts, actions, t0)
         args = [pad(x) for x in (qpos, qvel, qacc, np.asarray(actions, float), grip, load, postures)]
         key = (cap, H)
         if key not in self._roll:
@@ -369,7 +364,6 @@ class MjxEngine:
         states[np.arange(H)[None, :] < t0[:, None]] = np.nan
         if not snapshots:
             return states
-        grip_cur = self._grip_state(starts, actions, t0)
         snaps = [None] * int(t0[0])
         for t in range(int(t0[0]), H):
             if t == t0[0]:
@@ -385,7 +379,7 @@ class MjxEngine:
         is g's vector-Jacobian product, the gradient [H, A] of sum(g * states) w.r.t. the
         actions (reverse mode through MJX: one forward pass, one backward pass)."""
         H = actions.shape[0]
-        qpos, qvel, qacc, grip, load = (x[0] for x in self._inputs([start], actions[None], np.zeros(1, int)))
+        qpos, qvel, qacc, grip, load = (x[0] for x in self._inputs([start], actions[None], np.zeros(1, int))[0])
         posture = self._posture() if posture is None else np.asarray(posture, float)
         if H not in self._adjoint:
             world = self._owner._world
