@@ -432,6 +432,8 @@ def cmd_compare_gradients(args) -> int:
 
     task = _task(args)
     _at_least("--states", args.states)
+    if args.report_only:  # the rows there (of one run, or of processes' ranges concatenated), as they are
+        return _gradient_report(Path(args.out))
     eps = _valid_demos(args, task)
     config = EvalConfig(task=task.name, policy=args.policy or task.default_policy, wm=args.wm or task.default_wm,
                         spec=args.spec or task.default_spec, sim=SimConfig(threads=args.threads))
@@ -457,6 +459,23 @@ def cmd_compare_gradients(args) -> int:
                      autodiff=args.autodiff, rows_file=rows, first_state=args.first_state)
     write_report(report, args.out)
     print((Path(args.out) / "gradients.md").read_text())
+    return 0
+
+
+def _gradient_report(out: Path) -> int:
+    from eval.compare_gradients import read_rows, write_report
+
+    rows_file, request = out / "rows.jsonl", out / "request.json"
+    if not rows_file.exists() or not request.exists():
+        raise FileNotFoundError(f"--report-only reads {rows_file} and {request}: run compare-gradients with --out {out} first")
+    req = json.loads(request.read_text())
+    rows = read_rows(rows_file)
+    if not rows:
+        raise ValueError(f"{rows_file} holds no rows")
+    full = sum(any(k.startswith("fd_") for k in r) for r in rows)
+    write_report({"spec": req["spec"], "states": len(rows), "full": full, "steps": req["steps"], "h_dir": 1e-2,
+                  "autodiff": req["autodiff"], "wall_s": float("nan"), "rows": rows}, out)
+    print((out / "gradients.md").read_text())
     return 0
 
 
@@ -644,6 +663,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "[mjx] extra; minutes a gradient on a CPU), against the learned one and each finite-difference step, "
                    "with the directional check for every estimator")
     g.add_argument("--resume", action="store_true", help="keep the rows of OUT/rows.jsonl and compute only the others")
+    g.add_argument("--report-only", action="store_true",
+                   help="write the report of the rows in OUT/rows.jsonl as they are (a run in progress, or the ranges "
+                   "of --first-state processes concatenated), computing nothing")
     g.add_argument("--first-state", type=int, default=0,
                    help="skip the states before this one (the same states as a whole run): split a long comparison "
                    "over processes, each with its own --out; concatenate their rows.jsonl into one OUT and --resume")

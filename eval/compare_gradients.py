@@ -155,11 +155,23 @@ def _adjoint_grad(dyn, env, raw, grad_of_states):
     return pullback(grad_of_states(states))
 
 
+def read_rows(path) -> list:
+    """The rows a comparison wrote to ``path``, ordered by state, with the NaNs that JSON holds
+    as null restored."""
+    def nan(x):
+        if isinstance(x, dict):
+            return {k: nan(v) for k, v in x.items()}
+        if isinstance(x, list):
+            return [nan(v) for v in x]
+        return float("nan") if x is None else x
+
+    lines = Path(path).read_text().splitlines() if path is not None and Path(path).exists() else []
+    return sorted((nan(json.loads(line)) for line in lines if line.strip()), key=lambda r: r["state"])
+
+
 def _read_rows(path) -> dict:
     """The rows a previous run of the same comparison wrote, by state index."""
-    if path is None or not Path(path).exists():
-        return {}
-    return {r["state"]: r for r in map(json.loads, Path(path).read_text().splitlines()) if r}
+    return {r["state"]: r for r in read_rows(path)}
 
 
 def _estimators(rows) -> list:
@@ -230,7 +242,8 @@ def write_report(report: dict, out_dir) -> dict:
     fig.savefig(out_dir / "gradients.png", dpi=120)
     plt.close(fig)
     lines = [f"# Learned vs simulated gradients: `{report['spec']}`", "",
-             f"{report['states']} states ({report['full']} with full simulator gradients), wall time {report['wall_s']:.0f} s.", "",
+             f"{report['states']} states ({report['full']} with full simulator gradients)"
+             + (f", wall time {report['wall_s']:.0f} s." if np.isfinite(report["wall_s"]) else "."), "",
              "| phase | states | step along learned gradient raises sim robustness | median prediction error at H | "
              + " | ".join(f"{k}: cos / sign / norm ratio" for k in fd_keys) + " |",
              "|---" * (4 + len(fd_keys)) + "|"]

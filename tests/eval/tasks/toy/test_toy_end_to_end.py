@@ -111,6 +111,22 @@ def test_gradient_comparison_with_the_autodiff_column_resumes(toy_run, tmp_path)
     assert "The autodiff gradient (mjx) against each estimator" in md and "| free |" in md
 
 
+def test_gradient_comparison_command_resumes_and_reports_its_rows(toy_run, tmp_path, capsys):
+    out = tmp_path / "grads"
+    args = ["compare-gradients", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
+            "--data", str(toy_run / "toy.hdf5"), "--spec", "G(hand_y < 0)", "--states", "2", "--full", "1",
+            "--steps", "1e-2", "--out", str(out)]
+    assert main(args) == 0
+    assert main(args) == 2 and "pass --resume" in capsys.readouterr().err  # nothing overwritten
+    assert main(args[:-4] + ["--steps", "1e-3", "--out", str(out), "--resume"]) == 2  # other settings: refused
+    assert "steps" in capsys.readouterr().err
+    rows = (out / "rows.jsonl").read_text().splitlines()
+    assert len(rows) == 2 and (out / "request.json").exists()
+    (out / "rows.jsonl").write_text(rows[1] + "\n")  # a range of another process, say
+    assert main(["compare-gradients", "--task", "toy", "--report-only", "--out", str(out)]) == 0
+    assert "1 states (0 with full simulator gradients)" in (out / "gradients.md").read_text()
+
+
 def test_a_formula_suite_shares_the_base_episodes(toy_run, tmp_path, capsys):
     suite = tmp_path / "suite.toml"
     suite.write_text('[[spec]]\nname = "low"\nformula = "G(hand_y < 0.02)"\n\n'
