@@ -29,7 +29,7 @@ import numpy as np
 from tqdm import tqdm
 
 from diffsim_guide.dynamics import make_engine
-from diffsim_guide.sim.mujoco_engine import fresh_state
+from diffsim_guide.sim.mujoco_engine import fresh_state, model_hash
 from diffsim_guide.types import SimState, Task
 
 
@@ -167,11 +167,7 @@ def save_cases(path, cases: list[dict]) -> None:
 
 def _model_digest(m) -> str:
     """Content hash of a model (robosuite's hard reset rebuilds equal models as new objects)."""
-    import hashlib
-
-    buf = np.zeros(mujoco.mj_sizeModel(m), np.uint8)
-    mujoco.mj_saveModel(m, None, buf)
-    return hashlib.sha1(buf.tobytes()).hexdigest()
+    return model_hash(m).hexdigest()
 
 
 def load_cases(path) -> list[dict]:

@@ -39,12 +39,13 @@ class ControllerParams:
     grip_sign: tuple = (-1.0, 1.0)  # PandaGripper.format_action
 
 
-def scale_action(p: ControllerParams, a: np.ndarray) -> np.ndarray:
-    """[N, 6] in input range -> [N, 6] in output range (robosuite's Controller.scale_action)."""
+def scale_action(p: ControllerParams, a: np.ndarray, xp=np) -> np.ndarray:
+    """[N, 6] in input range -> [N, 6] in output range (robosuite's Controller.scale_action).
+    ``xp``: the array module of ``a`` (numpy, or ``jax.numpy`` for the mjx engine)."""
     scale = np.abs(p.output_max - p.output_min) / np.abs(p.input_max - p.input_min)
     out_t = (p.output_max + p.output_min) / 2.0
     in_t = (p.input_max + p.input_min) / 2.0
-    return (np.clip(a, p.input_min, p.input_max) - in_t) * scale + out_t
+    return (xp.clip(a, p.input_min, p.input_max) - in_t) * scale + out_t
 
 
 def _dot_rows(a: np.ndarray) -> np.ndarray:

@@ -39,8 +39,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from diffsim_guide.sim.controller import ControllerParams, gripper_commands
-from diffsim_guide.sim.mujoco_engine import copy_data, physics_model
+from diffsim_guide.sim.controller import ControllerParams, gripper_commands, scale_action
+from diffsim_guide.sim.mujoco_engine import copy_data, model_hash, physics_model
 from diffsim_guide.types import DirectControl, Scene, SimState
 
 try:  # optional: the engine is built only when asked for
@@ -153,10 +153,7 @@ def _axisangle_to_mat(v):
 
 def _goal_deltas(p: ControllerParams, arm_action):
     """``controller.goal_deltas`` for one action [6], in the world frame: (dpos [3], drot [3, 3])."""
-    scale = np.abs(p.output_max - p.output_min) / np.abs(p.input_max - p.input_min)
-    out_t = (p.output_max + p.output_min) / 2.0
-    in_t = (p.input_max + p.input_min) / 2.0
-    d = (jnp.clip(arm_action, p.input_min, p.input_max) - in_t) * scale + out_t
+    d = scale_action(p, arm_action, xp=jnp)
     Ro = jnp.asarray(p.origin_ori)
     return Ro @ d[:3], Ro @ _axisangle_to_mat(d[3:6]) @ Ro.T
 
@@ -248,11 +245,7 @@ class MjxEngine:
 
     def _physics_key(self) -> str:
         """A digest of everything the compiled functions hold as constants."""
-        import hashlib
-
-        buf = np.empty(mujoco.mj_sizeModel(self.physics), np.uint8)
-        mujoco.mj_saveModel(self.physics, None, buf)
-        h = hashlib.sha1(buf.tobytes())
+        h = model_hash(self.physics)
         h.update(repr((self._key, self.scene.substeps, self.scene.observe, type(self.scene.controller).__name__)).encode())
         return h.hexdigest()
 

@@ -60,6 +60,16 @@ def physics_model(scene: Scene, prune_parked: bool = True) -> mujoco.MjModel:
     return m
 
 
+def model_hash(m: mujoco.MjModel):
+    """A sha1 of the model's content (MuJoCo's binary model), for callers to extend and digest:
+    robosuite's resets rebuild equal models as new objects."""
+    import hashlib
+
+    buf = np.empty(mujoco.mj_sizeModel(m), np.uint8)
+    mujoco.mj_saveModel(m, None, buf)
+    return hashlib.sha1(buf.tobytes())
+
+
 def copy_data(m: mujoco.MjModel, d: mujoco.MjData) -> mujoco.MjData:
     out = mujoco.MjData(m)
     mujoco.mj_copyData(out, m, d)

@@ -127,16 +127,13 @@ def _physics_signature(scene: Scene) -> str | None:
     model (MuJoCo's binary model) and the other controller parameters. Equal digests: one
     engine steps both scenes' episodes. None for a controller without a posture."""
     import dataclasses
-    import hashlib
 
-    import mujoco
+    from diffsim_guide.sim.mujoco_engine import model_hash
 
     p = scene.controller
     if not hasattr(p, "initial_joint"):
         return None
-    buf = np.empty(mujoco.mj_sizeModel(scene.model), np.uint8)
-    mujoco.mj_saveModel(scene.model, None, buf)
-    h = hashlib.sha1(buf.tobytes())
+    h = model_hash(scene.model)
     for f in dataclasses.fields(p):
         if f.name != "initial_joint":
             h.update(f.name.encode() + np.asarray(getattr(p, f.name), float).tobytes())
