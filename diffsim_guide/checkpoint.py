@@ -2,9 +2,12 @@
 
 A checkpoint is ``torch.save`` of ``{"kind", "config", "state_dict", ...extra}``: the model's
 configuration dataclass travels with its weights (and its normalizers, which are buffers),
-so a loaded checkpoint is self-contained. ``load`` refuses, with one clear line, a file that
-is not a checkpoint, a checkpoint of another kind, and one whose configuration differs from
-what the caller expects (naming the fields that differ).
+so a loaded checkpoint is self-contained. Everything in it is plain data (tensors, numbers,
+strings, lists and dicts), read back with ``torch.load(weights_only=True)``: loading a file
+never runs code from it. ``load`` refuses, with one clear line, a file that is not a
+checkpoint, one that holds Python objects (``convert`` rewrites a trusted one as plain data),
+a checkpoint of another kind, one with non-finite weights, and one whose configuration
+differs from what the caller expects (naming the fields that differ).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import pickle
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from diffsim_guide import jsonio
@@ -42,17 +46,30 @@ def save(path, kind: str, model: torch.nn.Module, extra: dict | None = None) -> 
     tmp.replace(path)
 
 
-def read(path, kind: str) -> dict:
-    """The checkpoint dictionary at ``path``, refused unless it is a checkpoint of ``kind``."""
+def load_plain(path, map_location="cpu", what: str = "checkpoint"):
+    """``torch.load`` of plain data only (``weights_only=True``: tensors, numbers, strings,
+    lists, tuples and dicts). A file that holds any other Python object is refused before any
+    of its code can run, with the command that converts a trusted one."""
     path = Path(path)
     if not path.exists():
-        raise FileNotFoundError(f"no checkpoint at {path}")
+        raise FileNotFoundError(f"no {what} at {path}")
     if path.is_dir():
-        raise IncompatibleCheckpoint(f"{path} is a directory, not a checkpoint")
+        raise IncompatibleCheckpoint(f"{path} is a directory, not a {what}")
     try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    except (pickle.UnpicklingError, zipfile.BadZipFile, EOFError, RuntimeError, OSError, ValueError) as e:
-        raise IncompatibleCheckpoint(f"{path} is not a torch checkpoint ({type(e).__name__}: {str(e)[:80]})") from None
+        return torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as e:
+        if "GLOBAL" in str(e) or "global" in str(e):  # torch's words for a class or function the file names
+            raise IncompatibleCheckpoint(
+                f"{path} holds Python objects, not only weights and data, and is not loaded (it could run code); "
+                f"if you trust it: diffsim-guide convert-checkpoint --trust {path} --out NEW.pt") from None
+        raise IncompatibleCheckpoint(f"{path} is not a torch {what} (UnpicklingError: {str(e)[:80]})") from None
+    except (zipfile.BadZipFile, EOFError, RuntimeError, OSError, ValueError, AttributeError, TypeError) as e:
+        raise IncompatibleCheckpoint(f"{path} is not a torch {what} ({type(e).__name__}: {str(e)[:80]})") from None
+
+
+def read(path, kind: str) -> dict:
+    """The checkpoint dictionary at ``path``, refused unless it is a checkpoint of ``kind``."""
+    ckpt = load_plain(path)
     if not isinstance(ckpt, dict) or ckpt.get("kind") != kind:
         found = ckpt.get("kind") if isinstance(ckpt, dict) else type(ckpt).__name__
         raise IncompatibleCheckpoint(f"{path} is not a {kind.replace('_', ' ')} checkpoint (kind={found!r})")
@@ -72,9 +89,56 @@ def load(path, kind: str, model_cls, config_cls, expect=None, fields=None, **ove
         if diff:
             lines = ", ".join(f"{k}: expected {a!r}, checkpoint has {b!r}" for k, (a, b) in diff.items())
             raise IncompatibleCheckpoint(f"{path} was trained with another configuration: {lines}")
+    bad = [k for k, v in ckpt["state_dict"].items() if torch.is_tensor(v) and v.is_floating_point() and not torch.isfinite(v).all()]
+    if bad:
+        raise IncompatibleCheckpoint(f"{path} has non-finite weights ({len(bad)} tensors, first {bad[0]!r}): "
+                                     "its training diverged")
     model = model_cls(cfg)
     model.load_state_dict(ckpt["state_dict"])
     return model.eval(), ckpt
+
+
+def plain(value):
+    """``value`` as the plain data ``load_plain`` reads: dataclasses and mappings as dicts,
+    numpy arrays as tensors, numpy scalars as Python numbers; anything else is refused."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, dict):
+        return {(k if isinstance(k, (str, int)) else str(k)): plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return type(value)(plain(v) for v in value)
+    if isinstance(value, np.ndarray):
+        return torch.from_numpy(np.ascontiguousarray(value))
+    if isinstance(value, np.generic):
+        return value.item()
+    if value is None or isinstance(value, (bool, int, float, str, torch.Tensor)):
+        return value
+    raise IncompatibleCheckpoint(f"cannot store a {type(value).__name__} as plain data")
+
+
+def convert(src, dst) -> dict:
+    """Rewrite the checkpoint at ``src``, which the caller trusts (it is unpickled in full,
+    which may run its code), as plain data at ``dst``; checked by reading ``dst`` back as
+    plain data. Returns ``{"kind", "keys"}``."""
+    src, dst = Path(src), Path(dst)
+    if not src.is_file():
+        raise FileNotFoundError(f"no checkpoint at {src}")
+    if dst.resolve() == src.resolve():
+        raise ValueError("--out must differ from the file converted (the original is kept)")
+    try:
+        ckpt = torch.load(src, map_location="cpu", weights_only=False)  # the caller said it trusts src
+    except (pickle.UnpicklingError, zipfile.BadZipFile, EOFError, RuntimeError, OSError, ValueError,
+            AttributeError, ModuleNotFoundError) as e:
+        raise IncompatibleCheckpoint(f"{src} is not a torch checkpoint ({type(e).__name__}: {str(e)[:80]})") from None
+    if not isinstance(ckpt, dict):
+        raise IncompatibleCheckpoint(f"{src} is not a checkpoint dictionary (a {type(ckpt).__name__})")
+    out = plain(ckpt)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_suffix(dst.suffix + ".tmp")
+    torch.save(out, tmp)
+    load_plain(tmp)
+    tmp.replace(dst)
+    return {"kind": out.get("kind"), "keys": sorted(out)}
 
 
 def load_policy(path, expect=None, **overrides):

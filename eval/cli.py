@@ -397,6 +397,17 @@ def cmd_rollouts(args) -> int:
     return 0 if summary["episodes"] == len(args.methods) * args.episodes or args.successful_only else 1
 
 
+def cmd_convert_checkpoint(args) -> int:
+    from diffsim_guide.checkpoint import convert
+
+    if not args.trust:
+        raise ValueError("converting unpickles the whole file, which can run code it holds: "
+                         "pass --trust if you know where it comes from")
+    info = convert(args.checkpoint, args.out)
+    print(f"wrote {args.out}: a {info['kind']} checkpoint of plain data ({', '.join(info['keys'])})")
+    return 0
+
+
 def cmd_check_sim(args) -> int:
     from diffsim_guide.dynamics import check_available
     from eval.fidelity import compare_cases, demo_starts, load_cases, record_cases, save_cases
@@ -628,6 +639,16 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--plot", help="write error-against-step plot here (PNG)")
     e.set_defaults(func=cmd_eval_wm)
 
+    v = sub.add_parser("convert-checkpoint", help="rewrite a trusted checkpoint that holds Python objects as plain data",
+                       description="Checkpoints are read as plain data only (torch.load(weights_only=True)), so that "
+                       "loading a file never runs code from it. A checkpoint written by an older version, or by other code, "
+                       "may hold Python objects (numpy arrays, classes) and is then refused. This command unpickles it in "
+                       "full, which can run code it holds, so it asks for --trust, and writes a plain copy to --out.")
+    v.add_argument("checkpoint", help="the checkpoint to convert (kept as it is)")
+    v.add_argument("--out", required=True, help="the plain checkpoint to write")
+    v.add_argument("--trust", action="store_true", help="you trust the file: it is unpickled, which may run its code")
+    v.set_defaults(func=cmd_convert_checkpoint)
+
     c = sub.add_parser("check-sim", help="fidelity of the simulator backend against robosuite's env.step",
                        description="From recorded demonstration states, apply random 16-step chunks with robosuite and "
                        "with the engine; report the largest position and rotation deviations per step.")
@@ -638,7 +659,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json")
     c.add_argument("--threads", type=int, default=1, help="threads of the mujoco engine")
     c.add_argument("--device", help="Warp device of the warp engine (cuda:0, cpu; default Warp's)")
-    c.add_argument("--save-cases", metavar="FILE", help="also pickle robosuite's side (states, chunks, its trajectories)")
+    c.add_argument("--save-cases", metavar="FILE", help="also save robosuite's side (states, chunks, its trajectories) as plain data (.npz)")
     c.add_argument("--no-engine", action="store_true", help="with --save-cases: record only, roll no engine")
     c.add_argument("--cases", metavar="FILE", help="check against cases saved with --save-cases (robosuite not needed)")
     c.add_argument("--seed", type=int, default=0)

@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import lzma
-import pickle
 import time
 from pathlib import Path
 
@@ -28,6 +26,7 @@ import mujoco
 import numpy as np
 from tqdm import tqdm
 
+from diffsim_guide import plaindata
 from diffsim_guide.dynamics import make_engine
 from diffsim_guide.sim.mujoco_engine import fresh_state, model_hash
 from diffsim_guide.types import SimState, Task
@@ -145,9 +144,9 @@ def beyond_floors(per_state: list[dict], keys: tuple, tol: float = 1e-4, factor:
 
 
 def save_cases(path, cases: list[dict]) -> None:
-    """Pickle recorded cases, xz-compressed, for a machine without robosuite. Each distinct
-    model is stored once, with its texture pixels zeroed: physics never reads them, and they
-    are a quarter of the model's bytes."""
+    """Write recorded cases as plain data (``diffsim_guide.plaindata``: arrays and JSON, no
+    pickle), for a machine without robosuite. Each distinct model is stored once, with its
+    texture pixels zeroed: physics never reads them, and they are a quarter of the model's bytes."""
     models, index, out = [], {}, []
     for c in cases:
         k = _model_digest(c["scene"].model)
@@ -158,11 +157,10 @@ def save_cases(path, cases: list[dict]) -> None:
             models.append(m)
         # the controller's parameters stay per case: the robot's initial joints (its nullspace
         # posture) are randomized at every reset
-        out.append({**c, "scene": (index[k], dataclasses.replace(c["scene"], model=None)),
-                    "start": (mujoco_state(c["start"].data, c["scene"].model), c["start"].controller_state)})
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    with lzma.open(path, "wb", preset=6) as f:
-        pickle.dump({"models": models, "cases": out}, f)
+        out.append({**c, "scene": {"model": index[k], "rest": dataclasses.replace(c["scene"], model=None)},
+                    "start": {"state": mujoco_state(c["start"].data, c["scene"].model),
+                              "controller_state": np.asarray(c["start"].controller_state)}})
+    plaindata.save(path, {"kind": "fidelity cases", "models": models, "cases": out})
 
 
 def _model_digest(m) -> str:
@@ -171,17 +169,27 @@ def _model_digest(m) -> str:
 
 
 def load_cases(path) -> list[dict]:
-    """Cases written by ``save_cases``: each with its Scene and a SimState rebuilt from its state."""
-    with lzma.open(path, "rb") as f:
-        blob = pickle.load(f)
+    """Cases written by ``save_cases``: each with its Scene and a SimState rebuilt from its state.
+    A file of the old pickled format is refused (unpickling it could run code)."""
+    path = Path(path)
+    if path.is_file():
+        with open(path, "rb") as f:
+            head = f.read(6)
+        if head.startswith(b"\xfd7zXZ"):
+            raise plaindata.NotPlainData(f"{path} is a pickled cases file of an older version, not loaded (it could "
+                                         "run code): record the cases again with check-sim --save-cases FILE.npz")
+    blob = plaindata.load(path)
+    if not isinstance(blob, dict) or blob.get("kind") != "fidelity cases":
+        raise plaindata.NotPlainData(f"{path} holds no fidelity cases")
     out = []
-    for c in blob["cases"]:
-        k, scene = c["scene"]
-        scene = dataclasses.replace(scene, model=blob["models"][k])
-        state, grip = c["start"]
-        d = mujoco.MjData(scene.model)
-        mujoco.mj_setState(scene.model, d, state, STATE_SPEC)
-        out.append({**c, "scene": scene, "start": SimState(d, np.asarray(grip))})
+    try:
+        for c in blob["cases"]:
+            scene = dataclasses.replace(c["scene"]["rest"], model=blob["models"][c["scene"]["model"]])
+            d = mujoco.MjData(scene.model)
+            mujoco.mj_setState(scene.model, d, c["start"]["state"], STATE_SPEC)
+            out.append({**c, "scene": scene, "start": SimState(d, np.asarray(c["start"]["controller_state"]))})
+    except (KeyError, IndexError, TypeError) as e:
+        raise plaindata.NotPlainData(f"{path} has a malformed case ({type(e).__name__}: {e})") from None
     return out
 
 

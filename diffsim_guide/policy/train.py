@@ -18,7 +18,7 @@ import torch
 from tqdm import tqdm
 
 from diffsim_guide.policy.diffusion import DiffusionPolicy, PolicyConfig
-from diffsim_guide.checkpoint import save_trained
+from diffsim_guide.checkpoint import load_plain, save_trained
 from diffsim_guide.device import pick_device
 from learned_wm.train import TrainingRun
 
@@ -100,7 +100,7 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
     history = {"step": [], "loss": [], "valid_step": [], "valid_loss": []}
     step = 0
     if resume and last.exists():
-        st = torch.load(last, map_location=dev, weights_only=False)
+        st = load_plain(last, map_location=dev, what="training state")
         policy.load_state_dict(st["policy"])
         ema.model.load_state_dict(st["ema"])
         ema.step = st["ema_step"]

@@ -214,8 +214,8 @@ def test_saved_cases_check_the_same_without_robosuite(env, tmp_path):
     rng = np.random.default_rng(6)
     cases = record_cases(TASK, [(8, rng.uniform(-1, 1, (10, 7))), (9, np.zeros((0, 7)))], horizon=4, env=env)
     live = compare_cases(TASK, cases, "mujoco")
-    save_cases(tmp_path / "c.pkl.xz", cases)
-    again = compare_cases(TASK, load_cases(tmp_path / "c.pkl.xz"), "mujoco")
+    save_cases(tmp_path / "c.npz", cases)
+    again = compare_cases(TASK, load_cases(tmp_path / "c.npz"), "mujoco")
     assert again["max"] == live["max"]
     assert live["max"]["eef_pos_m"] < 1e-4
 
