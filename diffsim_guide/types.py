@@ -58,15 +58,29 @@ class DirectControl:
     ctrl_range: np.ndarray  # [A, 2]
 
 
+@runtime_checkable
+class Observer(Protocol):
+    """A task's state vector from a simulator's kinematics (plain data: a dataclass, so that a
+    scene saved on one machine is rebuilt on another, ``diffsim_guide.plaindata``)."""
+
+    def __call__(self, m, d) -> np.ndarray: ...  # (MjModel, MjData with fresh kinematics) -> state [D]
+
+    # K worlds at once, from their kinematics as an engine computes them on its device: xpos [K,
+    # nbody, 3], xquat [K, nbody, 4] (wxyz), site_xpos [K, nsite, 3], qpos [K, nq], qvel [K, nv] ->
+    # states [K, D]; ``xp`` the array module: numpy, jax.numpy (MJX) or
+    # ``diffsim_guide.sim.warp_adjoint.TORCH`` (the Warp adjoint differentiates through it)
+    def batch(self, xpos, xquat, site_xpos, qpos, qvel, xp=np): ...
+
+
 @dataclass
 class Scene:
-    """What the simulator engines need of a task's scene, handed over as data (picklable, so
+    """What the simulator engines need of a task's scene, handed over as data (plain data, so
     that a scene recorded on one machine can be checked on another)."""
 
     model: Any  # mujoco.MjModel
-    controller: Any  # ControllerParams (OSC_POSE + gripper) or DirectControl
+    controller: Any  # ControllerParams (OSC_POSE + gripper) or DirectControl: the engines dispatch on its type
     substeps: int  # physics steps per action
-    observe: Callable  # (MjModel, MjData with fresh kinematics) -> state vector [D]
+    observe: Observer
     state_dim: int
     action_dim: int
     # bodies the task keeps out of play (PickPlaceCan's milk, bread and cereal, resting on the
@@ -203,18 +217,31 @@ class Dynamics(Protocol):
 class Engine(Protocol):
     """N simulated worlds stepped over an action chunk.
 
-    ``rollout(starts, actions [N, H, A], t0=None, snapshots=False) -> states [N, H, D]``:
-    ``starts`` one SimState for all worlds or one per world; world i begins at step ``t0[i]``
-    (entries before it are NaN); ``snapshots`` also returns world 0's SimState before every
-    step. ``one_batch``: a batch costs about what one world does (a GPU), so finite
-    differences roll every perturbation from the first step in one batch."""
+    ``rollout(starts, actions [N, H, A], t0=None, snapshots=False, postures=None) -> states
+    [N, H, D]``: ``starts`` one SimState for all worlds or one per world; world i begins at step
+    ``t0[i]`` (entries before it are NaN); ``snapshots`` also returns world 0's SimState before
+    every step; ``postures`` [N, 7] each world's nullspace posture, for an engine that several
+    episodes of one model share (default: the scene's; an engine that serves one episode refuses
+    others). ``one_batch``: a batch costs about what one world does (a GPU), so finite
+    differences roll every perturbation from the first step in one batch.
+
+    ``adjoint(starts, actions [N, H, A], postures=None) -> (states [N, H, D], pullback)``, where
+    ``pullback(g [N, H, D]) -> [N, H, A]`` is the vector-Jacobian product of the rollout: the
+    engine's own reverse mode (MJX; MuJoCo Warp's differentiable build), one forward and one
+    backward pass. ``has_adjoint`` says whether this engine, as installed, has one; without
+    one ``adjoint`` raises NotImplementedError and the gradient is estimated by perturbing
+    actions (``sim/gradients.py``). ``threads``: the host threads it steps its worlds with."""
 
     scene: Scene
     one_batch: bool
+    has_adjoint: bool
+    threads: int
 
     def set_scene(self, scene: Scene) -> None: ...  # another episode of the same model
 
-    def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False): ...
+    def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False, postures=None): ...
+
+    def adjoint(self, starts, actions: np.ndarray, postures=None): ...
 
 
 # -- configuration -----------------------------------------------------------------------------
@@ -298,9 +325,10 @@ class GuidanceConfig:
 class SimConfig:
     """The simulator backends' options (``mujoco``, ``warp``, ``mjx``)."""
 
-    # the gradient of an engine without an adjoint (mujoco, warp): central differences ('fd') or
-    # Gaussian smoothing ('smooth'); the mjx engine's is reverse-mode autodiff whatever this says
-    estimator: str = "fd"
+    # the simulator's gradient: the engine's reverse mode ('adjoint': mjx, and warp with MuJoCo Warp's
+    # differentiable build), central differences ('fd') or Gaussian smoothing ('smooth'); None: the
+    # adjoint where the engine has one, else 'fd'
+    estimator: str | None = None
     step: float = 1e-2  # finite-difference step / smoothing sigma, action units
     samples: int = 32  # antithetic pairs of the smoothing estimator
     threads: int = 2  # threads stepping the C engine's worlds
@@ -310,8 +338,8 @@ class SimConfig:
     prune_parked: bool | None = None
 
     def __post_init__(self):
-        if self.estimator not in ("fd", "smooth"):
-            raise ValueError(f"estimator must be 'fd' or 'smooth', got {self.estimator!r}")
+        if self.estimator not in (None, "adjoint", "fd", "smooth"):
+            raise ValueError(f"estimator must be 'adjoint', 'fd' or 'smooth', got {self.estimator!r}")
         _check_finite("sim step", self.step, 0.0, strict=True)
         if self.samples < 1 or self.threads < 1:
             raise ValueError(f"samples and threads must be at least 1, got {self.samples} and {self.threads}")

@@ -547,7 +547,9 @@ def _add_run_options(v) -> None:
     v.add_argument("--guide-during", default="always",
                    help="guide from the first step (default), or only in a phase of the task's (can: 'transport', "
                    "once the can is lifted)")
-    v.add_argument("--sim-estimator", choices=["fd", "smooth"], default="fd", help="simulator gradient: central differences or smoothing")
+    v.add_argument("--sim-estimator", choices=["adjoint", "fd", "smooth"], default=None,
+                   help="simulator gradient: the engine's reverse mode (mjx; warp with the [warp-diff] extra), central "
+                   "differences or smoothing (default: the adjoint where the engine has one, else fd)")
     v.add_argument("--sim-step", type=float, default=1e-2, help="finite-difference step / smoothing sigma, action units")
     v.add_argument("--sim-samples", type=int, default=32, help="antithetic pairs of the smoothing estimator")
     v.add_argument("--sim-threads", type=int, default=2, help="threads stepping the simulator's worlds")

@@ -151,8 +151,9 @@ def _adjoint_grad(dyn, env, raw, grad_of_states):
     """d J / d actions [H, A] by reverse mode through the backend's own rollout (its adjoint)."""
     dyn.begin_episode(env)
     start = dyn.start(env)
-    states, pullback = start.engine.adjoint(start.state, raw, posture=start.posture)
-    return pullback(grad_of_states(states))
+    postures = None if start.posture is None else start.posture[None]
+    states, pullback = start.engine.adjoint([start.state], raw[None], postures=postures)
+    return pullback(grad_of_states(states[0])[None])[0]
 
 
 def read_rows(path) -> list:

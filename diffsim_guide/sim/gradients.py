@@ -9,8 +9,8 @@ out states w.r.t. the actions is estimated from extra worlds:
   J ~ 1/(2 sigma n) sum_i (S(a + sigma eps_i) - S(a - sigma eps_i)) eps_i^T: the Jacobian of the
   smoothed rollout, better behaved across contact events.
 
-An engine with an adjoint (``MjxEngine.adjoint``) needs no estimate: ``SimAdjoint`` backpropagates
-through its own vector-Jacobian product.
+An engine with an adjoint (``Engine.adjoint``: MJX, MuJoCo Warp's differentiable build) needs no
+estimate: ``SimAdjoint`` backpropagates through its own vector-Jacobian product.
 
 Frozen dimensions (robosuite's gripper action goes through sign(): its gradient is exactly
 zero) are never perturbed. ``SimRollout`` wraps the estimate in a torch.autograd.Function,
@@ -117,21 +117,21 @@ class SimRollout(torch.autograd.Function):
 
 class SimAdjoint(torch.autograd.Function):
     """states = rollout(actions) with an engine's own vector-Jacobian product as its backward,
-    for engines with an adjoint (MJX: reverse-mode automatic differentiation), where nothing
-    is estimated."""
+    for engines with an adjoint (reverse-mode automatic differentiation), where nothing is
+    estimated."""
 
     @staticmethod
-    def forward(ctx, actions: torch.Tensor, adjoints):
-        """``adjoints``: one per row, ``f(a [H, A]) -> (states [H, D], pullback)`` with
-        ``pullback(g [H, D]) -> [H, A]`` (``MjxEngine.adjoint``)."""
-        out = [f(a) for f, a in zip(adjoints, actions.detach().double().numpy())]
-        ctx.pullbacks, ctx.dtype = [pb for _, pb in out], actions.dtype
-        return torch.as_tensor(np.stack([s for s, _ in out]), dtype=actions.dtype)
+    def forward(ctx, actions: torch.Tensor, adjoint):
+        """``adjoint(a [B, H, A]) -> (states [B, H, D], pullback)`` with ``pullback(g [B, H, D])
+        -> [B, H, A]`` (``Engine.adjoint`` over the batch's starts)."""
+        states, ctx.pullback = adjoint(actions.detach().double().numpy())
+        ctx.dtype = actions.dtype
+        return torch.as_tensor(states, dtype=actions.dtype)
 
     @staticmethod
     def backward(ctx, grad_states):  # [B, H, D]
-        g = grad_states.detach().double().numpy()
-        return torch.as_tensor(np.stack([pb(gi) for pb, gi in zip(ctx.pullbacks, g)]), dtype=ctx.dtype), None
+        g = ctx.pullback(grad_states.detach().double().numpy())
+        return torch.as_tensor(g, dtype=ctx.dtype), None
 
 
 def per_row(estimators):

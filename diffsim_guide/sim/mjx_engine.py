@@ -199,26 +199,27 @@ def _pool(n: int) -> int:
 
 class MjxEngine:
     """``rollout(starts, actions, t0, snapshots, postures)`` as ``MujocoEngine``'s, over MJX,
-    and ``adjoint(start, actions, posture)``: the rollout with its vector-Jacobian product
+    and ``adjoint(starts, actions, postures)``: the rollout with its vector-Jacobian product
     (``SimDynamics`` backpropagates through it instead of estimating a Jacobian).
 
     Options: ``maxhullvert``, ``contacts``, ``prune_parked`` and ``iterations`` choose the model
     (``mjx_model``); ``cache_dir``: JAX's compilation cache (default
-    ``~/.cache/diffsim_guide/jax``, or ``$DIFFSIM_GUIDE_JAX_CACHE``; '' for none). ``threads`` is
-    the C engine's option, accepted and ignored."""
+    ``~/.cache/diffsim_guide/jax``, or ``$DIFFSIM_GUIDE_JAX_CACHE``; '' for none). ``threads``:
+    1 only (XLA spreads a batch over its own threads)."""
 
     one_batch = False
+    has_adjoint = True
+    threads = 1  # XLA's own threads step the batch
 
     def __init__(self, scene: Scene, maxhullvert: int | None = 128, contacts: str = "objects",
                  prune_parked: bool = True, iterations: int = 8, cache_dir: str | None = None, threads=None):
         if jax is None:
             raise RuntimeError(f"the mjx engine needs mujoco-mjx and JAX ({_IMPORT_ERROR}); "
                                "pip install -e '.[mjx]'")
-        del threads
+        if threads not in (None, 1):
+            raise ValueError(f"the mjx engine takes no host threads (got {threads}): XLA spreads a batch itself")
         if not isinstance(scene.controller, (ControllerParams, DirectControl)):
             raise ValueError(f"the mjx engine runs OSC_POSE or direct control, not {type(scene.controller).__name__}")
-        if not hasattr(scene.observe, "batch"):
-            raise ValueError("the mjx engine observes states through the scene observer's batch(..., xp=jax.numpy)")
         jax.config.update("jax_enable_x64", True)
         cache = os.environ.get("DIFFSIM_GUIDE_JAX_CACHE", str(Path.home() / ".cache/diffsim_guide/jax")) \
             if cache_dir is None else cache_dir
@@ -367,10 +368,23 @@ class MjxEngine:
             snaps.append(SimState(dd, grip_cur[0, t - 1].copy()))
         return states, snaps
 
-    def adjoint(self, start: SimState, actions: np.ndarray, posture=None):
-        """One chunk: actions [H, A] -> (states [H, D], pullback), where ``pullback(g [H, D])``
-        is g's vector-Jacobian product, the gradient [H, A] of sum(g * states) w.r.t. the
-        actions (reverse mode through MJX: one forward pass, one backward pass)."""
+    def adjoint(self, starts, actions: np.ndarray, postures=None):
+        """Actions [N, H, A] from one SimState each (or one for all) -> (states [N, H, D],
+        pullback), where ``pullback(g [N, H, D])`` is g's vector-Jacobian product, the gradient
+        [N, H, A] of sum(g * states) w.r.t. the actions (reverse mode through MJX, chunk by
+        chunk: one forward pass and one backward pass each)."""
+        N = actions.shape[0]
+        starts = [starts] * N if isinstance(starts, SimState) else list(starts)
+        postures = [None] * N if postures is None else list(postures)
+        out = [self._adjoint_one(s, a, q) for s, a, q in zip(starts, actions, postures)]
+
+        def pullback(g: np.ndarray) -> np.ndarray:
+            return np.stack([pb(gi) for (_, pb), gi in zip(out, g)])
+
+        return np.stack([x for x, _ in out]), pullback
+
+    def _adjoint_one(self, start: SimState, actions: np.ndarray, posture=None):
+        """One chunk: actions [H, A] -> (states [H, D], pullback [H, D] -> [H, A])."""
         H = actions.shape[0]
         qpos, qvel, qacc, grip, load = (x[0] for x in self._inputs([start], actions[None], np.zeros(1, int))[0])
         posture = self._posture() if posture is None else np.asarray(posture, float)

@@ -80,6 +80,7 @@ class MujocoEngine:
     """The ``Engine`` of MuJoCo's C library (see ``diffsim_guide.types.Engine``)."""
 
     one_batch = False  # worlds cost their count: finite differences re-simulate from each step
+    has_adjoint = False  # MuJoCo C has no reverse mode: its gradient is estimated (sim/gradients.py)
 
     def __init__(self, scene: Scene, threads: int | None = None, compiled: bool | None = None,
                  prune_parked: bool = True):
@@ -125,14 +126,21 @@ class MujocoEngine:
         while len(self.worlds) < n:
             self.worlds.append(mujoco.MjData(self.m))
 
-    def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False):
+    def adjoint(self, starts, actions: np.ndarray, postures=None):
+        raise NotImplementedError("MuJoCo's C engine has no adjoint: estimate its gradient (fd or smooth)")
+
+    def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False, postures=None):
         """Roll N worlds: actions [N, H, A] -> states [N, H, D] after each action.
 
         ``starts``: one SimState for all worlds, or one per world. World i begins at step
         ``t0[i]`` (default 0) from its start, so a perturbation at step k re-simulates only
         steps k..H-1; entries before ``t0[i]`` are NaN. With ``snapshots``, also returns world
-        0's SimState before every step (to start perturbed worlds from).
+        0's SimState before every step (to start perturbed worlds from). ``postures``: this
+        engine serves one episode, so only its own scene's posture (or None).
         """
+        if postures is not None and isinstance(self.scene.controller, ControllerParams) and \
+                not np.allclose(postures, self.scene.controller.initial_joint, rtol=0, atol=0):
+            raise ValueError("the mujoco engine serves one episode: build an engine per episode for other postures")
         N, H, _ = actions.shape
         starts = [starts] * N if isinstance(starts, SimState) else list(starts)
         t0 = np.zeros(N, int) if t0 is None else np.asarray(t0, int)

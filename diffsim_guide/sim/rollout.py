@@ -1,9 +1,10 @@
-"""The simulator behind the ``Dynamics`` protocol: a batched rollout of the live scene, with
-its Jacobian estimated by perturbing actions (``gradients.py``).
+"""The simulator behind the ``Dynamics`` protocol: a batched rollout of the live scene,
+differentiated through the engine's adjoint where it has one (``Engine.adjoint``: MJX, MuJoCo
+Warp's differentiable build) or with its Jacobian estimated by perturbing actions
+(``gradients.py``), as ``SimConfig.estimator`` says.
 
 The ``mujoco``, ``warp`` and ``mjx`` backends (``diffsim_guide/dynamics/``) are this class over
-different engines; the gradient estimators and everything above them are shared. An engine
-with an adjoint (MJX) is differentiated through it instead of estimated."""
+different engines; the gradient estimators and everything above them are shared."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import numpy as np
 
 import torch
 
+from diffsim_guide.sim.controller import ControllerParams
 from diffsim_guide.sim.gradients import SimAdjoint, SimRollout, jacobian_fd, jacobian_fd_batch, jacobian_smooth, per_row
 from diffsim_guide.types import Engine, Scene, SimConfig, SimState, Task, TaskEnv
 
@@ -64,7 +66,7 @@ class SimDynamics:
                 engine = self._make_engine(scene)
             else:
                 engine.set_scene(scene)
-            if getattr(engine, "one_batch", False):
+            if engine.one_batch:
                 key = key or _physics_signature(scene)
                 if key is not None:
                     self._shared[key] = engine
@@ -79,11 +81,19 @@ class SimDynamics:
             raise RuntimeError("begin_episode(env) must be called before the first rollout")
         return SimStart(env.get_state(), self._engines[id(env)], self._postures.get(id(env)))
 
+    def estimator(self, engine: Engine) -> str:
+        """The gradient this backend takes on ``engine``: 'adjoint', 'fd' or 'smooth'
+        (``SimConfig.estimator``; None: the adjoint where the engine has one, else 'fd')."""
+        name = self.sim.estimator or ("adjoint" if engine.has_adjoint else "fd")
+        if name == "adjoint" and not engine.has_adjoint:
+            raise ValueError(f"the {self.name} engine has no adjoint here: use --sim-estimator fd or smooth")
+        return name
+
     def states(self, start: SimStart | list, actions: torch.Tensor) -> torch.Tensor:
         """actions [B, H, A] -> states [B, H, D]; ``start`` one for every row or a list of one per row."""
         starts = start if isinstance(start, list) else [start] * actions.shape[0]
-        if actions.requires_grad and hasattr(starts[0].engine, "adjoint"):  # MJX: autodiff, no estimate
-            return SimAdjoint.apply(actions, [partial(s.engine.adjoint, s.state, posture=s.posture) for s in starts])
+        if actions.requires_grad and self.estimator(starts[0].engine) == "adjoint":
+            return SimAdjoint.apply(actions, partial(_adjoint, starts))
         if actions.requires_grad:
             return SimRollout.apply(actions, self._estimate(starts))
         a = actions.detach().double().numpy()
@@ -97,10 +107,11 @@ class SimDynamics:
         """The batch's Jacobian estimate: on one shared one_batch engine with finite differences,
         every row's perturbations in one batch of worlds; otherwise row by row."""
         engines = {id(s.engine) for s in starts}
-        if self.sim.estimator == "fd" and len(engines) == 1 and starts[0].engine.one_batch:
+        name = self.estimator(starts[0].engine)
+        if name == "fd" and len(engines) == 1 and starts[0].engine.one_batch:
             return partial(jacobian_fd_batch, starts[0].engine, [s.state for s in starts], step=self.sim.step,
                            frozen=self.frozen, **_postures(starts))
-        if self.sim.estimator == "fd":
+        if name == "fd":
             return per_row([partial(jacobian_fd, s.engine, s.state, step=self.sim.step, frozen=self.frozen)
                             for s in starts])
         return per_row([partial(jacobian_smooth, s.engine, s.state, sigma=self.sim.step, samples=self.sim.samples,
@@ -113,6 +124,26 @@ class SimDynamics:
             return self.task.signals(states)
         prev = torch.stack([torch.as_tensor(s.state.vector, dtype=states.dtype) for s in starts])
         return self.task.signals(states, prev=prev if len(starts) > 1 else prev[0])
+
+
+def _adjoint(starts: list, actions: np.ndarray):
+    """(states [B, H, D], pullback) of the rows through their engines' adjoints, one call per
+    engine (a shared engine takes every row of its episodes in one batch of worlds)."""
+    out = np.empty((*actions.shape[:2], starts[0].engine.scene.state_dim))
+    parts = []
+    for rows in _groups([s.engine for s in starts]):
+        states, pullback = starts[rows[0]].engine.adjoint([starts[i].state for i in rows], actions[rows],
+                                                          **_postures([starts[i] for i in rows]))
+        out[rows] = states
+        parts.append((rows, pullback))
+
+    def pullback(g: np.ndarray) -> np.ndarray:
+        grad = np.zeros(actions.shape)
+        for rows, pb in parts:
+            grad[rows] = pb(g[rows])
+        return grad
+
+    return out, pullback
 
 
 def _postures(starts: list) -> dict:
@@ -131,7 +162,7 @@ def _physics_signature(scene: Scene) -> str | None:
     from diffsim_guide.sim.mujoco_engine import model_hash
 
     p = scene.controller
-    if not hasattr(p, "initial_joint"):
+    if not isinstance(p, ControllerParams):  # direct control: no posture, nothing to share
         return None
     h = model_hash(scene.model)
     for f in dataclasses.fields(p):

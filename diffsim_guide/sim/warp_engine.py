@@ -83,6 +83,18 @@ else:
                 out[i, j] = X[i, j]
         return out
 
+    # The inverses' adjoints, d(A^-1) = -A^-1 dA A^-1: Warp's own would differentiate the
+    # elimination's in-place updates of matrix entries, which it does not do correctly
+    @wp.func_grad(_inv7)
+    def _inv7_grad(A: mat77, adj_ret: mat77):
+        X = _inv7(A)
+        wp.adjoint[A] += -(wp.transpose(X) * adj_ret * wp.transpose(X))
+
+    @wp.func_grad(_inv6)
+    def _inv6_grad(A: mat66, adj_ret: mat66):
+        X = _inv6(A)
+        wp.adjoint[A] += -(wp.transpose(X) * adj_ret * wp.transpose(X))
+
     @wp.func
     def _col(R: wp.mat33, j: int) -> wp.vec3:
         return wp.vec3(R[0, j], R[1, j], R[2, j])
@@ -96,34 +108,14 @@ else:
         goal_pos[w] = site_xpos[w, site] + dpos[w]
         goal_ori[w] = drot[w] * site_xmat[w, site]
 
-    @wp.kernel(enable_backward=False)
-    def _osc_kernel(
-        body_parentid: wp.array(dtype=int), body_rootid: wp.array(dtype=int), dof_bodyid: wp.array(dtype=int),
-        body_isdofancestor: wp.array2d(dtype=int),
-        subtree_com: wp.array2d(dtype=wp.vec3), cdof: wp.array2d(dtype=wp.spatial_vector),
-        site_xpos: wp.array2d(dtype=wp.vec3), site_xmat: wp.array2d(dtype=wp.mat33),
-        qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), qfrc_bias: wp.array2d(dtype=float),
-        M: wp.array2d(dtype=float),
-        nv: int, site: int, site_body: int, qpos_idx: wp.array(dtype=int), qvel_idx: wp.array(dtype=int),
-        m_idx: wp.array2d(dtype=int), kp: wp.array(dtype=float), kd: wp.array(dtype=float),
-        initial_joint: wp.array2d(dtype=float), nullspace_kp: float, uncoupling: int,
-        arm_act: wp.array(dtype=int), arm_lo: wp.array(dtype=float), arm_hi: wp.array(dtype=float),
-        grip_act: wp.array(dtype=int), grip_ctrl: wp.array2d(dtype=float),
-        goal_pos: wp.array(dtype=wp.vec3), goal_ori: wp.array(dtype=wp.mat33),
-        ctrl: wp.array2d(dtype=float),
-    ):
-        """One world's OSC_POSE torques (``controller.osc_torques``), clipped into ``ctrl``."""
-        w = wp.tid()
-        ref_pos = site_xpos[w, site]
-        ref_ori = site_xmat[w, site]
+    @wp.func
+    def _arm_terms(body_parentid: wp.array(dtype=int), body_rootid: wp.array(dtype=int), dof_bodyid: wp.array(dtype=int),
+                   body_isdofancestor: wp.array2d(dtype=int), subtree_com: wp.array2d(dtype=wp.vec3),
+                   cdof: wp.array2d(dtype=wp.spatial_vector), qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float),
+                   qfrc_bias: wp.array2d(dtype=float), M: wp.array2d(dtype=float), ref_pos: wp.vec3, site_body: int,
+                   qpos_idx: wp.array(dtype=int), qvel_idx: wp.array(dtype=int), m_idx: wp.array2d(dtype=int), w: int):
+        """The arm's site Jacobian [6, 7], mass block [7, 7], joints, velocities and bias forces."""
         J = mat67()
-        vel = wp.vec3()
-        wvel = wp.vec3()
-        for dof in range(nv):  # the end effector's velocity: the full Jacobian times the full qvel
-            jp, jr = jac_dof(body_parentid, body_rootid, dof_bodyid, body_isdofancestor, subtree_com, cdof,
-                             ref_pos, site_body, dof, w)
-            vel += jp * qvel[w, dof]
-            wvel += jr * qvel[w, dof]
         Ma = mat77()
         q = vec7()
         qd = vec7()
@@ -139,8 +131,14 @@ else:
             q[j] = qpos[w, qpos_idx[j]]
             qd[j] = qvel[w, qvel_idx[j]]
             bias[j] = qfrc_bias[w, qvel_idx[j]]
-        gp = goal_pos[w]
-        go = goal_ori[w]
+        return J, Ma, q, qd, bias
+
+    @wp.func
+    def _osc_tau(J: mat67, Ma: mat77, q: vec7, qd: vec7, bias: vec7, vel: wp.vec3, wvel: wp.vec3,
+                 ref_pos: wp.vec3, ref_ori: wp.mat33, gp: wp.vec3, go: wp.mat33, kp: wp.array(dtype=float),
+                 kd: wp.array(dtype=float), posture: vec7, nullspace_kp: float, uncoupling: int) -> vec7:
+        """``controller.osc_torques`` for one world, from the arm's terms and the end effector's
+        linear and angular velocity."""
         force = wp.cw_mul(gp - ref_pos, wp.vec3(kp[0], kp[1], kp[2])) - wp.cw_mul(vel, wp.vec3(kd[0], kd[1], kd[2]))
         err = 0.5 * (wp.cross(_col(ref_ori, 0), _col(go, 0)) + wp.cross(_col(ref_ori, 1), _col(go, 1))
                      + wp.cross(_col(ref_ori, 2), _col(go, 2)))
@@ -174,8 +172,89 @@ else:
         kv = wp.sqrt(nullspace_kp) * 2.0
         pose_err = vec7()
         for j in range(7):
-            pose_err[j] = nullspace_kp * (initial_joint[w, j] - q[j]) - kv * qd[j]
-        tau = tau + wp.transpose(null) * (Ma * pose_err)
+            pose_err[j] = nullspace_kp * (posture[j] - q[j]) - kv * qd[j]
+        return tau + wp.transpose(null) * (Ma * pose_err)
+
+    @wp.kernel(enable_backward=False)
+    def _osc_kernel(
+        body_parentid: wp.array(dtype=int), body_rootid: wp.array(dtype=int), dof_bodyid: wp.array(dtype=int),
+        body_isdofancestor: wp.array2d(dtype=int),
+        subtree_com: wp.array2d(dtype=wp.vec3), cdof: wp.array2d(dtype=wp.spatial_vector),
+        site_xpos: wp.array2d(dtype=wp.vec3), site_xmat: wp.array2d(dtype=wp.mat33),
+        qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), qfrc_bias: wp.array2d(dtype=float),
+        M: wp.array2d(dtype=float),
+        nv: int, site: int, site_body: int, qpos_idx: wp.array(dtype=int), qvel_idx: wp.array(dtype=int),
+        m_idx: wp.array2d(dtype=int), kp: wp.array(dtype=float), kd: wp.array(dtype=float),
+        initial_joint: wp.array2d(dtype=float), nullspace_kp: float, uncoupling: int,
+        arm_act: wp.array(dtype=int), arm_lo: wp.array(dtype=float), arm_hi: wp.array(dtype=float),
+        grip_act: wp.array(dtype=int), grip_ctrl: wp.array2d(dtype=float),
+        goal_pos: wp.array(dtype=wp.vec3), goal_ori: wp.array(dtype=wp.mat33),
+        ctrl: wp.array2d(dtype=float),
+    ):
+        """One world's OSC_POSE torques (``controller.osc_torques``), clipped into ``ctrl``."""
+        w = wp.tid()
+        ref_pos = site_xpos[w, site]
+        ref_ori = site_xmat[w, site]
+        vel = wp.vec3()
+        wvel = wp.vec3()
+        for dof in range(nv):  # the end effector's velocity: the full Jacobian times the full qvel
+            jp, jr = jac_dof(body_parentid, body_rootid, dof_bodyid, body_isdofancestor, subtree_com, cdof,
+                             ref_pos, site_body, dof, w)
+            vel += jp * qvel[w, dof]
+            wvel += jr * qvel[w, dof]
+        J, Ma, q, qd, bias = _arm_terms(body_parentid, body_rootid, dof_bodyid, body_isdofancestor, subtree_com, cdof, qpos,
+                                        qvel, qfrc_bias, M, ref_pos, site_body, qpos_idx, qvel_idx, m_idx, w)
+        posture = vec7()
+        for j in range(7):
+            posture[j] = initial_joint[w, j]
+        tau = _osc_tau(J, Ma, q, qd, bias, vel, wvel, ref_pos, ref_ori, goal_pos[w], goal_ori[w], kp, kd, posture,
+                       nullspace_kp, uncoupling)
+        for j in range(7):
+            ctrl[w, arm_act[j]] = wp.clamp(tau[j], arm_lo[j], arm_hi[j])
+        for k in range(2):
+            ctrl[w, grip_act[k]] = grip_ctrl[w, k]
+
+    # the same two kernels with adjoints, for the taped rollout (``warp_adjoint.WarpTape``)
+    @wp.kernel(enable_backward=True)
+    def _diff_goal_kernel(site: int, site_xpos: wp.array2d(dtype=wp.vec3), site_xmat: wp.array2d(dtype=wp.mat33),
+                          dpos: wp.array(dtype=wp.vec3), drot: wp.array(dtype=wp.mat33),
+                          goal_pos: wp.array(dtype=wp.vec3), goal_ori: wp.array(dtype=wp.mat33)):
+        w = wp.tid()
+        goal_pos[w] = site_xpos[w, site] + dpos[w]
+        goal_ori[w] = drot[w] * site_xmat[w, site]
+
+    @wp.kernel(enable_backward=True)
+    def _diff_osc_kernel(
+        body_parentid: wp.array(dtype=int), body_rootid: wp.array(dtype=int), dof_bodyid: wp.array(dtype=int),
+        body_isdofancestor: wp.array2d(dtype=int),
+        subtree_com: wp.array2d(dtype=wp.vec3), cdof: wp.array2d(dtype=wp.spatial_vector),
+        site_xpos: wp.array2d(dtype=wp.vec3), site_xmat: wp.array2d(dtype=wp.mat33),
+        qpos: wp.array2d(dtype=float), qvel: wp.array2d(dtype=float), qfrc_bias: wp.array2d(dtype=float),
+        M: wp.array2d(dtype=float),
+        site: int, site_body: int, qpos_idx: wp.array(dtype=int), qvel_idx: wp.array(dtype=int),
+        m_idx: wp.array2d(dtype=int), kp: wp.array(dtype=float), kd: wp.array(dtype=float),
+        initial_joint: wp.array2d(dtype=float), nullspace_kp: float, uncoupling: int,
+        arm_act: wp.array(dtype=int), arm_lo: wp.array(dtype=float), arm_hi: wp.array(dtype=float),
+        grip_act: wp.array(dtype=int), grip_ctrl: wp.array2d(dtype=float),
+        goal_pos: wp.array(dtype=wp.vec3), goal_ori: wp.array(dtype=wp.mat33),
+        ctrl: wp.array2d(dtype=float),
+    ):
+        """``_osc_kernel`` with an adjoint. The end effector's velocity is the arm's Jacobian
+        times the arm's joint velocities: the site's Jacobian is zero in every other column (no
+        other joint moves the hand), and a loop over all of them has no adjoint in Warp."""
+        w = wp.tid()
+        ref_pos = site_xpos[w, site]
+        ref_ori = site_xmat[w, site]
+        J, Ma, q, qd, bias = _arm_terms(body_parentid, body_rootid, dof_bodyid, body_isdofancestor, subtree_com, cdof, qpos,
+                                        qvel, qfrc_bias, M, ref_pos, site_body, qpos_idx, qvel_idx, m_idx, w)
+        v6 = J * qd
+        vel = wp.vec3(v6[0], v6[1], v6[2])
+        wvel = wp.vec3(v6[3], v6[4], v6[5])
+        posture = vec7()
+        for j in range(7):
+            posture[j] = initial_joint[w, j]
+        tau = _osc_tau(J, Ma, q, qd, bias, vel, wvel, ref_pos, ref_ori, goal_pos[w], goal_ori[w], kp, kd, posture,
+                       nullspace_kp, uncoupling)
         for j in range(7):
             ctrl[w, arm_act[j]] = wp.clamp(tau[j], arm_lo[j], arm_hi[j])
         for k in range(2):
@@ -193,6 +272,13 @@ else:
         for i in range(qvel_src.shape[1]):
             qvel[w, i] = qvel_src[k, i]
             qacc_warmstart[w, i] = qacc_src[k, i]
+
+
+def differentiable() -> bool:
+    """Whether the installed MuJoCo Warp is the differentiable build (the ``[warp-diff]`` extra),
+    which records its steps on a ``wp.Tape`` with adjoints."""
+    # a capability of the installed package, not of this project's types: the build adds this entry point
+    return wp is not None and hasattr(mjw, "make_diff_data")
 
 
 def _arm_mass_index(m, qvel_idx) -> np.ndarray:
@@ -247,6 +333,7 @@ class WarpEngine:
     """
 
     one_batch = True
+    threads = 1  # Warp steps the worlds on its device, not on host threads
 
     def __init__(self, scene: Scene, device: str | None = None, nconmax: int = 64, njmax: int = 256, graph: bool = True,
                  threads: int | None = None, iterations: int | None = None, sensors: bool = False,
@@ -254,7 +341,8 @@ class WarpEngine:
         if wp is None:
             raise RuntimeError(f"the warp engine needs warp-lang and mujoco-warp ({_IMPORT_ERROR}); "
                                "pip install 'diffsim-guide[warp]'")
-        del threads  # the C engine's option; Warp parallelizes over worlds itself
+        if threads not in (None, 1):
+            raise ValueError(f"the warp engine takes no host threads (got {threads}): Warp steps its worlds on its device")
         if not isinstance(scene.controller, ControllerParams):
             raise ValueError("the warp engine runs robosuite's OSC_POSE and gripper controllers as Warp kernels; "
                              f"this scene's controller is a {type(scene.controller).__name__}: use the mujoco engine")
@@ -280,6 +368,8 @@ class WarpEngine:
         self._pools: dict[int, dict] = {}  # batch size (a power of two) -> its worlds and graph
         self._graph = None
         self.scratch = mujoco.MjData(self.m)
+        self._tape = None  # the taped rollout, built on the first adjoint
+        self.has_adjoint = differentiable()
 
     def _controller_arrays(self, p) -> dict:
         i32 = lambda a: wp.array(np.asarray(a, np.int32), dtype=int)  # noqa: E731
@@ -369,6 +459,20 @@ class WarpEngine:
             wp.launch(_load_kernel, dim=len(worlds), inputs=[wp.array(worlds.astype(np.int32), dtype=int),
                       wp.array(qpos, dtype=float), wp.array(qvel, dtype=float), wp.array(qacc, dtype=float),
                       self.d.qpos, self.d.qvel, self.d.qacc_warmstart])
+
+    # -- the adjoint ----------------------------------------------------------------------------------
+    def adjoint(self, starts, actions: np.ndarray, postures=None):
+        """Reverse mode through the chunk (``warp_adjoint.WarpTape``): actions [N, H, A] ->
+        (states [N, H, D], pullback ``g [N, H, D] -> [N, H, A]``). Needs MuJoCo Warp's
+        differentiable build (the ``[warp-diff]`` extra)."""
+        if not self.has_adjoint:
+            raise NotImplementedError("this MuJoCo Warp has no adjoints: pip install -e '.[warp-diff]' "
+                                      "(the differentiable build), or estimate the gradient (fd or smooth)")
+        if self._tape is None:
+            from diffsim_guide.sim.warp_adjoint import WarpTape
+
+            self._tape = WarpTape(self)
+        return self._tape.adjoint(starts, actions, postures)
 
     # -- the rollout ----------------------------------------------------------------------------------
     def rollout(self, starts, actions: np.ndarray, t0=None, snapshots: bool = False, postures=None):

@@ -64,12 +64,12 @@ def test_mjx_adjoint_is_the_jacobian_that_central_differences_estimate(toy, engi
     _, _, _, start = toy
     c, x = engines
     acts = np.random.default_rng(3).uniform(-0.8, 0.8, (16, 2))
-    states, pullback = x.adjoint(start, acts)
+    states, pullback = x.adjoint(start, acts[None])
     g = np.random.default_rng(4).normal(size=states.shape)
     _, jac = jacobian_fd(c, start, acts, step=1e-5)
-    fd = np.einsum("hd,hdka->ka", g, jac)
-    assert np.abs(states - c.rollout(start, acts[None])[0]).max() < 1e-12
-    assert np.abs(pullback(g) - fd).max() < 1e-7 * np.abs(fd).max()
+    fd = np.einsum("hd,hdka->ka", g[0], jac)
+    assert np.abs(states - c.rollout(start, acts[None])).max() < 1e-12
+    assert np.abs(pullback(g)[0] - fd).max() < 1e-7 * np.abs(fd).max()
 
 
 def test_mjx_backend_backpropagates_through_the_adjoint(toy):
