@@ -206,6 +206,7 @@ class Request(NamedTuple):
     generator: torch.Generator | None  # the episode's own: its noise does not depend on the batch
     start: Any = None  # the dynamics' start(env) (None for base)
     history: dict | None = None  # {signal: [T]} the executed trace, with anchor="episode"
+    refine_start: Any = None  # the refining dynamics' start(env), for a Sampler with ``refine``
 
 
 class Sampler:
@@ -214,14 +215,22 @@ class Sampler:
     ``anchor="episode"``. ``sample_many(requests)`` samples the chunks of many episodes in one
     batch (lockstep evaluation): one denoiser call per reverse step and one dynamics call per
     gradient for all of them; each episode's chunk is the one ``sample`` gives it alone, up to
-    the batched arithmetic's rounding. A record's times are the batch's, shared out evenly."""
+    the batched arithmetic's rounding. A record's times are the batch's, shared out evenly.
 
-    def __init__(self, policy: DiffusionPolicy, method: str, objective: Objective | None = None, cfg: GuidanceConfig | None = None):
+    ``refine``: a second objective (the same formula over other dynamics, a simulator) for the
+    final ascent steps and the do-no-harm comparison, while ``objective`` guides the reverse
+    steps: the simulator's true gradient for the last word, at the cost of ``final_steps``
+    gradients a chunk. The records' robustness is then the refining dynamics'."""
+
+    def __init__(self, policy: DiffusionPolicy, method: str, objective: Objective | None = None, cfg: GuidanceConfig | None = None,
+                 refine: Objective | None = None):
         if method not in ("base", "rank", "guided"):
             raise ValueError(f"method must be 'base', 'rank' or 'guided', got {method!r}")
         if method != "base" and objective is None:
             raise ValueError(f"method {method!r} needs dynamics and a formula")
-        self.policy, self.method, self.objective = policy, method, objective
+        if refine is not None and method != "guided":
+            raise ValueError("only guidance takes a refining objective")
+        self.policy, self.method, self.objective, self.refine = policy, method, objective, refine
         self.cfg = cfg or GuidanceConfig()
 
     def sample(self, obs: torch.Tensor, start=None, generator: torch.Generator | None = None, history: dict | None = None):
@@ -298,6 +307,8 @@ class Sampler:
 
         a = self.policy.sample(obs, generator=gens, guide=guide, branch_at=first if cfg.decline else None)
         t = time.perf_counter()
+        if self.refine is not None:  # the last word is the refining dynamics'
+            obj, start = self.refine, self._per_row(requests, "refine_start")
         a_norm = self.policy.action_normalizer.normalize(a[:E])
         rho = torch.full((E,), math.nan)  # exact robustness of each row's current a_norm, once known
         known = torch.zeros(E, dtype=torch.bool)

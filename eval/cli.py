@@ -232,11 +232,11 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
     from diffsim_guide.checkpoint import load_policy, load_world_model
     from diffsim_guide.dynamics import available, check_available
     from diffsim_guide.guidance import check_formula
-    from eval.runner import parse_method
+    from eval.runner import parse_method, split_dynamics
 
     if len(set(methods)) != len(methods):
         raise ValueError(f"methods repeat: {' '.join(methods)}")
-    dyns = sorted({d for m in methods for d in [parse_method(m)[1]] if d})
+    dyns = sorted({d for m in methods for both in [parse_method(m)[1]] if both for d in split_dynamics(both) if d})
     for d in dyns:
         if d not in available():
             raise ValueError(f"unknown dynamics {d!r} in the methods; available: {', '.join(available())}")

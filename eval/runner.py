@@ -29,13 +29,27 @@ log = logging.getLogger(__name__)
 
 
 def parse_method(method: str) -> tuple[str, str | None]:
-    """'base' -> ('base', None); 'guided-learned' -> ('guided', 'learned')."""
+    """'base' -> ('base', None); 'guided-learned' -> ('guided', 'learned');
+    'guided-learned+warp' -> ('guided', 'learned+warp') (see ``split_dynamics``)."""
     if method == "base":
         return "base", None
     kind, _, dyn = method.partition("-")
     if kind not in ("rank", "guided") or not dyn:
-        raise ValueError(f"unknown method {method!r}: use base, rank-<dynamics> or guided-<dynamics>")
+        raise ValueError(f"unknown method {method!r}: use base, rank-<dynamics> or guided-<dynamics>[+<dynamics>]")
+    guide, refine = split_dynamics(dyn)
+    if refine is not None and (kind != "guided" or not guide or refine == guide):
+        raise ValueError(f"unknown method {method!r}: guided-<dynamics>+<other dynamics> guides the denoising steps by "
+                         "the first and takes the final ascent and the do-no-harm check by the second")
     return kind, dyn
+
+
+def split_dynamics(dyn: str) -> tuple[str, str | None]:
+    """'learned' -> ('learned', None); 'learned+warp' -> ('learned', 'warp'): the denoising steps
+    guided by the first backend, the final ascent steps and the do-no-harm comparison by the
+    second (the simulator's true gradient where it counts, at the cost of one or a few gradients
+    a chunk instead of one per guided reverse step)."""
+    guide, _, refine = dyn.partition("+")
+    return guide, refine or None
 
 
 class Runner:
@@ -77,14 +91,18 @@ class Runner:
         return self._dynamics[name]
 
     def sampler(self, method: str):
+        """(the method's Sampler, its dynamics, the refining dynamics or None)."""
         from diffsim_guide.guidance import Objective, Sampler
 
         kind, dyn = parse_method(method)
         if kind == "base":
-            return Sampler(self.policy, "base"), None
-        d = self.dynamics(dyn)
+            return Sampler(self.policy, "base"), None, None
+        guide, refine = split_dynamics(dyn)
         g = self.config.guidance
-        return Sampler(self.policy, kind, Objective(self.policy, d, self.formula, g, self.scales), g), d
+        d = self.dynamics(guide)
+        r = self.dynamics(refine) if refine else None
+        objective = lambda backend: Objective(self.policy, backend, self.formula, g, self.scales)  # noqa: E731
+        return Sampler(self.policy, kind, objective(d), g, refine=objective(r) if r else None), d, r
 
     def slot_env(self, slot: int):
         """The environment of lockstep slot ``slot`` (slot 0 is ``self.env``)."""
@@ -103,9 +121,9 @@ class Runner:
         fails gives its error and the others go on; a failed batch fails its episodes."""
         from diffsim_guide.guidance import Sampler
 
-        sampler, dyn = self.sampler(method)
+        sampler, dyn, refine = self.sampler(method)
         base = Sampler(self.policy, "base")
-        episodes = {i: self._episode(method, seed, self.slot_env(i), dyn) for i, seed in enumerate(seeds)}
+        episodes = {i: self._episode(method, seed, self.slot_env(i), dyn, refine) for i, seed in enumerate(seeds)}
         pending = {}  # slot -> (its episode's Request, whether it is guided)
         out: list[dict | None] = [None] * len(seeds)
 
@@ -141,9 +159,10 @@ class Runner:
                     advance(i, reply)
         return out
 
-    def _episode(self, method: str, seed: int, env, dyn):
+    def _episode(self, method: str, seed: int, env, dyn, refine=None):
         """One episode as a coroutine: it yields ``(Request, guided)`` at every chunk boundary,
-        is sent ``(chunk, record)`` back, and returns the episode's record."""
+        is sent ``(chunk, record)`` back, and returns the episode's record. ``refine``: the
+        method's second dynamics (``split_dynamics``), started beside the first."""
         from diffsim_guide.guidance import Request
 
         cfg, task = self.config, self.task
@@ -151,8 +170,9 @@ class Runner:
         keys = pol.config.obs_keys
         gen = torch.Generator().manual_seed(seed)
         state = env.reset(seed)
-        if dyn is not None:
-            dyn.begin_episode(env)
+        for backend in (dyn, refine):
+            if backend is not None:
+                backend.begin_episode(env)
         policy_obs = lambda: np.concatenate([np.asarray(env.obs()[k]) for k in keys])  # noqa: E731
         obs_hist = [policy_obs()] * pol.config.obs_horizon
         states, chunks, queue, executed = [state], [], [], []
@@ -169,7 +189,8 @@ class Runner:
                 if active and episode_anchor:  # the executed trace s_0 .. s_t, without gradient
                     history = {k: torch.as_tensor(v, dtype=torch.float32)
                                for k, v in task.signals(np.array(states)).items() if k in self.formula.signals}
-                chunk, rec = yield Request(obs, gen, start, history), active
+                refine_start = refine.start(env) if active and refine is not None else None
+                chunk, rec = yield Request(obs, gen, start, history, refine_start), active
                 queue = list(chunk[: pol.config.n_action_steps].numpy())
                 chunks.append({"t": t, "guided": active, **rec.as_dict()})
             action = queue.pop(0)
@@ -289,7 +310,7 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
     if path.exists() and not resume:
         raise FileExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
     for m in methods:
-        parse_method(m)
+        parse_method(m)  # refused before anything is written
     record = {"config": asdict(config), "methods": methods, "seeds": seeds, **(setup or {})}
     if resume and (out_dir / "setup.json").exists():
         check_resume(json.loads((out_dir / "setup.json").read_text()), record, out_dir / "setup.json")

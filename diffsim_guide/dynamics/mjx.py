@@ -24,7 +24,7 @@ def _engine(scene, **options):
 
 def _make(task: Task, config: EvalConfig) -> SimDynamics:
     options = {} if config.sim.prune_parked is None else {"prune_parked": config.sim.prune_parked}
-    return SimDynamics("mjx", lambda scene: _engine(scene, **options), task, config.sim)
+    return SimDynamics("mjx", lambda scene: _engine(scene, **options), task, config.sim, has_adjoint=True)
 
 
 register("mjx", _make, engine=_engine, requires=REQUIRES, check=_check)

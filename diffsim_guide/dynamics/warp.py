@@ -7,7 +7,7 @@ from diffsim_guide.dynamics import register
 from diffsim_guide.sim.rollout import SimDynamics
 from diffsim_guide.types import EvalConfig, Task
 
-REQUIRES = "pip install -e '.[warp]' (warp-lang and mujoco-warp)"
+REQUIRES = "pip install -e '.[warp]' (warp-lang and mujoco-warp), or '.[warp-diff]' for its adjoint"
 
 
 def _check() -> None:
@@ -25,7 +25,9 @@ def _make(task: Task, config: EvalConfig) -> SimDynamics:
     options = {"device": config.sim.device} if config.sim.device else {}
     if config.sim.prune_parked is not None:
         options["prune_parked"] = config.sim.prune_parked
-    return SimDynamics("warp", lambda scene: _engine(scene, **options), task, config.sim)
+    from diffsim_guide.sim.warp_engine import differentiable
+
+    return SimDynamics("warp", lambda scene: _engine(scene, **options), task, config.sim, has_adjoint=differentiable())
 
 
 register("warp", _make, engine=_engine, requires=REQUIRES, check=_check)

@@ -1,7 +1,7 @@
 """Simulator gradients w.r.t. an action chunk, by perturbing actions across batched worlds.
 
-MuJoCo Warp has no adjoint kernels and MuJoCo C none at all, so the Jacobian of the rolled
-out states w.r.t. the actions is estimated from extra worlds:
+MuJoCo C has no reverse mode (nor has MuJoCo Warp outside its differentiable build), so the
+Jacobian of the rolled out states w.r.t. the actions is estimated from extra worlds:
 
 - ``fd``: central finite differences, 2 worlds per perturbed entry. A perturbation of the
   action at step k re-simulates only steps k..H-1, from the nominal rollout's snapshot.

@@ -39,10 +39,15 @@ class SimDynamics:
     physics (the same compiled model, the same controller but for its posture) shares one
     engine, and the finite differences of all their chunks run in one batch of worlds."""
 
-    gradient_in_forward = True  # the Jacobian is estimated in the forward pass: check margins without grad
-
-    def __init__(self, name: str, make_engine: Callable[[Scene], Engine], task: Task, sim: SimConfig, horizon: int = 16):
+    def __init__(self, name: str, make_engine: Callable[[Scene], Engine], task: Task, sim: SimConfig, horizon: int = 16,
+                 has_adjoint: bool = False):
+        """``has_adjoint``: the engines ``make_engine`` builds have an adjoint (``Engine.has_adjoint``)."""
+        if sim.estimator == "adjoint" and not has_adjoint:
+            raise ValueError(f"the {name} engine has no adjoint here: use --sim-estimator fd or smooth")
         self.name = name
+        # an estimated Jacobian costs its rollouts in the forward pass: the sampler checks margins with a
+        # plain rollout first; an adjoint's backward pass is what costs, after a forward pass that checks them
+        self.gradient_in_forward = not has_adjoint or sim.estimator in ("fd", "smooth")
         self._make_engine = make_engine
         self._engines: dict[int, Engine] = {}  # id(env) -> the engine of its scene
         self._postures: dict[int, np.ndarray] = {}  # id(env) -> its episode's posture, on a shared engine

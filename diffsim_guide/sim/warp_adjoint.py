@@ -173,10 +173,12 @@ class WarpTape:
                         mjw.step2(m, d)
             kin = {k: torch.as_tensor(np.stack([h[k].numpy() for h in hist]), dtype=torch.float64).requires_grad_(True)
                    for k in keys}  # [H, N, ...]
-        flat = [kin[k].reshape(H * N, *kin[k].shape[2:]) for k in keys]
-        states = e.scene.observe.batch(*flat, xp=TORCH).reshape(H, N, -1).transpose(0, 1)  # [N, H, D]
+        with torch.enable_grad():  # called inside autograd Functions, where torch records nothing by default
+            flat = [kin[k].reshape(H * N, *kin[k].shape[2:]) for k in keys]
+            states = e.scene.observe.batch(*flat, xp=TORCH).reshape(H, N, -1).transpose(0, 1)  # [N, H, D]
         a_t = torch.as_tensor(actions[..., :6], dtype=torch.float64)
 
+        @torch.enable_grad()
         def pullback(g: np.ndarray) -> np.ndarray:
             g_kin = torch.autograd.grad(states, [kin[k] for k in keys], torch.as_tensor(g, dtype=torch.float64),
                                         retain_graph=True, allow_unused=True)

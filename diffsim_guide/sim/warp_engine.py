@@ -17,6 +17,11 @@ kinematics and the scene's ``observe`` (the same function every backend uses).
 MuJoCo Warp is float32 and resolves contacts with its own (batched) solver, so it matches
 robosuite to a float32 tolerance, not to 1e-9 as the C engine does; ``check-sim --engine warp``
 measures it. Its first use compiles MuJoCo Warp's kernels (minutes; cached afterwards).
+
+With MuJoCo Warp's differentiable build (the ``[warp-diff]`` extra) the engine also has an
+adjoint (``adjoint``, ``has_adjoint``): the same chunk recorded on a ``wp.Tape`` and pulled back
+to the actions, in ``warp_adjoint.py``. The controller's kernel exists twice for that, over the
+same Warp functions: as below (no backward code, the fast forward) and with its adjoint.
 """
 
 from __future__ import annotations

@@ -350,3 +350,32 @@ def test_episode_anchor_robustness_equals_rtamt_on_history_and_prediction(policy
             assert got[i].item() == pytest.approx(want, abs=1e-6)
     if future == "optimistic" and text.startswith("eventually"):
         assert torch.isinf(got).all()  # a deadline beyond the prediction costs nothing yet
+
+
+class Counting(Integrator):
+    """The integrator, counting its rollouts with and without gradient."""
+
+    def __init__(self, gain=0.1):
+        super().__init__()
+        self.gain, self.calls = gain, {"grad": 0, "plain": 0}
+
+    def rollout(self, start, actions):
+        self.calls["grad" if actions.requires_grad else "plain"] += 1
+        x = float(start) + self.gain * torch.cumsum(actions[..., 0], -1)
+        return {"x": x, "y": actions[..., 1]}
+
+
+def test_a_refining_objective_takes_the_final_steps_and_the_do_no_harm_check(policy):
+    """guided-<a>+<b>: the reverse steps are guided by a's gradients, the final ascent and the
+    comparison with the policy's own chunk by b's, and the records are b's robustness."""
+    phi = stl.parse("F[0,15](x > 0.8)")
+    cfg = GuidanceConfig(last_k=3, final_steps=2, margin=None)
+    guide, refine = Counting(), Counting(gain=0.05)  # the refining dynamics moves half as far
+    s = Sampler(policy, "guided", Objective(policy, guide, phi, cfg), cfg, refine=Objective(policy, refine, phi, cfg))
+    chunk, rec = s.sample_many([Request(OBS, torch.Generator().manual_seed(0), 0.0, None, 0.0)])[0]
+    assert guide.calls == {"grad": 3, "plain": 0}  # one gradient a guided reverse step, nothing after
+    assert refine.calls["grad"] == 2 and refine.calls["plain"] >= 1  # the ascent, then the policy's own chunk
+    executed = float(Objective(policy, Counting(gain=0.05), phi, cfg)(0.0, policy.action_normalizer.normalize(chunk)[None], "exact")[0])
+    assert rec.rho_final == pytest.approx(executed, abs=1e-4)
+    with pytest.raises(ValueError, match="only guidance takes a refining objective"):
+        Sampler(policy, "rank", Objective(policy, guide, phi, cfg), cfg, refine=Objective(policy, refine, phi, cfg))
