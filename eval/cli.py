@@ -14,13 +14,12 @@ Every command takes --task (default: can; see eval/tasks/). Run ``diffsim-guide 
 
 from __future__ import annotations
 
-import os
+from eval import threads
 
-# One BLAS thread: with robosuite's imports loaded, OpenBLAS's threads made a batched 7x7
-# inverse take 67 ms instead of 0.2 ms here. Must be set before numpy loads.
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+threads.environ()  # before numpy loads (eval/threads.py)
 
 import argparse  # noqa: E402
+import os  # noqa: E402
 import json  # noqa: E402
 import logging  # noqa: E402
 import sys  # noqa: E402
@@ -63,22 +62,15 @@ def _at_least(name: str, value: int, low: int = 1) -> None:
         raise ValueError(f"{name} must be at least {low}, got {value}")
 
 
-def _commit() -> str | None:
-    import subprocess
-
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
-                             cwd=Path(__file__).resolve().parent)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return out.stdout.strip() or None
-
-
-def _provenance(*paths) -> dict:
-    """What a run's setup.json records beside its configuration: the commit and the checkpoints' sha256."""
+def _provenance(*paths, **run) -> dict:
+    """What a run's setup.json records beside its configuration: the commit, the checkpoints'
+    sha256, where it ran (``eval.provenance.environment``) and ``run`` (workers, lockstep)."""
     from diffsim_guide.checkpoint import sha256
+    from eval import provenance
 
-    return {"commit": _commit(), "sha256": {str(p): sha256(p) for p in paths if p and Path(p).is_file()}}
+    threads.torch_threads(1)  # as the evaluation's processes run, so that the record says what they use
+    return {"commit": provenance.commit(), "sha256": {str(p): sha256(p) for p in paths if p and Path(p).is_file()},
+            "environment": provenance.environment(), **run}
 
 
 def cmd_demos(args) -> int:
@@ -327,7 +319,7 @@ def cmd_eval(args) -> int:
     t0 = time.time()
     episodes = run_evaluation(task, config, methods, seeds, out, workers=args.workers, resume=args.resume,
                               ray_address=args.ray, time_limit=args.time_limit, lockstep=args.lockstep,
-                              setup={**_provenance(config.policy, config.wm), "lockstep": args.lockstep})
+                              setup=_provenance(config.policy, config.wm, workers=args.workers, lockstep=args.lockstep))
     mine = [e for e in episodes if e["method"] in methods and e["seed"] in seeds]
     summary = write_report(mine, task, out, spec=config.spec) if mine else {}
     print(markdown_table(summary, task) if summary else "no episode finished")
@@ -361,7 +353,7 @@ def _eval_suite(args, task, config, methods, seeds, out: Path) -> int:
     def run(cfg, ms, run_out):
         eps = run_evaluation(task, cfg, ms, seeds, run_out, workers=args.workers, resume=args.resume,
                              ray_address=args.ray, time_limit=args.time_limit, lockstep=args.lockstep,
-                             setup={**_provenance(cfg.policy, cfg.wm), "lockstep": args.lockstep})
+                             setup=_provenance(cfg.policy, cfg.wm, workers=args.workers, lockstep=args.lockstep))
         mine = [e for e in eps if e["seed"] in seeds]  # every method of the folder: a later one joins the table
         if mine:
             write_report(mine, task, run_out, spec=cfg.spec)
@@ -390,7 +382,7 @@ def cmd_rollouts(args) -> int:
     out = Path(args.out)
     _check_run(task, config, list(args.methods), out, args.resume)
     summary = collect(task, config, args.methods, args.episodes, out, workers=args.workers, resume=args.resume,
-                      successful_only=args.successful_only, first=args.first_seed, setup=_provenance(config.policy, config.wm))
+                      successful_only=args.successful_only, first=args.first_seed, setup=_provenance(config.policy, config.wm, workers=args.workers))
     print(json.dumps(summary, indent=2))
     print(f"wrote {summary['path']}: train a world model on it with "
           f"'diffsim-guide train-wm --data data/can_arrays.npz {summary['path']}'")

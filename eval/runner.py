@@ -13,6 +13,7 @@ import json
 import logging
 import multiprocessing as mp
 import os
+import sys
 import queue
 import time
 from dataclasses import asdict
@@ -59,7 +60,6 @@ class Runner:
         import stl
         from diffsim_guide.checkpoint import load_policy
 
-        torch.set_num_threads(1)
         self.task, self.config = task, config
         overrides = {"sampler": config.sampler} if config.sampler else {}
         self.policy = load_policy(config.policy, expect={"action_dim": task.action_dim}, **overrides)
@@ -229,7 +229,13 @@ _runner: Runner | None = None
 
 
 def _init(task: Task, config: EvalConfig):
+    """A worker's setup (a process of the pool, a Ray actor, or this process): its threads
+    (``eval/threads.py``: one torch thread a process), then its Runner."""
     global _runner
+    from eval import threads
+
+    threads.environ()
+    threads.torch_threads(1)
     _runner = Runner(task, config)
 
 
@@ -312,8 +318,9 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
     for m in methods:
         parse_method(m)  # refused before anything is written
     record = {"config": asdict(config), "methods": methods, "seeds": seeds, **(setup or {})}
-    if resume and (out_dir / "setup.json").exists():
-        check_resume(json.loads((out_dir / "setup.json").read_text()), record, out_dir / "setup.json")
+    old = _stored_setup(out_dir) if resume and path.exists() else None
+    if old is not None:
+        check_resume(old, record, out_dir / "setup.json")
     if ray_address is not None:
         _import_ray()  # before anything is written: a failed start leaves nothing behind
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -322,8 +329,10 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
     todo = [(m, [s for s in seeds if (m, s) not in done]) for m in methods]
     jobs = [(m, tuple(left[i:i + lockstep])) for m, left in todo for i in range(0, len(left), lockstep)]
     n_todo = sum(len(group) for _, group in jobs)
-    if jobs or not (out_dir / "setup.json").exists():  # a finished run resumed keeps the setup it ran with
+    if old is None:
         (out_dir / "setup.json").write_text(jsonio.dumps(record, indent=1))
+    elif jobs:  # a resumed run keeps where it first ran, and records where each resume ran
+        _record_resume(out_dir / "setup.json", old, record)
     deadline = None if time_limit is None else _clock() + time_limit
     bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - n_todo, desc="eval", unit="ep")
     with open(path, "a") as f:
@@ -336,7 +345,7 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
         written = 0
         for group in results:  # every job started yields its episodes (or their errors) once
             for r in group:
-                _write(f, r, bar)
+                _write(f, {**r, "commit": record.get("commit")}, bar)
                 written += 1
     bar.close()
     if written < n_todo:
@@ -356,6 +365,37 @@ def _flat(d, prefix=""):
         else:
             out[prefix + k] = v
     return out
+
+
+def _stored_setup(out_dir: Path) -> dict:
+    """The setup.json of a run being resumed; refused (one line) when it is missing or unreadable,
+    since the episodes beside it could then be of another formula or checkpoint."""
+    where = out_dir / "setup.json"
+    try:
+        old = json.loads(where.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{out_dir} has episodes but no setup.json: it cannot be told what they ran, so it is "
+                         "not resumed; choose another --out") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{where} is not readable JSON ({type(e).__name__}): not resumed; choose another --out") from None
+    if not isinstance(old, dict):
+        raise ValueError(f"{where} is not a run's setup: not resumed; choose another --out")
+    return old
+
+
+def _record_resume(where: Path, old: dict, new: dict) -> None:
+    """Keep the first run's commit and environment in ``where``, take the new methods and seeds,
+    and append where this resume ran; say in one line when its platform or packages differ."""
+    from eval import provenance
+
+    differences = provenance.compare(old.get("environment"), new["environment"]) if "environment" in new else []
+    if differences:
+        tqdm.write(f"resuming a run made elsewhere ({'; '.join(differences[:3])}"
+                   f"{'; ...' if len(differences) > 3 else ''}): recorded in {where}", file=sys.stderr)
+    resumes = old.get("resumes", []) + [{"commit": new.get("commit"), "environment": new.get("environment"),
+                                         "differences": differences}]
+    kept = {k: old[k] for k in ("commit", "environment") if k in old}
+    where.write_text(jsonio.dumps({**new, **kept, "resumes": resumes}, indent=1))
 
 
 def check_resume(old: dict, new: dict, where) -> None:

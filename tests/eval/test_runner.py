@@ -178,7 +178,37 @@ def test_a_finished_run_resumed_keeps_its_setup(tmp_path, monkeypatch):
     runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, resume=True, setup={"commit": "second"})
     assert json.loads((tmp_path / "setup.json").read_text())["commit"] == "first"  # nothing ran again
     runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path, resume=True, setup={"commit": "third"})
-    assert json.loads((tmp_path / "setup.json").read_text())["commit"] == "third"  # this one ran seed 3
+    setup = json.loads((tmp_path / "setup.json").read_text())
+    assert setup["commit"] == "first" and [r["commit"] for r in setup["resumes"]] == ["third"]  # this one ran seed 3
+    lines = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
+    assert [(e["seed"], e["commit"]) for e in lines] == [(1, "first"), (2, "first"), (3, "third")]
+
+
+def test_a_resume_elsewhere_is_said_and_recorded(tmp_path, monkeypatch, capsys):
+    from eval import provenance
+
+    monkeypatch.setattr(runner, "Runner", FakeRunner)
+    FakeRunner.crash = False
+    here = provenance.environment()
+    there = {**here, "cpu": {**here["cpu"], "model": "another CPU"}, "packages": {**here["packages"], "torch": "0.1"}}
+    runner.run_evaluation(TOY, CONFIG, ["base"], [1], tmp_path, setup={"commit": "a", "environment": there})
+    runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, resume=True, setup={"commit": "b", "environment": here})
+    err = capsys.readouterr().err
+    assert "resuming a run made elsewhere (CPU another CPU there" in err and "torch 0.1 there" in err
+    setup = json.loads((tmp_path / "setup.json").read_text())
+    assert setup["environment"]["cpu"]["model"] == "another CPU" and setup["resumes"][0]["differences"]
+
+
+def test_resume_without_a_readable_setup_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(runner, "Runner", FakeRunner)
+    FakeRunner.crash = False
+    runner.run_evaluation(TOY, CONFIG, ["base"], [1], tmp_path, setup={"commit": "a"})
+    (tmp_path / "setup.json").unlink()
+    with pytest.raises(ValueError, match="has episodes but no setup.json"):
+        runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, resume=True)
+    (tmp_path / "setup.json").write_text("{torn")
+    with pytest.raises(ValueError, match="setup.json is not readable JSON"):
+        runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, resume=True)
 
 
 def test_resume_with_other_settings_is_refused_naming_them(tmp_path, monkeypatch):
