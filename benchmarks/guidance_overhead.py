@@ -15,7 +15,7 @@ import stl
 from diffsim_guide.checkpoint import load_policy
 from diffsim_guide.dynamics import make_dynamics
 from diffsim_guide.guidance import Objective, Sampler
-from diffsim_guide.types import EvalConfig, GuidanceConfig
+from diffsim_guide.types import GuidanceConfig
 from eval.robomimic import load_arrays
 from eval.tasks.can import TASK
 
@@ -30,7 +30,7 @@ def main():
     args = p.parse_args()
     torch.set_num_threads(1)
     policy = load_policy(args.policy)
-    dyn = make_dynamics("learned", TASK, EvalConfig(wm=args.wm))
+    dyn = make_dynamics("learned", TASK, wm=args.wm)
     phi = stl.parse(args.spec)
     obs, _, states = load_arrays(args.data, "valid")
     rng = np.random.default_rng(0)

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from diffsim_guide.dynamics import make_dynamics
-from diffsim_guide.types import EvalConfig, SimConfig
+from diffsim_guide.types import SimConfig
 from eval.tasks import get_task
 
 
@@ -43,7 +43,7 @@ def main():
         p.error("--previous times the Warp engine's batches and observer: use it with --engine warp")
     task = get_task(args.task)
     sim = SimConfig(threads=args.threads, prune_parked=args.prune_parked, **({"device": args.device} if args.device else {}))
-    dyn = make_dynamics(args.engine, task, EvalConfig(task=task.name, sim=sim))
+    dyn = make_dynamics(args.engine, task, sim=sim)
     rng = np.random.default_rng(0)
     envs = []
     for b in range(max(args.batches)):

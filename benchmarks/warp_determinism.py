@@ -37,7 +37,7 @@ import numpy as np
 import torch
 
 from diffsim_guide.dynamics import make_dynamics
-from diffsim_guide.types import EvalConfig, SimConfig
+from diffsim_guide.types import SimConfig
 from eval.tasks import get_task
 
 
@@ -73,7 +73,7 @@ def main():
         p.error(f"--variants are episodes 0 to {args.episodes - 1}")
     task = get_task(args.task)
     sim = SimConfig(**({"device": args.device} if args.device else {}))
-    dyn = make_dynamics("warp", task, EvalConfig(task=task.name, sim=sim))
+    dyn = make_dynamics("warp", task, sim=sim)
     rng = np.random.default_rng(0)
     envs = []
     for b in range(args.episodes):
@@ -84,7 +84,7 @@ def main():
         dyn.begin_episode(env)
         envs.append(env)
     starts = [dyn.start(env) for env in envs]
-    ref = make_dynamics("mujoco", task, EvalConfig(task=task.name, sim=SimConfig(threads=1)))
+    ref = make_dynamics("mujoco", task, sim=SimConfig(threads=1))
     ref_starts = []
     for env in envs:
         ref.begin_episode(env)

@@ -8,9 +8,9 @@ Protocols (what a caller may ask of a component, all of it declared here):
   defaults, its metrics), implemented under ``eval/tasks/<name>/``.
 
 Values: ``SimState`` (a saved simulator state), ``Scene`` (what a simulator engine needs of
-a task's scene), ``SignalSpec`` (one row of a task's signal table), and the configuration
-dataclasses ``GuidanceConfig``, ``SimConfig`` and ``EvalConfig``, nested, one default per
-option, saved whole with every run (``setup.json``).
+a task's scene), ``SignalSpec`` (one row of a task's signal table), and the library's
+configuration dataclasses ``GuidanceConfig`` and ``SimConfig``, one default per option (the
+harness nests them in its ``eval.config.EvalConfig``, saved whole with every run).
 
 Shapes: ``B`` chunks, ``H`` steps, ``A`` action entries, ``D`` state entries, ``N`` worlds.
 """
@@ -18,8 +18,8 @@ Shapes: ``B`` chunks, ``H`` steps, ``A`` action entries, ``D`` state entries, ``
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any, Callable, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
@@ -247,7 +247,7 @@ class Engine(Protocol):
 # -- configuration -----------------------------------------------------------------------------
 
 
-def _check_finite(name: str, value, low: float | None = None, strict: bool = False, optional: bool = False):
+def check_finite(name: str, value, low: float | None = None, strict: bool = False, optional: bool = False):
     if value is None and optional:
         return
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
@@ -306,11 +306,11 @@ class GuidanceConfig:
 
         if self.semantics not in ("exact", "smooth"):
             raise ValueError(f"semantics must be 'exact' or 'smooth', got {self.semantics!r}")
-        _check_finite("scale", self.scale, 0.0)
-        _check_finite("final_lr", self.final_lr, 0.0)
-        _check_finite("temperature", self.temperature, 0.0, strict=True)
-        _check_finite("clip", self.clip, 0.0, strict=True, optional=True)
-        _check_finite("margin", self.margin, optional=True)
+        check_finite("scale", self.scale, 0.0)
+        check_finite("final_lr", self.final_lr, 0.0)
+        check_finite("temperature", self.temperature, 0.0, strict=True)
+        check_finite("clip", self.clip, 0.0, strict=True, optional=True)
+        check_finite("margin", self.margin, optional=True)
         if self.last_k is not None and self.last_k < 1:
             raise ValueError(f"last_k must be a positive count or None (every step), got {self.last_k}")
         if self.final_steps < 0:
@@ -340,41 +340,6 @@ class SimConfig:
     def __post_init__(self):
         if self.estimator not in (None, "adjoint", "fd", "smooth"):
             raise ValueError(f"estimator must be 'adjoint', 'fd' or 'smooth', got {self.estimator!r}")
-        _check_finite("sim step", self.step, 0.0, strict=True)
+        check_finite("sim step", self.step, 0.0, strict=True)
         if self.samples < 1 or self.threads < 1:
             raise ValueError(f"samples and threads must be at least 1, got {self.samples} and {self.threads}")
-
-
-@dataclass
-class EvalConfig:
-    """Everything an evaluation worker needs to build its policy, dynamics and environment."""
-
-    task: str = "can"
-    policy: str = "checkpoints/policy.pt"
-    wm: str | None = "checkpoints/wm.pt"
-    spec: str = "G(can_tilt_deg < 5)"
-    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
-    sim: SimConfig = field(default_factory=SimConfig)
-    sampler: str | None = None  # override the checkpoint's sampler ('ddpm' | 'ddim')
-    # guide (and rank) from the first step ('always'), or only while the task is in a phase of
-    # its own (Can: 'transport', once the can is lifted)
-    guide_during: str = "always"
-    horizon_steps: int | None = None  # None: the task's
-    # world-model data collection (eval/rollouts.py): keep each episode's state vectors and
-    # executed actions, and add Gaussian noise of this std to the executed actions that
-    # guidance may change (not the frozen ones)
-    record: bool = False
-    action_noise: float = 0.0
-    score: tuple = ()  # more formulas every episode is scored against, beside ``spec`` (a suite's)
-
-    def __post_init__(self):
-        if isinstance(self.guidance, dict):
-            self.guidance = GuidanceConfig(**self.guidance)
-        if isinstance(self.sim, dict):
-            self.sim = SimConfig(**self.sim)
-        self.score = tuple(str(s) for s in self.score)
-        if self.sampler not in (None, "ddpm", "ddim"):
-            raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {self.sampler!r}")
-        _check_finite("action_noise", self.action_noise, 0.0)
-        if self.horizon_steps is not None and self.horizon_steps < 1:
-            raise ValueError(f"horizon_steps must be at least 1, got {self.horizon_steps}")

@@ -57,9 +57,26 @@ def _task(args):
     return get_task(args.task)
 
 
+# what one command can do on one machine: a count beyond these is a typo, refused before any work
+LIMITS = {"--episodes": 100_000, "--states": 10_000, "--full": 10_000, "--first-state": 10_000,
+          "--workers": 256, "--lockstep": 1024, "--rank-samples": 4096, "--num": 100_000}
+
+
 def _at_least(name: str, value: int, low: int = 1) -> None:
+    """``value`` in [low, LIMITS[name]] (no upper bound for a name without one), else a one-line error."""
     if value < low:
         raise ValueError(f"{name} must be at least {low}, got {value}")
+    high = LIMITS.get(name)
+    if high is not None and value > high:
+        raise ValueError(f"{name} must be at most {high:,}, got {value:,}")
+
+
+def _seed_range(name: str, first: int, count: int, low: int, high: int | None, what: str) -> None:
+    """Seeds first .. first + count - 1 inside [low, high): one task's range for ``what``
+    (evaluation, rollouts and demonstrations are kept disjoint), else a one-line error."""
+    if first < low or (high is not None and first + count > high):
+        span = f"[{low:,}, {high:,})" if high is not None else f"[{low:,}, ...)"
+        raise ValueError(f"{name} {first:,} with {count:,} episodes leaves the task's {what} seeds {span}")
 
 
 def _provenance(*paths, **run) -> dict:
@@ -75,6 +92,8 @@ def _provenance(*paths, **run) -> dict:
 
 def cmd_demos(args) -> int:
     task = _task(args)
+    _at_least("--num", args.num)
+    _at_least("--workers", args.workers)
     out = args.out or task.default_data
     options = {}
     if args.mixture is not None:
@@ -115,6 +134,22 @@ def _joined(paths, load) -> tuple[list, ...]:
     return tuple([x for part in parts for x in part[i]] for i in range(len(parts[0])))
 
 
+def _training_options(args, sizes: dict) -> None:
+    """The training commands' numbers, checked before any data is read: a finite positive
+    learning rate, and every size (``sizes``: option -> value or list of values) at least 1."""
+    import math
+
+    if not (math.isfinite(args.lr) and args.lr > 0):
+        raise ValueError(f"--lr must be a finite number > 0, got {args.lr}")
+    if args.lr > 1.0:
+        raise ValueError(f"--lr must be at most 1 (AdamW diverges far below that), got {args.lr}")
+    for name, value in sizes.items():
+        for v in (value if isinstance(value, (list, tuple)) else [value]):
+            _at_least(name, v)
+    if args.time_limit is not None and not (math.isfinite(args.time_limit) and args.time_limit > 0):
+        raise ValueError(f"--time-limit must be a finite number of seconds > 0, got {args.time_limit}")
+
+
 def cmd_train_policy(args) -> int:
     from diffsim_guide.device import pick_device
     from diffsim_guide.policy import PolicyConfig
@@ -122,6 +157,9 @@ def cmd_train_policy(args) -> int:
     from eval.robomimic import policy_arrays
 
     task = _task(args)
+    _training_options(args, {"--steps": args.steps, "--batch-size": args.batch_size, "--down-dims": args.down_dims,
+                             "--mlp-hidden": args.mlp_hidden, "--mlp-layers": args.mlp_layers,
+                             "--inference-steps": args.inference_steps})
     tc = TrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                      device=str(pick_device(args.device)), time_limit_s=args.time_limit)
     data = args.data or [task.default_data]
@@ -148,6 +186,7 @@ def cmd_train_wm(args) -> int:
     from learned_wm import WMTrainConfig, WorldModelConfig, train_world_model
 
     task = _task(args)
+    _training_options(args, {"--hidden": args.hidden, "--layers": args.layers})
     tc = WMTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, loss=args.loss, seed=args.seed,
                        device=str(pick_device(args.device)), time_limit_s=args.time_limit)
     _at_least("--horizon", args.horizon)
@@ -192,10 +231,12 @@ def cmd_eval_wm(args) -> int:
 
 def _eval_config(args, task, **extra):
     """The EvalConfig of the options shared by ``eval`` and ``rollouts``: every value checked here."""
-    from diffsim_guide.types import EvalConfig, GuidanceConfig, SimConfig
+    from diffsim_guide.types import GuidanceConfig, SimConfig
+    from eval.config import EvalConfig
 
     if args.last_k < 0:
         raise ValueError(f"--last-k must be 0 (every step) or a positive count, got {args.last_k}")
+    _at_least("--rank-samples", args.rank_samples)
     guidance = GuidanceConfig(scale=args.scale, final_steps=args.final_steps, final_lr=args.final_lr,
                               final_keep_best=args.final_keep_best, semantics=args.semantics,
                               temperature=args.temperature, rank_samples=args.rank_samples, target=args.target,
@@ -296,6 +337,7 @@ def _valid_demos(args, task) -> list:
 def _seeds(args, task) -> list[int]:
     _at_least("--episodes", args.episodes)
     first = task.eval_seed_base if args.first_seed is None else args.first_seed
+    _seed_range("--first-seed", first, args.episodes, task.eval_seed_base, task.rollout_seed_base, "evaluation")
     return [first + i for i in range(args.episodes)]
 
 
@@ -378,6 +420,8 @@ def cmd_rollouts(args) -> int:
     task = _task(args)
     _at_least("--episodes", args.episodes)
     _at_least("--workers", args.workers)
+    _seed_range("--first-seed", task.rollout_seed_base + args.first_seed, args.episodes, task.rollout_seed_base,
+                2 * task.rollout_seed_base - task.eval_seed_base, "rollout")
     config = _eval_config(args, task, action_noise=args.action_noise)
     out = Path(args.out)
     _check_run(task, config, list(args.methods), out, args.resume)
@@ -429,12 +473,21 @@ def cmd_check_sim(args) -> int:
 
 
 def cmd_compare_gradients(args) -> int:
+    import math
+
     from diffsim_guide.checkpoint import load_policy
-    from diffsim_guide.types import EvalConfig, SimConfig
+    from diffsim_guide.types import SimConfig
+    from eval.config import EvalConfig
     from eval.compare_gradients import compare, write_report
 
     task = _task(args)
     _at_least("--states", args.states)
+    _at_least("--full", args.full, 0)
+    _at_least("--first-state", args.first_state, 0)
+    if not all(math.isfinite(h) and h > 0 for h in args.steps):
+        raise ValueError(f"--steps must be finite numbers > 0 (finite-difference steps), got {args.steps}")
+    if args.full > args.states or args.first_state >= args.states:
+        raise ValueError(f"--full ({args.full}) and --first-state ({args.first_state}) must be below --states ({args.states})")
     if args.report_only:  # the rows there (of one run, or of processes' ranges concatenated), as they are
         return _gradient_report(Path(args.out))
     eps = _valid_demos(args, task)

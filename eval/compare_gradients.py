@@ -30,7 +30,8 @@ from diffsim_guide import jsonio
 from diffsim_guide.dynamics import make_dynamics
 from diffsim_guide.guidance import Objective
 from diffsim_guide.sim.gradients import jacobian_fd, jacobian_smooth
-from diffsim_guide.types import EvalConfig, GuidanceConfig, Task
+from diffsim_guide.types import GuidanceConfig, Task
+from eval.config import EvalConfig
 
 
 def _cos(a, b):
@@ -58,12 +59,12 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
     env = task.make_env()
     spec = config.spec
     cfg = GuidanceConfig(semantics="smooth", margin=None, clip=None, frozen_dims=task.frozen_action_dims)
-    learned = make_dynamics("learned", task, config)
-    sim = make_dynamics("mujoco", task, config)
+    learned = make_dynamics("learned", task, wm=config.wm)
+    sim = make_dynamics("mujoco", task, sim=config.sim)
     obj_l = Objective(policy, learned, stl.parse(spec), cfg, {s.name: s.scale for s in task.signal_table})
     phi = obj_l.formula  # robustness in signal scales, as guidance takes it
     dims = [j for j in range(task.action_dim) if j not in task.frozen_action_dims]
-    adj = make_dynamics(autodiff, task, config) if autodiff else None
+    adj = make_dynamics(autodiff, task, sim=config.sim) if autodiff else None
     rng = np.random.default_rng(seed)
     done = _read_rows(rows_file)
     rows = []

@@ -19,7 +19,8 @@ from pathlib import Path
 import numpy as np
 
 from diffsim_guide import jsonio
-from diffsim_guide.types import EvalConfig, Task
+from diffsim_guide.types import Task
+from eval.config import EvalConfig
 from eval.runner import run_evaluation
 
 

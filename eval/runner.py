@@ -24,7 +24,8 @@ import torch
 from tqdm import tqdm
 
 from diffsim_guide import jsonio
-from diffsim_guide.types import EvalConfig, Task
+from diffsim_guide.types import Task
+from eval.config import EvalConfig
 
 log = logging.getLogger(__name__)
 
@@ -87,7 +88,7 @@ class Runner:
         from diffsim_guide.dynamics import make_dynamics
 
         if name not in self._dynamics:
-            self._dynamics[name] = make_dynamics(name, self.task, self.config)
+            self._dynamics[name] = make_dynamics(name, self.task, wm=self.config.wm, sim=self.config.sim)
         return self._dynamics[name]
 
     def sampler(self, method: str):

@@ -6,7 +6,7 @@ command line and the runner find backends only here (``make_dynamics``, ``availa
 simulator backend also names its engine (``make_engine``, ``engines``), which the fidelity
 check uses without the rest of the backend.
 
-    dyn = make_dynamics("learned", task, config)     # config: an EvalConfig
+    dyn = make_dynamics("learned", task, wm="checkpoints/wm.pt")   # or sim=SimConfig(...) for a simulator
     dyn.begin_episode(env); start = dyn.start(env)   # once per episode; at every chunk
     signals = dyn.rollout(start, actions)            # actions [B, H, A] -> {name: [B, H]}
 """
@@ -18,13 +18,13 @@ import pkgutil
 from dataclasses import dataclass
 from typing import Callable
 
-from diffsim_guide.types import Dynamics, EvalConfig, Scene, Task
+from diffsim_guide.types import Dynamics, Scene, SimConfig, Task
 
 
 @dataclass(frozen=True)
 class Backend:
     name: str
-    make: Callable[[Task, EvalConfig], Dynamics]  # (task, config) -> a Dynamics
+    make: Callable[..., Dynamics]  # (task, wm: str | None, sim: SimConfig) -> a Dynamics
     engine: Callable | None = None  # (scene, **options) -> an Engine, for simulator backends
     requires: str = ""  # what to install when it cannot be built (for the error message)
     check: Callable[[], None] | None = None  # raises ImportError when its dependencies are missing
@@ -74,10 +74,11 @@ def check_available(name: str) -> None:
             raise RuntimeError(f"the {name} dynamics cannot be used here ({e}): {b.requires}") from None
 
 
-def make_dynamics(name: str, task: Task, config: EvalConfig) -> Dynamics:
-    """The backend called ``name`` for ``task``, configured by ``config``."""
+def make_dynamics(name: str, task: Task, wm: str | None = None, sim: SimConfig | None = None) -> Dynamics:
+    """The backend called ``name`` for ``task``: ``wm`` the world model's checkpoint (the learned
+    backend), ``sim`` the simulator backends' options (default ``SimConfig()``)."""
     check_available(name)
-    return backend(name).make(task, config)
+    return backend(name).make(task, wm, sim or SimConfig())
 
 
 def make_engine(name: str, scene: Scene, **options):

@@ -9,7 +9,7 @@ import torch
 
 from diffsim_guide.checkpoint import load_world_model
 from diffsim_guide.dynamics import register
-from diffsim_guide.types import EvalConfig, Task, TaskEnv
+from diffsim_guide.types import Task, TaskEnv
 from learned_wm import WorldModel
 
 
@@ -39,10 +39,10 @@ class LearnedDynamics:
         return self.task.signals(self.model.rollout(start, actions), prev=start)
 
 
-def _make(task: Task, config: EvalConfig) -> LearnedDynamics:
-    if not config.wm:
+def _make(task: Task, wm: str | None, sim=None) -> LearnedDynamics:
+    if not wm:
         raise ValueError("the learned dynamics needs a world model checkpoint (--wm)")
-    return LearnedDynamics(load_world_model(config.wm, state_dim=task.state_dim, action_dim=task.action_dim), task)
+    return LearnedDynamics(load_world_model(wm, state_dim=task.state_dim, action_dim=task.action_dim), task)
 
 
 register("learned", _make)

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from diffsim_guide.dynamics import register
 from diffsim_guide.sim.rollout import SimDynamics
-from diffsim_guide.types import EvalConfig, Task
+from diffsim_guide.types import SimConfig, Task
 
 REQUIRES = "pip install -e '.[mjx]' (mujoco-mjx and JAX)"
 
@@ -22,9 +22,9 @@ def _engine(scene, **options):
     return MjxEngine(scene, **options)
 
 
-def _make(task: Task, config: EvalConfig) -> SimDynamics:
-    options = {} if config.sim.prune_parked is None else {"prune_parked": config.sim.prune_parked}
-    return SimDynamics("mjx", lambda scene: _engine(scene, **options), task, config.sim, has_adjoint=True)
+def _make(task: Task, wm: str | None, sim: SimConfig) -> SimDynamics:
+    options = {} if sim.prune_parked is None else {"prune_parked": sim.prune_parked}
+    return SimDynamics("mjx", lambda scene: _engine(scene, **options), task, sim, has_adjoint=True)
 
 
 register("mjx", _make, engine=_engine, requires=REQUIRES, check=_check)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from diffsim_guide.dynamics import register
 from diffsim_guide.sim.rollout import SimDynamics
-from diffsim_guide.types import EvalConfig, Task
+from diffsim_guide.types import SimConfig, Task
 
 REQUIRES = "pip install -e '.[warp]' (warp-lang and mujoco-warp), or '.[warp-diff]' for its adjoint"
 
@@ -21,13 +21,13 @@ def _engine(scene, **options):
     return WarpEngine(scene, **options)
 
 
-def _make(task: Task, config: EvalConfig) -> SimDynamics:
-    options = {"device": config.sim.device} if config.sim.device else {}
-    if config.sim.prune_parked is not None:
-        options["prune_parked"] = config.sim.prune_parked
+def _make(task: Task, wm: str | None, sim: SimConfig) -> SimDynamics:
+    options = {"device": sim.device} if sim.device else {}
+    if sim.prune_parked is not None:
+        options["prune_parked"] = sim.prune_parked
     from diffsim_guide.sim.warp_engine import differentiable
 
-    return SimDynamics("warp", lambda scene: _engine(scene, **options), task, config.sim, has_adjoint=differentiable())
+    return SimDynamics("warp", lambda scene: _engine(scene, **options), task, sim, has_adjoint=differentiable())
 
 
 register("warp", _make, engine=_engine, requires=REQUIRES, check=_check)

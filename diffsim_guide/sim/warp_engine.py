@@ -508,11 +508,10 @@ class WarpEngine:
         # the gripper controller's output and its accumulated action after each step
         grip_ctrl, grip_cur = gripper_commands(p, [s.controller_state for s in starts], actions[..., 6], t0)
         grip_ctrl = np.clip(grip_ctrl, p.grip_ctrl_range[:, 0], p.grip_ctrl_range[:, 1])
-        nq, nv = self.m.nq, self.m.nv
         T0 = int(t0.min())
-        # the observer's batched form reads the worlds' kinematics from the device; without one,
-        # each world's state is observed on the host from fresh kinematics, one at a time
-        observe_batch = None if self.observe_on_host else getattr(self.scene.observe, "batch", None)
+        # the observer's batched form reads the worlds' kinematics from the device; with
+        # observe_on_host, each world's state is observed on the host from fresh kinematics, one at a time
+        observe_batch = None if self.observe_on_host else self.scene.observe.batch
         with wp.ScopedDevice(self.device):
             # every step's inputs go up once, and every step's state stays on the device until the
             # end: the loop only queues copies and graph launches, and the host waits once

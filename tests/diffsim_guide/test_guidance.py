@@ -10,7 +10,7 @@ from diffsim_guide.dynamics import available, make_dynamics
 from diffsim_guide.dynamics.learned import LearnedDynamics
 from diffsim_guide.guidance import Objective, Request, Sampler
 from diffsim_guide.policy import DiffusionPolicy, PolicyConfig
-from diffsim_guide.types import Dynamics, EvalConfig, GuidanceConfig
+from diffsim_guide.types import Dynamics, GuidanceConfig
 from eval.tasks.toy import TASK as TOY
 
 
@@ -149,11 +149,11 @@ def test_registry_finds_every_backend_and_refuses_unknown_ones(tmp_path):
     assert {"learned", "mujoco", "warp"} <= set(available())
     assert isinstance(Integrator(), Dynamics)
     with pytest.raises(ValueError, match="unknown dynamics 'nope'; available: .*learned"):
-        make_dynamics("nope", TOY, EvalConfig(task="toy"))
+        make_dynamics("nope", TOY)
     with pytest.raises(FileNotFoundError, match="no checkpoint at"):
-        make_dynamics("learned", TOY, EvalConfig(task="toy", wm=str(tmp_path / "none.pt")))
+        make_dynamics("learned", TOY, wm=str(tmp_path / "none.pt"))
     with pytest.raises(ValueError, match="needs a world model checkpoint"):
-        make_dynamics("learned", TOY, EvalConfig(task="toy", wm=None))
+        make_dynamics("learned", TOY, wm=None)
 
 
 def test_learned_backend_returns_named_signals_with_gradients():

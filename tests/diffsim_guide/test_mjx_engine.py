@@ -8,7 +8,6 @@ import torch
 
 from diffsim_guide.dynamics import make_dynamics, make_engine
 from diffsim_guide.sim.gradients import jacobian_fd
-from diffsim_guide.types import EvalConfig
 
 
 @pytest.fixture(scope="module")
@@ -76,10 +75,9 @@ def test_mjx_backend_backpropagates_through_the_adjoint(toy):
     """``SimDynamics`` over the mjx engine: torch's backward goes through MJX's reverse mode,
     rows from one start each, and gives the gradient that the mujoco backend estimates."""
     task, env, _, _ = toy
-    config = EvalConfig(task="toy", wm=None)
     out = {}
     for name in ("mjx", "mujoco"):
-        dyn = make_dynamics(name, task, config)
+        dyn = make_dynamics(name, task)
         dyn.begin_episode(env)
         start = dyn.start(env)
         a = torch.tensor(np.random.default_rng(5).uniform(-0.8, 0.8, (2, 16, 2)), requires_grad=True)

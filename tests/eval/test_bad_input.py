@@ -197,3 +197,53 @@ def test_check_sim_with_warp_absent_stops_before_recording(toy_run, capsys, monk
     monkeypatch.setattr(eval.fidelity, "record_cases", lambda *a, **k: pytest.fail("recorded before checking warp"))
     refused(capsys, ["check-sim", "--task", "toy", "--data", str(toy_run / "toy.hdf5"), "--engine", "warp"],
             "warp-lang and mujoco-warp")
+
+
+# the second reliability pass (issue 29): counts and seeds beyond what a command can do
+@pytest.mark.parametrize("extra, message", [
+    (["--episodes", "1000000000000"], "--episodes must be at most 100,000"),
+    (["--first-seed", "-1"], "leaves the task's evaluation seeds"),
+    (["--first-seed", str(2**70)], "leaves the task's evaluation seeds"),
+    (["--first-seed", "5"], "leaves the task's evaluation seeds [1,000,000, 2,000,000)"),
+    (["--workers", "100000"], "--workers must be at most 256"),
+    (["--rank-samples", "1000000"], "--rank-samples must be at most 4,096"),
+])
+def test_counts_and_seeds_beyond_the_command_are_refused(toy_eval, capsys, extra, message):
+    import resource
+
+    argv, out = toy_eval
+    refused(capsys, argv + extra, message, out)
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss < 4 * 1024 * 1024  # kB: no allocation for the count
+
+
+@pytest.mark.parametrize("command, message", [
+    (["check-sim", "--states", "1000000000"], "--states must be at most 10,000"),
+    (["compare-gradients", "--states", "1000000000"], "--states must be at most 10,000"),
+    (["compare-gradients", "--states", "2", "--full", "5"], "must be below --states"),
+    (["compare-gradients", "--full", "-1"], "--full must be at least 0"),
+    (["compare-gradients", "--first-state", "-1"], "--first-state must be at least 0"),
+    (["compare-gradients", "--steps", "0"], "--steps must be finite numbers > 0"),
+    (["compare-gradients", "--steps", "nan"], "--steps must be finite numbers > 0"),
+    (["rollouts", "--first-seed", "-10000000000"], "leaves the task's rollout seeds"),
+    (["demos", "--workers", "0"], "--workers must be at least 1"),
+])
+def test_other_commands_refuse_counts_before_work(toy_run, tmp_path, capsys, command, message):
+    extra = ["--out", str(tmp_path / "o")] if command[0] in ("compare-gradients", "rollouts", "demos") else []
+    if command[0] == "demos":
+        extra = ["--out", str(tmp_path / "d.hdf5")]
+    refused(capsys, command + ["--task", "toy"] + extra, message)
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--lr", "inf"], "--lr must be a finite number > 0"),
+    (["--lr", "nan"], "--lr must be a finite number > 0"),
+    (["--lr", "0"], "--lr must be a finite number > 0"),
+])
+def test_training_refuses_a_learning_rate_that_cannot_train(toy_run, tmp_path, capsys, extra, message):
+    for cmd in ("train-policy", "train-wm"):
+        out = tmp_path / f"{cmd}.pt"
+        refused(capsys, [cmd, "--task", "toy", "--data", str(toy_run / "toy.npz"), "--out", str(out)] + extra, message, out)
+    refused(capsys, ["train-wm", "--task", "toy", "--data", str(toy_run / "toy.npz"), "--out", str(tmp_path / "w.pt"),
+                     "--hidden", "0"], "--hidden must be at least 1")
+    refused(capsys, ["train-policy", "--task", "toy", "--data", str(toy_run / "toy.npz"), "--out", str(tmp_path / "p.pt"),
+                     "--down-dims", "0"], "--down-dims must be at least 1")

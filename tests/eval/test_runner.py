@@ -5,7 +5,7 @@ import json
 import pytest
 
 import eval.runner as runner
-from diffsim_guide.types import EvalConfig
+from eval.config import EvalConfig
 from eval.report import markdown_table, summarize, write_report
 from eval.tasks.toy import TASK as TOY
 

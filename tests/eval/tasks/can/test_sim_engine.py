@@ -303,9 +303,9 @@ def test_warp_lockstep_shares_one_engine_and_batches_every_gradient():
     import torch
 
     from diffsim_guide.dynamics import make_dynamics
-    from diffsim_guide.types import EvalConfig, SimConfig
+    from diffsim_guide.types import SimConfig
 
-    dyn = make_dynamics("warp", TASK, EvalConfig(task="can", sim=SimConfig(device="cpu")))
+    dyn = make_dynamics("warp", TASK, sim=SimConfig(device="cpu"))
     envs = [TASK.make_env() for _ in range(2)]
     for seed, env in enumerate(envs):
         env.reset(20 + seed)
