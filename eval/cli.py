@@ -371,6 +371,11 @@ def cmd_eval(args) -> int:
         print(f"{len(failed)} episodes failed: " + "; ".join(f"{m} seed {s}: {err}" for (m, s), err in list(failed.items())[:5])
               + (" ..." if len(failed) > 5 else "") + " (tracebacks in the log; --resume reruns them)", file=sys.stderr)
         return 1
+    unrun = len(methods) * len(seeds) - len(mine)
+    if unrun:
+        print(f"{unrun} of {len(methods) * len(seeds)} episodes did not run (the time limit): "
+              "run the same command with --resume to continue", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -503,7 +508,9 @@ def cmd_compare_gradients(args) -> int:
     if rows.exists() and not args.resume:
         raise FileExistsError(f"{rows} exists: pass --resume to continue it, or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
-    request = {"spec": config.spec, "states": args.states, "full": args.full, "steps": list(args.steps), "seed": args.seed,
+    if args.per_phase is not None:
+        _at_least("--per-phase", args.per_phase)
+    request = {"spec": config.spec, "states": args.states, "full": args.full, "per_phase": args.per_phase, "steps": list(args.steps), "seed": args.seed,
                "autodiff": args.autodiff, "policy": config.policy, "wm": config.wm}
     if args.resume and (out / "request.json").exists():
         old = json.loads((out / "request.json").read_text())
@@ -512,7 +519,7 @@ def cmd_compare_gradients(args) -> int:
             raise ValueError(f"--resume with other settings than {out / 'request.json'}: {', '.join(changed)}")
     (out / "request.json").write_text(json.dumps(request, indent=1))
     report = compare(task, policy, config, eps, args.states, args.full, steps=tuple(args.steps), seed=args.seed,
-                     autodiff=args.autodiff, rows_file=rows, first_state=args.first_state)
+                     autodiff=args.autodiff, rows_file=rows, first_state=args.first_state, per_phase=args.per_phase)
     write_report(report, args.out)
     print((Path(args.out) / "gradients.md").read_text())
     return 0
@@ -734,6 +741,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--report-only", action="store_true",
                    help="write the report of the rows in OUT/rows.jsonl as they are (a run in progress, or the ranges "
                    "of --first-state processes concatenated), computing nothing")
+    g.add_argument("--per-phase", type=int, metavar="N",
+                   help="compare in full only while the state's phase (free, grasped, transport) has fewer than N rows: "
+                   "--states draws, of which the grasp's are rare (about 1 in 50)")
     g.add_argument("--first-state", type=int, default=0,
                    help="skip the states before this one (the same states as a whole run): split a long comparison "
                    "over processes, each with its own --out; concatenate their rows.jsonl into one OUT and --resume")
@@ -804,15 +814,33 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def threading_main() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt  # SIGTERM as SIGINT: the worker pools close, the episodes written stay
+
+
 def main(argv=None) -> int:
+    import signal
+
+    if threading_main():
+        signal.signal(signal.SIGTERM, _interrupt)
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
+        if getattr(args, "out", None) == "" or (getattr(args, "out", None) or "").strip() != (getattr(args, "out", None) or ""):
+            raise ValueError(f"--out {args.out!r}: give a path (an empty one would write into the current folder)")
+        if getattr(args, "spec", None) is not None and not args.spec.strip():
+            raise ValueError("--spec is empty: give a formula, or leave the option out for the task's default")
         if getattr(args, "out", None):
             check_out(Path(args.out), folder=args.command in FOLDER_OUTPUTS)
         return args.func(args)
-    except (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError, PermissionError, RuntimeError, KeyError) as e:
+    except (ValueError, OSError, RuntimeError, KeyError) as e:  # OSError: a missing, unreadable or misplaced file
         print(f"diffsim-guide {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -48,14 +48,17 @@ def agreement(g_learned: np.ndarray, g_sim: np.ndarray, dims) -> dict:
 
 def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, full: int, steps=(1e-3, 1e-2, 5e-2),
             h_dir: float = 1e-2, samples: int = 32, seed: int = 0, autodiff: str | None = None,
-            rows_file=None, first_state: int = 0) -> dict:
+            rows_file=None, first_state: int = 0, per_phase: int | None = None) -> dict:
     """The first ``full`` states also get full simulator gradients (and ``autodiff``'s, a
     backend with an adjoint); all get the cheap check. ``config``: the world model, the formula
     and the simulator's threads. ``rows_file``: each finished row is appended there, and the
     rows already there are kept, not recomputed (a resumed comparison must ask for the same).
     ``first_state``: skip the states before it (drawn all the same, so that the states are the
     ones a whole run has): processes that share a comparison each take a range, and their
-    ``rows.jsonl`` files, concatenated, resume as one."""
+    ``rows.jsonl`` files, concatenated, resume as one. ``per_phase``: draw up to ``n_states``
+    states as before, but compare (in full) only while the state's phase has fewer than this many
+    rows, so that rare phases (the grasp) get as many as common ones; the other draws are
+    skipped, and a row keeps the index of its draw (runs with the same seed share states)."""
     env = task.make_env()
     spec = config.spec
     cfg = GuidanceConfig(semantics="smooth", margin=None, clip=None, frozen_dims=task.frozen_action_dims)
@@ -68,12 +71,16 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
     rng = np.random.default_rng(seed)
     done = _read_rows(rows_file)
     rows = []
+    counts: dict[str, int] = {}
+    if per_phase is not None:
+        full = n_states
     t0 = time.time()
     for i in tqdm(range(n_states), desc="compare-gradients", unit="state"):
         ep = episodes[int(rng.integers(len(episodes)))]
         t = int(rng.integers(2, max(3, ep.num_samples - 16)))
         if i in done:  # the same draws, so that the states after it are the same too
             rows.append(done[i])
+            counts[done[i]["phase"]] = counts.get(done[i]["phase"], 0) + 1
             continue
         if i < first_state:
             continue
@@ -81,6 +88,11 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
         sim.begin_episode(env)
         for a in ep.actions[:t]:
             env.step(a)
+        phase = task.phase_of(env)
+        if per_phase is not None:
+            if counts.get(phase, 0) >= per_phase:
+                continue
+            counts[phase] = counts.get(phase, 0) + 1
         s_start, l_start = env.get_state(), learned.start(env)
         keys = policy.config.obs_keys
         obs = torch.as_tensor(np.stack([np.concatenate([ep.obs[k][j] for k in keys]) for j in (t - 1, t)]), dtype=torch.float32)
@@ -99,7 +111,7 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
         J0 = J_sim(raw)
         u = g_l / (np.linalg.norm(g_l) + 1e-12)
         up, down = J_sim(raw + h_dir * u * scale), J_sim(raw - h_dir * u * scale)
-        row = {"state": i, "episode_seed": int(ep.attrs["seed"]), "t": t, "phase": task.phase_of(env),
+        row = {"state": i, "episode_seed": int(ep.attrs["seed"]), "t": t, "phase": phase,
                "rho_learned": float(J_l[0]), "rho_sim": J0, "learned_grad_norm": float(np.linalg.norm(g_l)),
                "dir_derivative_sim": (up - down) / (2 * h_dir), "step_raises_sim": bool(up > J0)}
         # the learned model's prediction error against the simulator over the horizon, per

@@ -292,7 +292,54 @@ def _drop_torn_line(path: Path) -> None:
 
 
 def read_episodes(path: Path) -> list[dict]:
-    return [r for r in _records(Path(path)) if "error" not in r]
+    """The finished episodes of ``episodes.jsonl``, each (method, seed) once: a line repeated (a
+    file joined by hand, a copy appended twice) is dropped with a warning, the first kept."""
+    out, seen, repeated = [], set(), 0
+    for r in _records(Path(path)):
+        if "error" in r:
+            continue
+        key = (r["method"], r["seed"])
+        if key in seen:
+            repeated += 1
+            continue
+        seen.add(key)
+        out.append(r)
+    if repeated:
+        print(f"warning: {path}: {repeated} repeated episode line(s) dropped (each method and seed counts once)",
+              file=sys.stderr)
+    return out
+
+
+class OutLock:
+    """An exclusive lock on a run folder (``.lock``, with the holder's pid) for as long as a run
+    writes there: a second run on the same ``--out`` is refused, naming the first."""
+
+    def __init__(self, out_dir: Path):
+        self.path = Path(out_dir) / ".lock"
+        self.f = None
+
+    def __enter__(self):
+        import fcntl
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.f = open(self.path, "a+")
+        try:
+            fcntl.flock(self.f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self.f.seek(0)
+            holder = self.f.read().strip() or "unknown"
+            self.f.close()
+            raise ValueError(f"{self.path.parent} is in use by another run (pid {holder}): wait for it to end, "
+                             "or choose another --out") from None
+        self.f.seek(0)
+        self.f.truncate()
+        self.f.write(str(os.getpid()))
+        self.f.flush()
+        return self
+
+    def __exit__(self, *exc):
+        self.f.close()  # closing releases the lock
+        return False
 
 
 def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: list[int], out_dir, workers: int = 1,
@@ -325,34 +372,36 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
     if ray_address is not None:
         _import_ray()  # before anything is written: a failed start leaves nothing behind
     out_dir.mkdir(parents=True, exist_ok=True)
-    _drop_torn_line(path)
-    done = done_jobs(path)
-    todo = [(m, [s for s in seeds if (m, s) not in done]) for m in methods]
-    jobs = [(m, tuple(left[i:i + lockstep])) for m, left in todo for i in range(0, len(left), lockstep)]
-    n_todo = sum(len(group) for _, group in jobs)
-    if old is None:
-        (out_dir / "setup.json").write_text(jsonio.dumps(record, indent=1))
-    elif jobs:  # a resumed run keeps where it first ran, and records where each resume ran
-        _record_resume(out_dir / "setup.json", old, record)
-    deadline = None if time_limit is None else _clock() + time_limit
-    bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - n_todo, desc="eval", unit="ep")
-    with open(path, "a") as f:
-        if ray_address is not None:
-            results = _ray_results((task, config), jobs, ray_address, workers, deadline)
-        elif workers > 1:
-            results = _pool_results((task, config), jobs, workers, deadline)
-        else:
-            results = _local_results((task, config), jobs, deadline)
-        written = 0
-        for group in results:  # every job started yields its episodes (or their errors) once
-            for r in group:
-                _write(f, {**r, "commit": record.get("commit")}, bar)
-                written += 1
-    bar.close()
-    if written < n_todo:
-        tqdm.write(f"time limit of {time_limit:.0f} s reached: {n_todo - written} episodes not started "
-                   "(run again with --resume to continue)")
-    return read_episodes(path)
+    with OutLock(out_dir):  # one run a folder at a time
+        _drop_torn_line(path)
+        done = done_jobs(path)
+        todo = [(m, [s for s in seeds if (m, s) not in done]) for m in methods]
+        jobs = [(m, tuple(left[i:i + lockstep])) for m, left in todo for i in range(0, len(left), lockstep)]
+        n_todo = sum(len(group) for _, group in jobs)
+        workers = max(1, min(workers, len(jobs)))  # no more processes than jobs
+        if old is None:
+            (out_dir / "setup.json").write_text(jsonio.dumps(record, indent=1))
+        elif jobs:  # a resumed run keeps where it first ran, and records where each resume ran
+            _record_resume(out_dir / "setup.json", old, record)
+        deadline = None if time_limit is None else _clock() + time_limit
+        bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - n_todo, desc="eval", unit="ep")
+        with open(path, "a") as f:
+            if ray_address is not None:
+                results = _ray_results((task, config), jobs, ray_address, workers, deadline)
+            elif workers > 1:
+                results = _pool_results((task, config), jobs, workers, deadline)
+            else:
+                results = _local_results((task, config), jobs, deadline)
+            written = 0
+            for group in results:  # every job started yields its episodes (or their errors) once
+                for r in group:
+                    _write(f, {**r, "commit": record.get("commit")}, bar)
+                    written += 1
+        bar.close()
+        if written < n_todo:
+            tqdm.write(f"time limit of {time_limit:.0f} s reached: {n_todo - written} episodes not started "
+                       "(run again with --resume to continue)")
+        return read_episodes(path)
 
 
 _clock = time.monotonic  # the time limit's clock (tests replace it)

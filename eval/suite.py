@@ -55,6 +55,8 @@ def load_suite(path, signals: set[str], phases: tuple = ()) -> list[SuiteSpec]:
         data = tomllib.loads(path.read_text())
     except FileNotFoundError:
         raise FileNotFoundError(f"--spec-file {path}: no such file") from None
+    except IsADirectoryError:
+        raise ValueError(f"--spec-file {path} is a directory: give the TOML file") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
         raise ValueError(f"--spec-file {path}: not valid TOML: {e}") from None
     entries = data.get("spec")
@@ -67,10 +69,17 @@ def load_suite(path, signals: set[str], phases: tuple = ()) -> list[SuiteSpec]:
         if unknown or "name" not in e or "formula" not in e:
             raise ValueError(f"{where}: needs name and formula (and optionally anchor, guide_during, conflict, why); "
                              f"unknown keys {sorted(unknown)}" if unknown else f"{where}: needs name and formula")
-        s = SuiteSpec(str(e["name"]), str(e["formula"]), str(e.get("anchor", "chunk")),
-                      e.get("guide_during"), bool(e.get("conflict", False)), str(e.get("why", "")))
-        if not re.fullmatch(r"[A-Za-z0-9_.-]+", s.name) or s.name == "base":
-            raise ValueError(f"{where}: name {s.name!r} must be letters, digits, '-', '_' or '.', and not 'base'")
+        types = {"name": str, "formula": str, "anchor": str, "guide_during": str, "conflict": bool, "why": str}
+        wrong = [k for k, t in types.items() if k in e and not isinstance(e[k], t)]
+        if wrong:
+            k = wrong[0]
+            raise ValueError(f"{where}: {k} must be a {'boolean (true or false)' if types[k] is bool else 'string'}, "
+                             f"got {e[k]!r}")
+        s = SuiteSpec(e["name"], e["formula"], e.get("anchor", "chunk"), e.get("guide_during"),
+                      e.get("conflict", False), e.get("why", ""))
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", s.name) or s.name == "base" or ".." in s.name:
+            raise ValueError(f"{where}: name {s.name!r} must start with a letter or digit and hold only letters, digits, "
+                             "'-', '_' or '.' (no '..'), and not be 'base'")
         if s.anchor not in ("chunk", "episode"):
             raise ValueError(f"{where}: anchor must be 'chunk' or 'episode', got {s.anchor!r}")
         if s.guide_during not in (None, "always", *phases):

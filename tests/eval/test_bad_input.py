@@ -247,3 +247,41 @@ def test_training_refuses_a_learning_rate_that_cannot_train(toy_run, tmp_path, c
                      "--hidden", "0"], "--hidden must be at least 1")
     refused(capsys, ["train-policy", "--task", "toy", "--data", str(toy_run / "toy.npz"), "--out", str(tmp_path / "p.pt"),
                      "--down-dims", "0"], "--down-dims must be at least 1")
+
+
+def test_results_cannot_be_silently_wrong(toy_eval, tmp_path, capsys, monkeypatch):
+    """A repeated line counts once; a second run on a locked folder is refused naming the
+    holder; a time limit that leaves episodes unrun exits 1 and says how many."""
+    from eval import runner
+
+    argv, out = toy_eval
+    assert main(argv + ["--methods", "base", "--episodes", "2"]) == 0
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    (out / "episodes.jsonl").write_text("\n".join(lines + lines[:1]) + "\n")
+    eps = runner.read_episodes(out / "episodes.jsonl")
+    assert len(eps) == 2 and "1 repeated episode line(s) dropped" in capsys.readouterr().err
+    with runner.OutLock(out):
+        refused(capsys, argv + ["--methods", "base", "--episodes", "3", "--resume"], "is in use by another run (pid")
+    monkeypatch.setattr(runner, "_clock", iter([0.0] + [1e9] * 100).__next__)
+    rc = main(argv + ["--methods", "base", "--episodes", "4", "--resume", "--time-limit", "1"])
+    assert rc == 1 and "2 of 4 episodes did not run (the time limit)" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("toml, message", [
+    ('[[spec]]\nname = ".."\nformula = "G(hand_y < 0.5)"\n', "must start with a letter or digit"),
+    ('[[spec]]\nname = "."\nformula = "G(hand_y < 0.5)"\n', "must start with a letter or digit"),
+    ('[[spec]]\nname = "a"\nformula = "G(hand_y < 0.5)"\nconflict = "false"\n', "conflict must be a boolean"),
+    ('[[spec]]\nname = 3\nformula = "G(hand_y < 0.5)"\n', "name must be a string"),
+])
+def test_a_suite_names_safe_folders_and_typed_fields(toy_eval, tmp_path, capsys, toml, message):
+    argv, out = toy_eval
+    (tmp_path / "s.toml").write_text(toml)
+    refused(capsys, argv + ["--methods", "base", "guided-learned", "--spec-file", str(tmp_path / "s.toml")], message, out)
+    refused(capsys, argv + ["--methods", "base", "--spec-file", str(tmp_path)], "is a directory")
+
+
+def test_an_empty_out_or_spec_is_refused(toy_eval, capsys):
+    argv, _ = toy_eval
+    at = argv.index("--out")
+    refused(capsys, argv[:at] + ["--out", ""], "give a path")
+    refused(capsys, argv + ["--spec", ""], "--spec is empty")
