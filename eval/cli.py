@@ -113,6 +113,8 @@ def cmd_arrays(args) -> int:
 
     task = _task(args)
     out = args.out or f"data/{task.name}_arrays.npz"
+    if not str(out).endswith(".npz"):
+        raise ValueError(f"--out {out}: the arrays are an .npz file; name it so (numpy would write {out}.npz)")
     export_arrays(args.data or task.default_data, out, task.obs_keys, task.state_layout)
     print(f"wrote {out}")
     return 0
@@ -166,7 +168,7 @@ def cmd_train_policy(args) -> int:
     o, a, clean = _joined(data, lambda path: policy_arrays(path, task.obs_keys, task.state_layout, "train"))
     ov, av, clean_v = _joined(data, lambda path: policy_arrays(path, task.obs_keys, task.state_layout, "valid"))
     if not o:
-        raise ValueError(f"{', '.join(map(str, data))}: no training episodes")
+        raise ValueError(f"{', '.join(map(str, data))}: no training episodes (its train split is empty)")
     cfg = PolicyConfig(obs_keys=task.obs_keys, obs_dim=o[0].shape[1], action_dim=task.action_dim, denoiser=args.denoiser,
                        down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden, mlp_layers=args.mlp_layers,
                        sampler=args.sampler, num_inference_steps=args.inference_steps)
@@ -192,6 +194,8 @@ def cmd_train_wm(args) -> int:
     _at_least("--horizon", args.horizon)
     data = args.data or [task.default_data]
     a, s = _joined_arrays(data, task, "train")
+    if not a:
+        raise ValueError(f"{', '.join(map(str, data))}: no training episodes (its train split is empty)")
     av, sv = _joined_arrays(data, task, "valid")
     cfg = WorldModelConfig(state_dim=task.state_dim, action_dim=task.action_dim, modeled=task.wm_modeled,
                            hidden=args.hidden, layers=args.layers, horizon=args.horizon)
@@ -207,6 +211,9 @@ def cmd_eval_wm(args) -> int:
     from learned_wm.evaluate import plot_errors, prediction_errors
 
     task = _task(args)
+    for option, where in (("--json", args.json), ("--plot", args.plot)):
+        if where and Path(where).is_dir():
+            raise ValueError(f"{option} {where} is a folder: give the file to write")
     a, s = _joined_arrays(args.data or [task.default_data], task, args.split)
     signals = tuple(args.signals or [sig.name for sig in task.signal_table])
     units = {sig.name: sig.unit for sig in task.signal_table}
@@ -245,7 +252,9 @@ def _eval_config(args, task, **extra):
                               anchor=args.anchor, future=args.future, frozen_dims=task.frozen_action_dims)
     sim = SimConfig(estimator=args.sim_estimator, step=args.sim_step, samples=args.sim_samples, threads=args.sim_threads,
                     device=args.sim_device, prune_parked=args.sim_prune_parked)
-    return EvalConfig(task=task.name, policy=args.policy or task.default_policy, wm=args.wm or task.default_wm,
+    # paths as Path spells them ('./checkpoints/policy.pt' is 'checkpoints/policy.pt'), so that a resume compares them alike
+    norm = lambda p: str(Path(p)) if p else p  # noqa: E731
+    return EvalConfig(task=task.name, policy=norm(args.policy or task.default_policy), wm=norm(args.wm or task.default_wm),
                       spec=args.spec or task.default_spec, guidance=guidance, sim=sim, sampler=args.sampler,
                       guide_during=args.guide_during, **extra)
 
@@ -290,6 +299,10 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
         own = text == config.spec  # the others are only scored, over windows cut at the span's end
         check_formula(stl.parse(text), signals, min(g.horizon or horizon, horizon),
                       g.truncate or g.anchor == "episode" or not own)
+        steps = config.horizon_steps or task.horizon_steps
+        if g.anchor == "episode" and stl.parse(text).bounded_horizon > steps + horizon:
+            raise ValueError(f"{text!r} looks {stl.parse(text).bounded_horizon:,} steps ahead of the episode's start; "
+                             f"an episode has {steps} steps (and {horizon} predicted): shorten its bounds")
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
     if (out / "episodes.jsonl").exists() and not resume:

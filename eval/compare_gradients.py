@@ -180,7 +180,18 @@ def read_rows(path) -> list:
         return float("nan") if x is None else x
 
     lines = Path(path).read_text().splitlines() if path is not None and Path(path).exists() else []
-    return sorted((nan(json.loads(line)) for line in lines if line.strip()), key=lambda r: r["state"])
+    rows = []
+    for n, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            if n == len(lines):  # the last line of a run cut mid-write: that state is compared again
+                continue
+            raise ValueError(f"{path}, line {n}: not a row (torn or edited): remove it to resume") from None
+        rows.append(nan(row))
+    return sorted(rows, key=lambda r: r["state"])
 
 
 def _read_rows(path) -> dict:

@@ -137,6 +137,10 @@ def read_dataset(path, layout, split: str | None = None, keys=None) -> tuple[lis
         out = []
         for n in names:
             g = data[n]
+            absent = [k for k in ("obs", "actions") if k not in g]
+            if absent:
+                raise ValueError(f"{path}:data/{n} has no {' or '.join(absent)} (it has {sorted(g.keys())}): "
+                                 "not a robomimic demonstration")
             have = sorted(g["obs"].keys())
             missing = [k for k in keys if k not in have]
             if missing:

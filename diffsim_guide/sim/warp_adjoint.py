@@ -35,6 +35,7 @@ the hand-written one left out, both agree to cosine 0.99999.
 from __future__ import annotations
 
 import contextlib
+import warnings
 
 import numpy as np
 import torch
@@ -191,7 +192,11 @@ class WarpTape:
                     gk = gk.numpy().astype(np.float32)
                     for t, h in enumerate(hist):
                         grads[h[k]] = wp.array(gk[t], dtype=h[k].dtype)
-                tape.backward(grads=grads)
+                with warnings.catch_warnings():
+                    # the collision and constraint-assembly kernels have no adjoint by design: the backward
+                    # pass holds the contact set fixed and differentiates the solver implicitly
+                    warnings.filterwarnings("ignore", message="Running the tape backwards may produce incorrect")
+                    tape.backward(grads=grads)
                 g_dpos = np.stack([x.grad.numpy() for x in dpos_w], 1).astype(np.float64)  # [N, H, 3]
                 g_drot = np.stack([x.grad.numpy() for x in drot_w], 1).astype(np.float64)  # [N, H, 3, 3]
             a = a_t.clone().requires_grad_(True)
