@@ -45,9 +45,10 @@ class SimDynamics:
         if sim.estimator == "adjoint" and not has_adjoint:
             raise ValueError(f"the {name} engine has no adjoint here: use --sim-estimator fd or smooth")
         self.name = name
-        # an estimated Jacobian costs its rollouts in the forward pass: the sampler checks margins with a
-        # plain rollout first; an adjoint's backward pass is what costs, after a forward pass that checks them
-        self.gradient_in_forward = not has_adjoint or sim.estimator in ("fd", "smooth")
+        # a simulator's gradient costs far more than its plain rollout (an estimate: 2*96 rollouts; an adjoint:
+        # a taped forward pass, twice a plain one on Warp's CPU device, and the backward): the sampler checks
+        # margins with a plain rollout first and takes gradients only of the chunks below them
+        self.gradient_in_forward = True
         self._make_engine = make_engine
         self._engines: dict[int, Engine] = {}  # id(env) -> the engine of its scene
         self._postures: dict[int, np.ndarray] = {}  # id(env) -> its episode's posture, on a shared engine

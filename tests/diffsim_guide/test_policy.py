@@ -82,9 +82,24 @@ def test_tiny_training_lowers_loss_and_round_trips(tmp_path):
 
 
 def test_resume_continues(tmp_path):
+    """--resume restores the weights, the EMA and the optimizer, not only the step count: resumed
+    with nothing left to train it writes the same EMA weights, and more steps continue AdamW's
+    own count and moments."""
+    import torch
+
     obs, act = _toy_episodes()
     tc = TrainConfig(steps=100, batch_size=32, warmup_steps=10, eval_every=50, device="cpu")
     train_policy(obs, act, [], [], tmp_path / "p.pt", small(), tc)
-    tc.steps = 150
+    first = torch.load(tmp_path / "p.pt", weights_only=True)["state_dict"]
+    before = torch.load(tmp_path / "p.last.pt", weights_only=True)
+    train_policy(obs, act, [], [], tmp_path / "p.pt", small(), tc, resume=True)  # nothing left to train
+    again = torch.load(tmp_path / "p.pt", weights_only=True)["state_dict"]
+    assert all(torch.equal(first[k], again[k]) for k in first)  # the EMA restored, not rebuilt
+    tc.steps = 120
     rep = train_policy(obs, act, [], [], tmp_path / "p.pt", small(), tc, resume=True)
-    assert rep["steps"] == 150
+    after = torch.load(tmp_path / "p.last.pt", weights_only=True)
+    assert rep["steps"] == 120
+    state0, state1 = before["opt"]["state"][0], after["opt"]["state"][0]
+    assert float(state1["step"]) == float(state0["step"]) + 20  # AdamW continued, not restarted at 1
+    changed = [k for k in before["policy"] if not torch.equal(before["policy"][k], after["policy"][k])]
+    assert changed  # the weights went on from the restored ones
