@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import pickle
+import re
 import zipfile
 from pathlib import Path
 
@@ -59,9 +60,11 @@ def load_plain(path, map_location="cpu", what: str = "checkpoint"):
         return torch.load(path, map_location=map_location, weights_only=True)
     except pickle.UnpicklingError as e:
         if "GLOBAL" in str(e) or "global" in str(e):  # torch's words for a class or function the file names
+            named = re.search(r"GLOBAL (\S+)", str(e))
             raise IncompatibleCheckpoint(
-                f"{path} holds Python objects, not only weights and data, and is not loaded (it could run code); "
-                f"if you trust it: diffsim-guide convert-checkpoint --trust {path} --out NEW.pt") from None
+                f"{path} names a Python object ({named.group(1) if named else 'a class or function'}), not only weights "
+                f"and data, and is not loaded (it could run code); if you trust it: diffsim-guide convert-checkpoint "
+                f"--trust {path} --out NEW.pt") from None
         raise IncompatibleCheckpoint(f"{path} is not a torch {what} (UnpicklingError: {str(e)[:80]})") from None
     except (zipfile.BadZipFile, EOFError, RuntimeError, OSError, ValueError, AttributeError, TypeError) as e:
         raise IncompatibleCheckpoint(f"{path} is not a torch {what} ({type(e).__name__}: {str(e)[:80]})") from None

@@ -71,12 +71,14 @@ def _at_least(name: str, value: int, low: int = 1) -> None:
         raise ValueError(f"{name} must be at most {high:,}, got {value:,}")
 
 
-def _seed_range(name: str, first: int, count: int, low: int, high: int | None, what: str) -> None:
+def _seed_range(name: str, first: int, count: int, low: int, high: int, what: str, given: int | None = None) -> None:
     """Seeds first .. first + count - 1 inside [low, high): one task's range for ``what``
-    (evaluation, rollouts and demonstrations are kept disjoint), else a one-line error."""
-    if first < low or (high is not None and first + count > high):
-        span = f"[{low:,}, {high:,})" if high is not None else f"[{low:,}, ...)"
-        raise ValueError(f"{name} {first:,} with {count:,} episodes leaves the task's {what} seeds {span}")
+    (evaluation, rollouts and demonstrations are kept disjoint), else a one-line error.
+    ``given``: the option's own value where the seeds are offsets from ``low``."""
+    if first < low or first + count > high:
+        shown = first if given is None else given
+        span = f"[{low:,}, {high:,})" if given is None else f"[0, {high - low:,})"
+        raise ValueError(f"{name} {shown:,} with {count:,} episodes leaves the task's {what} seeds {span}")
 
 
 def _provenance(*paths, **run) -> dict:
@@ -439,7 +441,7 @@ def cmd_rollouts(args) -> int:
     _at_least("--episodes", args.episodes)
     _at_least("--workers", args.workers)
     _seed_range("--first-seed", task.rollout_seed_base + args.first_seed, args.episodes, task.rollout_seed_base,
-                2 * task.rollout_seed_base - task.eval_seed_base, "rollout")
+                2 * task.rollout_seed_base - task.eval_seed_base, "rollout", given=args.first_seed)
     config = _eval_config(args, task, action_noise=args.action_noise)
     out = Path(args.out)
     _check_run(task, config, list(args.methods), out, args.resume)

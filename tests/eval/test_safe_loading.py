@@ -55,7 +55,7 @@ def test_a_crafted_checkpoint_runs_nothing(toy_run, crafted, tmp_path, capsys, o
     argv = ["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
             "--episodes", "1", "--methods", "base", "guided-learned", "--out", str(tmp_path / "out")]
     argv[argv.index(option) + 1] = str(path)
-    _refused(capsys, argv, "holds Python objects")
+    _refused(capsys, argv, "names a Python object")
     assert not marker.exists()
     assert not (tmp_path / "out" / "episodes.jsonl").exists()
 
@@ -65,7 +65,7 @@ def test_a_crafted_training_state_runs_nothing_on_resume(toy_run, tmp_path, caps
     out = tmp_path / "p.pt"
     torch.save({"policy": _Payload(marker)}, tmp_path / "p.last.pt")
     _refused(capsys, ["train-policy", "--task", "toy", "--data", str(toy_run / "toy.npz"), "--out", str(out),
-                      "--denoiser", "mlp", "--steps", "2", "--resume"], "holds Python objects")
+                      "--denoiser", "mlp", "--steps", "2", "--resume"], "names a Python object")
     assert not marker.exists()
 
 
