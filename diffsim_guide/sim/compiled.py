@@ -6,7 +6,7 @@ per-call overhead on 7x7 matrices costs more than MuJoCo's physics step. These a
 formulas over one world's arrays, compiled (``nogil``), and the whole action step of a world
 (``mj_step1``, the controller, ``mj_step2`` for every substep) as one compiled function that
 calls MuJoCo's C library itself, so that a thread runs it without the GIL while other
-threads run other worlds. ``tests/diffsim_guide/test_sim.py`` checks them against the numpy
+threads run other worlds. ``tests/eval/tasks/can/test_sim_engine.py`` checks them against the numpy
 reference.
 """
 

@@ -49,7 +49,7 @@ def physics_model(scene: Scene, prune_parked: bool = True) -> mujoco.MjModel:
     touching nothing), the same sizes and state layout. In most live states they rest on the
     floor with more than half of the scene's contacts; without them MuJoCo's solver has less
     to do, and the can's and the arm's rollouts stay as close to robosuite's as before
-    (``benchmarks/parked_objects.py``). Every rollout restarts them from the live state."""
+    (RESULTS.md, "Simulator fidelity": 1.22x faster from live states). Every rollout restarts them from the live state."""
     if not prune_parked or not scene.parked_bodies:
         return scene.model
     m = copy.copy(scene.model)

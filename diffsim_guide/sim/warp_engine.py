@@ -314,7 +314,7 @@ class WarpEngine:
     ``device``: a Warp device name ("cuda:0", "cpu"; default Warp's). ``nconmax``/``njmax``:
     contacts and constraint rows per world. ``graph``: capture an action step as a CUDA graph
     (CUDA devices only). ``iterations``: cap the constraint solver's iterations (default: the
-    model's; ``benchmarks/warp_profile.py`` measures what a cap buys and costs in fidelity).
+    model's; ``results/gpu_warp_profile/`` holds what a cap bought and cost on a GPU).
     ``sensors``: compute the model's sensors at every substep (default off: nothing here reads
     them and they feed nothing back, so the physics is the same, and they are about 30 of the
     substep's 190 kernel launches, the wrist force-torque sensor's second pass over the tree).
