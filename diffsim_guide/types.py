@@ -161,6 +161,7 @@ class Task(Protocol):
     # check-sim and compare-gradients start when ``default_data`` has not been built
     default_valid_data: str
     fidelity_keys: tuple  # the keys of ``pose_deviation`` (positions in m, rotations in rad)
+    comparison_phases: tuple  # every answer of ``phase_of`` (compare-gradients --per-phase fills each)
 
     def make_env(self) -> TaskEnv: ...
 

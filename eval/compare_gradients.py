@@ -72,12 +72,15 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
     done = _read_rows(rows_file)
     rows = []
     counts: dict[str, int] = {}
+    phases = task.comparison_phases
     if per_phase is not None:
         full = n_states
     t0 = time.time()
     for i in tqdm(range(n_states), desc="compare-gradients", unit="state"):
         ep = episodes[int(rng.integers(len(episodes)))]
         t = int(rng.integers(2, max(3, ep.num_samples - 16)))
+        if per_phase is not None and len(counts) >= len(phases) and min(counts.values()) >= per_phase:
+            break  # every phase has its rows
         if i in done:  # the same draws, so that the states after it are the same too
             rows.append(done[i])
             counts[done[i]["phase"]] = counts.get(done[i]["phase"], 0) + 1

@@ -160,6 +160,7 @@ class ToyTask:
     default_data = "data/toy.hdf5"
     default_valid_data = ""  # nothing shipped: the toy task's demonstrations take seconds
     fidelity_keys = ("hand_pos_m",)
+    comparison_phases = ("free",)  # phase_of's one answer
 
     def make_env(self) -> ToyEnv:
         return ToyEnv()

@@ -127,6 +127,17 @@ def test_gradient_comparison_command_resumes_and_reports_its_rows(toy_run, tmp_p
     assert "1 states (0 with full simulator gradients)" in (out / "gradients.md").read_text()
 
 
+def test_per_phase_fills_each_phase_and_stops(toy_run, tmp_path):
+    """--per-phase N: rows only while their phase has fewer than N, every row in full, and the
+    draws stop once every phase has its N (the toy task has one phase)."""
+    out = tmp_path / "pp"
+    assert main(["compare-gradients", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm",
+                 str(toy_run / "wm.pt"), "--data", str(toy_run / "toy.hdf5"), "--spec", "G(hand_y < 0)", "--states", "50",
+                 "--full", "0", "--per-phase", "2", "--steps", "1e-2", "--out", str(out)]) == 0
+    rows = [json.loads(line) for line in (out / "rows.jsonl").read_text().splitlines()]
+    assert [r["state"] for r in rows] == [0, 1] and all("fd_0.01" in r for r in rows)
+
+
 def test_a_formula_suite_shares_the_base_episodes(toy_run, tmp_path, capsys):
     suite = tmp_path / "suite.toml"
     suite.write_text('[[spec]]\nname = "low"\nformula = "G(hand_y < 0.02)"\n\n'
