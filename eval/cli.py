@@ -302,9 +302,10 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
         check_formula(stl.parse(text), signals, min(g.horizon or horizon, horizon),
                       g.truncate or g.anchor == "episode" or not own)
         steps = config.horizon_steps or task.horizon_steps
-        if g.anchor == "episode" and stl.parse(text).bounded_horizon > steps + horizon:
+        if g.anchor == "episode" and stl.parse(text).bounded_horizon > 100 * (steps + horizon):
+            # guidance pads the trace to the formula's windows: a bound far past the episode allocates for nothing
             raise ValueError(f"{text!r} looks {stl.parse(text).bounded_horizon:,} steps ahead of the episode's start; "
-                             f"an episode has {steps} steps (and {horizon} predicted): shorten its bounds")
+                             f"an episode has {steps} steps: bounds up to {100 * (steps + horizon):,} are taken")
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
     if (out / "episodes.jsonl").exists() and not resume:
@@ -387,7 +388,7 @@ def cmd_eval(args) -> int:
               + (" ..." if len(failed) > 5 else "") + " (tracebacks in the log; --resume reruns them)", file=sys.stderr)
         return 1
     unrun = len(methods) * len(seeds) - len(mine)
-    if unrun:
+    if unrun and args.time_limit is not None:  # without a limit every job ran: failures are counted above
         print(f"{unrun} of {len(methods) * len(seeds)} episodes did not run (the time limit): "
               "run the same command with --resume to continue", file=sys.stderr)
         return 1

@@ -79,7 +79,7 @@ def load_suite(path, signals: set[str], phases: tuple = ()) -> list[SuiteSpec]:
                       e.get("conflict", False), e.get("why", ""))
         if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", s.name) or s.name == "base" or ".." in s.name:
             raise ValueError(f"{where}: name {s.name!r} must start with a letter or digit and hold only letters, digits, "
-                             "'-', '_' or '.' (no '..'), and not be 'base'")
+                             "'-', '_' or '.' (no '..'), not 'base'")
         if s.anchor not in ("chunk", "episode"):
             raise ValueError(f"{where}: anchor must be 'chunk' or 'episode', got {s.anchor!r}")
         if s.guide_during not in (None, "always", *phases):

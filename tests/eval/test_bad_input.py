@@ -52,7 +52,7 @@ def files(tmp_path):
     (["--methods", "guided-foo"], "unknown dynamics 'foo'"),
     (["--methods", "guided-warp"], "warp-lang and mujoco-warp"),
     (["--temperature", "0"], "temperature must be > 0"),
-    (["--rank-samples", "0"], "rank_samples must be at least 1"),
+    (["--rank-samples", "0"], "--rank-samples must be at least 1"),
     (["--scale", "nan"], "scale must be a finite number"),
     (["--scale", "inf"], "scale must be a finite number"),
 ])

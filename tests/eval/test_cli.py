@@ -46,9 +46,10 @@ def test_eval_with_ray_missing_says_how_to_install_it(capsys, tmp_path, monkeypa
 def test_train_policy_refuses_zero_steps(capsys, tmp_path):
     from pathlib import Path
 
-    data = Path(__file__).resolve().parents[1] / "data" / "can_arrays.npz"
+    data = Path(__file__).resolve().parents[2] / "data" / "can_arrays.npz"  # the shipped arrays: a real file
+    assert data.is_file()
     rc = main(["train-policy", "--data", str(data), "--out", str(tmp_path / "p.pt"), "--steps", "0"])
-    assert rc == 2 and "steps and batch size must be at least 1" in capsys.readouterr().err
+    assert rc == 2 and "--steps must be at least 1" in capsys.readouterr().err
 
 
 def test_a_bad_suite_is_refused_before_any_episode(tmp_path, capsys):
