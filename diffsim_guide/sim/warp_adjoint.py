@@ -104,10 +104,10 @@ class WarpTape:
         import mujoco_warp as mjw
         import warp as wp
 
-        from diffsim_guide.sim.warp_engine import _diff_goal_kernel, _diff_osc_kernel, _load_kernel
+        from diffsim_guide.sim.warp_engine import _diff_goal_kernel, _diff_osc_kernel
 
         self.wp, self.mjw, self.engine = wp, mjw, engine
-        self._goal, self._osc, self._load = _diff_goal_kernel, _diff_osc_kernel, _load_kernel
+        self._goal, self._osc = _diff_goal_kernel, _diff_osc_kernel
         self._data: dict[int, object] = {}
 
     def _worlds(self, n: int, start):
