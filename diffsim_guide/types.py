@@ -125,6 +125,8 @@ class TaskEnv(Protocol):
 
     def physics_state(self) -> tuple[np.ndarray, np.ndarray]: ...  # the live (qpos, qvel), read only
 
+    def model_data(self) -> tuple[Any, Any]: ...  # the live (MjModel, MjData), read only (rendering)
+
     def set_state(self, state: SimState) -> np.ndarray: ...
 
     def scene(self) -> Scene: ...  # the current episode's scene, for the simulator engines
@@ -162,6 +164,7 @@ class Task(Protocol):
     default_valid_data: str
     fidelity_keys: tuple  # the keys of ``pose_deviation`` (positions in m, rotations in rad)
     comparison_phases: tuple  # every answer of ``phase_of`` (compare-gradients --per-phase fills each)
+    camera: str | None  # the scene's camera of the videos (``eval --video``); None: a free camera
 
     def make_env(self) -> TaskEnv: ...
 

@@ -357,6 +357,60 @@ def _seeds(args, task) -> list[int]:
     return [first + i for i in range(args.episodes)]
 
 
+def _video_options(args) -> None:
+    """``--video K``'s numbers, then the GL backend, before MuJoCo's first import (it reads
+    ``MUJOCO_GL`` once)."""
+    _at_least("--video", args.video, 0)
+    _at_least("--video-every", args.video_every)
+    if args.video > args.episodes:
+        raise ValueError(f"--video {args.video}: the run has {args.episodes} episodes a method")
+    if getattr(args, "spec_file", None):
+        raise ValueError("--video renders one formula's run: give it --spec, not --spec-file")
+    from eval import render
+
+    render.choose_backend()
+
+
+def _video_check(args, task, seeds: list[int]) -> None:
+    """One frame rendered from the task's camera and the encoder found, before any episode
+    runs: a missing GL library or package is said in one line, not after the run."""
+    from eval import render
+
+    render._video_modules()
+    env = task.make_env()
+    try:
+        env.reset(seeds[0])
+        model, data = env.model_data()
+        camera = render.Camera(model, task.camera)
+        camera(data)
+        camera.close()
+    finally:
+        env.close()
+
+
+def _videos(args, task, config, methods: list[str], seeds: list[int], out: Path, stored: list[dict]) -> None:
+    """Render the first ``--video`` seeds of every method into OUT/videos (``eval.render``)."""
+    from tqdm import tqdm
+
+    from eval import render
+
+    shown = seeds[: args.video]
+    bar = tqdm(total=len(shown) * len(methods), desc="video", unit="clip")
+
+    def progress(clip):
+        bar.update(1)
+        bar.set_postfix(last=f"{clip['method']} seed {clip['seed']}", ms_frame=clip["ms_per_frame"])
+
+    index = render.render_run(task, config, methods, shown, out / "videos", args.video_every, stored, progress)
+    bar.close()
+    differ = [f"{c['method']} seed {c['seed']}" for c in index["clips"] if c["matches"] is False]
+    print(f"videos in {out / 'videos'}/ ({len(index['clips'])} clips, {len(index['side_by_side'])} side by side, "
+          f"{index['ms_per_frame']} ms a frame with MUJOCO_GL={index['backend']}; index.json)")
+    if differ:
+        print(f"warning: the rendered episode differs from the evaluation's for {', '.join(differ)} (a lockstep "
+              "batch's rounding, or another machine): the clip shows its own run", file=sys.stderr)
+
+
 def cmd_eval(args) -> int:
     from eval.report import markdown_table, write_report
     from eval.runner import failed_jobs, run_evaluation
@@ -374,6 +428,8 @@ def cmd_eval(args) -> int:
     if args.spec_file:
         return _eval_suite(args, task, config, methods, seeds, out)
     _check_run(task, config, methods, out, args.resume)
+    if args.video:
+        _video_check(args, task, seeds)
     t0 = time.time()
     episodes = run_evaluation(task, config, methods, seeds, out, workers=args.workers, resume=args.resume,
                               ray_address=args.ray, time_limit=args.time_limit, lockstep=args.lockstep,
@@ -382,6 +438,8 @@ def cmd_eval(args) -> int:
     summary = write_report(mine, task, out, spec=config.spec) if mine else {}
     print(markdown_table(summary, task) if summary else "no episode finished")
     print(f"\nwall time {time.time() - t0:.0f} s; results in {out}/ (summary.json, table.md, episodes.jsonl, plots)")
+    if args.video and mine:
+        _videos(args, task, config, methods, seeds, out, mine)
     failed = {k: v for k, v in failed_jobs(out / "episodes.jsonl").items() if k[0] in methods and k[1] in seeds}
     if failed:
         print(f"{len(failed)} episodes failed: " + "; ".join(f"{m} seed {s}: {err}" for (m, s), err in list(failed.items())[:5])
@@ -446,11 +504,20 @@ def cmd_rollouts(args) -> int:
     config = _eval_config(args, task, action_noise=args.action_noise)
     out = Path(args.out)
     _check_run(task, config, list(args.methods), out, args.resume)
+    seeds = [task.rollout_seed_base + args.first_seed + i for i in range(args.episodes)]
+    if args.video:
+        _video_check(args, task, seeds)
     summary = collect(task, config, args.methods, args.episodes, out, workers=args.workers, resume=args.resume,
                       successful_only=args.successful_only, first=args.first_seed, setup=_provenance(config.policy, config.wm, workers=args.workers))
     print(json.dumps(summary, indent=2))
     print(f"wrote {summary['path']}: train a world model on it with "
           f"'diffsim-guide train-wm --data data/can_arrays.npz {summary['path']}'")
+    if args.video:
+        from dataclasses import replace
+
+        from eval.runner import read_episodes
+
+        _videos(args, task, replace(config, record=True), list(args.methods), seeds, out, read_episodes(out / "episodes.jsonl"))
     return 0 if summary["episodes"] == len(args.methods) * args.episodes or args.successful_only else 1
 
 
@@ -627,6 +694,17 @@ def _add_run_options(v) -> None:
                         "engine, off for warp)")
 
 
+def _add_video_options(v) -> None:
+    v.add_argument("--video", type=int, default=0, metavar="K",
+                   help="after the run, render the first K seeds of every method into OUT/videos: a clip per episode "
+                   "(<method>_seed<seed>.mp4) with the step, phase and the formula's robustness of the executed window "
+                   "on each frame, the methods side by side, a strip of transport frames (pip install -e '.[video]'; "
+                   "on a CPU machine OSMesa: apt-get install libosmesa6). The episodes are run again for it and "
+                   "checked against the run's; the run's timings do not include rendering")
+    v.add_argument("--video-every", type=int, default=4, metavar="N",
+                   help="a frame every N steps (default 4: a 300-step episode is a 7.5 s clip at 10 fps)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="diffsim-guide", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
@@ -796,6 +874,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "joins the running cluster, or ray://host:port; every node needs this checkout and its checkpoints")
     v.add_argument("--out", default="runs/eval")
     v.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")
+    _add_video_options(v)
     v.add_argument("--time-limit", type=_positive_float, metavar="SECONDS",
                    help="start no episode after SECONDS (those running finish); the table covers the finished "
                    "episodes, and --resume continues. Episodes start in seed order, method by method")
@@ -820,6 +899,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--workers", type=int, default=1)
     r.add_argument("--out", default="data/rollouts")
     r.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")
+    _add_video_options(r)
     r.set_defaults(func=cmd_rollouts)
     n = sub.add_parser("signals", help="the task's signals: unit, typical scale, definition")
     n.set_defaults(func=cmd_signals)
@@ -849,6 +929,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:
+        if getattr(args, "video", 0):
+            _video_options(args)
         if getattr(args, "out", None) == "" or (getattr(args, "out", None) or "").strip() != (getattr(args, "out", None) or ""):
             raise ValueError(f"--out {args.out!r}: give a path (an empty one would write into the current folder)")
         if getattr(args, "spec", None) is not None and not args.spec.strip():

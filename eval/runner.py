@@ -111,10 +111,13 @@ class Runner:
             self.envs.append(self.task.make_env())
         return self.envs[slot]
 
-    def run(self, method: str, seed: int) -> dict:
-        return self.run_many(method, [seed])[0]
+    def run(self, method: str, seed: int, on_step=None) -> dict:
+        """One episode. ``on_step(env, t)``: called with the live environment after the reset
+        (t = 0) and after every action (t = 1, 2, ...), to read it, never to change it (the
+        videos of ``eval.render``)."""
+        return self.run_many(method, [seed], on_step)[0]
 
-    def run_many(self, method: str, seeds: list[int]) -> list[dict]:
+    def run_many(self, method: str, seeds: list[int], on_step=None) -> list[dict]:
         """The episodes of ``seeds`` in lockstep, one environment each: at every chunk boundary
         the episodes that need a chunk are sampled in one batch (``Sampler.sample_many``). Each
         episode draws from its own generator, so a seed gives the same episode, up to the
@@ -124,7 +127,7 @@ class Runner:
 
         sampler, dyn, refine = self.sampler(method)
         base = Sampler(self.policy, "base")
-        episodes = {i: self._episode(method, seed, self.slot_env(i), dyn, refine) for i, seed in enumerate(seeds)}
+        episodes = {i: self._episode(method, seed, self.slot_env(i), dyn, refine, on_step) for i, seed in enumerate(seeds)}
         pending = {}  # slot -> (its episode's Request, whether it is guided)
         out: list[dict | None] = [None] * len(seeds)
 
@@ -160,10 +163,11 @@ class Runner:
                     advance(i, reply)
         return out
 
-    def _episode(self, method: str, seed: int, env, dyn, refine=None):
+    def _episode(self, method: str, seed: int, env, dyn, refine=None, on_step=None):
         """One episode as a coroutine: it yields ``(Request, guided)`` at every chunk boundary,
         is sent ``(chunk, record)`` back, and returns the episode's record. ``refine``: the
-        method's second dynamics (``split_dynamics``), started beside the first."""
+        method's second dynamics (``split_dynamics``), started beside the first; ``on_step``:
+        ``run``'s."""
         from diffsim_guide.guidance import Request
 
         cfg, task = self.config, self.task
@@ -171,6 +175,8 @@ class Runner:
         keys = pol.config.obs_keys
         gen = torch.Generator().manual_seed(seed)
         state = env.reset(seed)
+        if on_step is not None:
+            on_step(env, 0)
         for backend in (dyn, refine):
             if backend is not None:
                 backend.begin_episode(env)
@@ -204,6 +210,8 @@ class Runner:
             state, ok = env.step(action)
             env_s += time.perf_counter() - ts
             states.append(state)
+            if on_step is not None:
+                on_step(env, t + 1)
             obs_hist.append(policy_obs())
             if ok and success_at is None:
                 success_at = t

@@ -33,11 +33,12 @@ def task_span(num_states: int, success_at: int | None) -> int:
 
 
 def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, every: int, horizon: int,
-                  scales: dict | None = None) -> dict:
+                  scales: dict | None = None, per_chunk: bool = False) -> dict:
     """One episode's formula scores from its signals ``{name: [T]}`` over every state.
 
     Returns ``{"span": n, "receding": {"satisfied", "chunks", "chunks_satisfied", "robustness"
-    (the lowest chunk start's)}, "episode": {"satisfied", "robustness"}}``."""
+    (the lowest chunk start's)}, "episode": {"satisfied", "robustness"}}``; ``per_chunk``: also
+    ``receding["per_chunk"]``, every chunk start's robustness in order."""
     phi = stl.normalize(formula, scales or {})
     n = task_span(len(next(iter(signals.values()))), success_at)
     sig = {k: torch.as_tensor(np.asarray(signals[k][:n], dtype=np.float64)) for k in phi.signals}
@@ -58,7 +59,8 @@ def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, e
         "span": n,
         "receding": {"satisfied": bool(np.all(chunk_rho >= 0)), "chunks": len(chunk_rho),
                      "chunks_satisfied": int(np.sum(chunk_rho >= 0)),
-                     "robustness": float(chunk_rho.min()) if len(chunk_rho) else math.inf},
+                     "robustness": float(chunk_rho.min()) if len(chunk_rho) else math.inf,
+                     **({"per_chunk": chunk_rho.tolist()} if per_chunk else {})},
         "episode": {"satisfied": whole >= 0, "robustness": whole},
     }
 

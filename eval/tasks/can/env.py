@@ -122,6 +122,10 @@ class CanEnv:
         d = self.env.sim.data._data
         return d.qpos, d.qvel
 
+    def model_data(self):
+        """The live MjModel and MjData (read only: rendering)."""
+        return self.env.sim.model._model, self.env.sim.data._data
+
     def set_state(self, s: SimState) -> np.ndarray:
         """Restore ``s``. The physics continues exactly; the first observation's can-to-eef
         entries may lag one step (robosuite's sensor cache), about 2e-4 here. Nothing here may

@@ -45,6 +45,7 @@ class CanTask:
     default_valid_data = "data/can_valid.hdf5"  # the 20 validation demonstrations, without sim states
     fidelity_keys = ("can_pos_m", "can_rot_rad", "eef_pos_m", "eef_rot_rad")
     comparison_phases = ("free", "grasped", "transport")  # phase_of's answers
+    camera = "agentview"  # robosuite's front view of both bins (the videos)
 
     def make_env(self):
         from eval.tasks.can.env import CanEnv

@@ -24,11 +24,14 @@ XML = """
 <mujoco model="toy_reach">
   <option timestep="0.01" integrator="implicitfast"/>
   <worldbody>
-    <geom name="floor" type="plane" size="2 2 0.1" contype="0" conaffinity="0"/>
+    <geom name="floor" type="plane" size="2 2 0.1" contype="0" conaffinity="0" rgba="0.85 0.85 0.8 1"/>
+    <camera name="top" pos="0.25 0 0.9" xyaxes="1 0 0 0 1 0"/>
+    <geom name="goal" type="cylinder" pos="0.5 0 0" size="0.05 0.001" contype="0" conaffinity="0" rgba="0.2 0.7 0.3 1"/>
+    <geom name="line" type="box" pos="0.25 0.1 0" size="0.5 0.003 0.001" contype="0" conaffinity="0" rgba="0.8 0.2 0.2 1"/>
     <body name="hand" pos="0 0 0.05">
       <joint name="x" type="slide" axis="1 0 0" damping="4"/>
       <joint name="y" type="slide" axis="0 1 0" damping="4"/>
-      <geom name="hand" type="sphere" size="0.03" mass="0.5" contype="0" conaffinity="0"/>
+      <geom name="hand" type="sphere" size="0.03" mass="0.5" contype="0" conaffinity="0" rgba="0.2 0.3 0.9 1"/>
     </body>
   </worldbody>
   <actuator>
@@ -119,6 +122,9 @@ class ToyEnv:
     def physics_state(self) -> tuple[np.ndarray, np.ndarray]:
         return self.data.qpos, self.data.qvel
 
+    def model_data(self):
+        return self.model, self.data
+
     def set_state(self, s: SimState) -> np.ndarray:
         mujoco.mj_copyData(self.data, self.model, s.data)
         self.timestep = s.timestep
@@ -161,6 +167,7 @@ class ToyTask:
     default_valid_data = ""  # nothing shipped: the toy task's demonstrations take seconds
     fidelity_keys = ("hand_pos_m",)
     comparison_phases = ("free",)  # phase_of's one answer
+    camera = "top"  # the videos' view from above: the goal (green) and the line y = 0.1 (red)
 
     def make_env(self) -> ToyEnv:
         return ToyEnv()

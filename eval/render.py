@@ -1,0 +1,295 @@
+"""Videos of evaluation episodes, rendered offscreen from the task's camera on a CPU machine.
+
+``eval --video K`` renders the first K seeds of every method after the evaluation: each episode
+is run again in this process with a frame taken every ``every`` steps, and its record is
+compared with the evaluation's (the same seed gives the same episode: ``matches`` in
+``videos/index.json`` says whether it did). Rendering therefore never enters the evaluation's
+timings, and its own cost is reported per frame. Per seed it writes one clip per method
+(``<method>_seed<seed>.mp4``), the methods side by side (``side_by_side_seed<seed>.mp4``) and
+a strip of frames at fixed steps of the transport, one row a method (``strip_seed<seed>.png``).
+
+The GL backend is MuJoCo's, chosen by ``MUJOCO_GL`` before MuJoCo is first imported
+(``choose_backend``): EGL where a GPU is, OSMesa elsewhere, or what the user set. The video
+dependencies are the ``[video]`` extra (imageio with its own ffmpeg); OSMesa is a system
+package (Debian: ``apt-get install libosmesa6``).
+"""
+
+from __future__ import annotations
+
+import ctypes.util
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+WIDTH, HEIGHT = 320, 240  # multiples of 16: the encoder's macro blocks
+FPS = 10
+LIBRARIES = {"osmesa": ("OSMesa", "libosmesa6"), "egl": ("EGL", "libegl1")}
+
+
+def choose_backend() -> str:
+    """Set ``MUJOCO_GL`` (and PyOpenGL's platform) for offscreen rendering and return it. Call
+    before anything imports MuJoCo, which reads it once, at import (robosuite too). A value the
+    user set is kept; otherwise EGL where an NVIDIA device is, else OSMesa, else EGL (Mesa's
+    software EGL). A one-line RuntimeError names the package when neither library is there, or
+    says what to set when MuJoCo was imported first with an onscreen backend."""
+    if "mujoco" in sys.modules:  # too late to choose: use what it took, if it renders offscreen
+        import mujoco
+
+        taken = getattr(mujoco, "GLContext", None)
+        gl = (taken.__module__.rsplit(".", 1)[-1] if taken is not None else "")
+        if gl not in LIBRARIES:
+            raise RuntimeError(f"MuJoCo was imported before the GL backend was chosen (it took {gl or 'none'}): "
+                               "set MUJOCO_GL=osmesa (or egl) in the environment")
+        return gl
+    gl = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if gl in ("", "enable", "enabled", "on", "true", "1", "glfw"):  # onscreen: no display on these machines
+        order = ("egl", "osmesa") if os.path.exists("/dev/nvidia0") else ("osmesa", "egl")
+        found = [b for b in order if ctypes.util.find_library(LIBRARIES[b][0])]
+        if not found:
+            raise RuntimeError("no offscreen GL library for --video: install OSMesa (Debian: apt-get install "
+                               "libosmesa6) or EGL (libegl1), or set MUJOCO_GL")
+        gl = found[0]
+    os.environ["MUJOCO_GL"] = gl
+    if gl in LIBRARIES:
+        os.environ.setdefault("PYOPENGL_PLATFORM", gl)
+    return gl
+
+
+def _video_modules():
+    try:
+        import imageio.v2 as imageio
+        import imageio_ffmpeg  # noqa: F401 - the encoder imageio's ffmpeg plugin runs
+    except ImportError:
+        raise RuntimeError("--video needs imageio and imageio-ffmpeg: pip install -e '.[video]'") from None
+    return imageio
+
+
+class Camera:
+    """Frames of one environment's live MuJoCo data from a named camera (None: a free camera
+    framing the model). It only reads the data: the physics is not touched."""
+
+    def __init__(self, model, camera: str | None, width: int = WIDTH, height: int = HEIGHT):
+        import mujoco
+
+        if camera is not None and mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
+            raise ValueError(f"the scene has no camera {camera!r}")
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, width)
+        model.vis.global_.offheight = max(model.vis.global_.offheight, height)
+        try:
+            self.renderer = mujoco.Renderer(model, height, width)
+        except Exception as e:  # noqa: BLE001 - every backend fails in its own way; say which and what to do
+            gl = os.environ.get("MUJOCO_GL", "(unset)")
+            need = LIBRARIES.get(gl, ("", "libosmesa6"))[1]
+            raise RuntimeError(f"offscreen rendering with MUJOCO_GL={gl} failed ({type(e).__name__}: {e}); "
+                               f"install {need} (Debian) or set MUJOCO_GL to osmesa or egl") from None
+        self.camera = camera
+        self.option = mujoco.MjvOption()
+        self.option.sitegroup[:] = 0  # sites are markers (robosuite's grip cylinders), not the scene
+        self.free = None
+        if camera is None:
+            self.free = mujoco.MjvCamera()
+            mujoco.mjv_defaultFreeCamera(model, self.free)
+        self.seconds, self.frames = 0.0, 0
+
+    def __call__(self, data) -> np.ndarray:
+        t = time.perf_counter()
+        self.renderer.update_scene(data, camera=self.free if self.camera is None else self.camera,
+                                   scene_option=self.option)
+        frame = self.renderer.render().copy()
+        self.seconds += time.perf_counter() - t
+        self.frames += 1
+        return frame
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+@dataclass
+class Clip:
+    """One episode's frames and what is written on them."""
+
+    method: str
+    seed: int
+    steps: list = field(default_factory=list)  # the step of each frame (0: after reset)
+    frames: list = field(default_factory=list)
+    phases: list = field(default_factory=list)
+
+    def frame_at(self, step: int) -> tuple[np.ndarray, bool]:
+        """The frame at ``step`` or the last one before it, and whether the episode had ended."""
+        i = int(np.searchsorted(self.steps, step, side="right")) - 1
+        return self.frames[max(i, 0)], step > self.steps[-1]
+
+
+def label(frame: np.ndarray, lines: list[str]) -> np.ndarray:
+    """``frame`` with ``lines`` written on a dark band at its top."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    img = Image.fromarray(frame)
+    draw = ImageDraw.Draw(img, "RGBA")
+    try:
+        font = ImageFont.load_default(size=12)
+    except TypeError:  # Pillow < 10.1: the bitmap font only
+        font = ImageFont.load_default()
+    draw.rectangle([0, 0, img.width, 4 + 14 * len(lines)], fill=(0, 0, 0, 150))
+    for i, text in enumerate(lines):
+        draw.text((4, 2 + 14 * i), text, fill=(255, 255, 255, 255), font=font)
+    return np.asarray(img)
+
+
+def chunk_robustness(runner, record: dict, states: np.ndarray) -> np.ndarray:
+    """The run's formula's robustness (in the signals' scales) at every chunk start of the
+    task's span, over the chunk's executed window: the receding reading of ``eval.scoring``."""
+    from eval.scoring import score_episode
+
+    c = runner.policy.config
+    return np.asarray(score_episode(runner.formula, runner.task.signals(states), record["success_step"],
+                                    c.n_action_steps, c.horizon, runner.scales, per_chunk=True)["receding"]["per_chunk"])
+
+
+def annotate(clip: Clip, rho: np.ndarray, every: int, spec: str) -> list[np.ndarray]:
+    """The clip's frames with the method and seed, the step, the phase and the robustness of
+    the executed window that holds the step (the chunk started at or before it)."""
+    out = []
+    for step, frame, phase in zip(clip.steps, clip.frames, clip.phases):
+        k = max(step - 1, 0) // every  # state ``step`` is in the window of chunk start (step - 1) // every
+        r = f"{rho[k]:+.2f}" if k < len(rho) else "-"
+        out.append(label(frame, [f"{clip.method}  seed {clip.seed}", f"step {step}  {phase}  rho {r}  {spec}"]))
+    return out
+
+
+def side_by_side(clips: list[Clip], labeled: list[list[np.ndarray]]) -> list[np.ndarray]:
+    """One frame per step of the longest clip, the methods left to right; an episode that has
+    ended holds its last frame."""
+    steps = sorted(set().union(*(c.steps for c in clips)))
+    out = []
+    for step in steps:
+        row = []
+        for c, frames in zip(clips, labeled):
+            i = int(np.searchsorted(c.steps, step, side="right")) - 1
+            row.append(frames[max(i, 0)])
+        out.append(np.concatenate(row, axis=1))
+    return out
+
+
+def write_clip(path: Path, frames: list[np.ndarray], fps: int = FPS) -> None:
+    imageio = _video_modules()
+    with imageio.get_writer(path, fps=fps, codec="libx264", quality=7, macro_block_size=16) as w:
+        for f in frames:
+            w.append_data(f)
+
+
+def strip(clips: list[Clip], path: Path, columns: int = 6, phase: str = "transport") -> list[int]:
+    """A PNG of frames at ``columns`` fixed steps, one row a method (the first clip on top):
+    the steps spread over the span in which any clip is in ``phase`` (the whole episode where
+    none is). Returns the steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    inside = [s for c in clips for s, p in zip(c.steps, c.phases) if p == phase]
+    lo, hi = (min(inside), max(inside)) if inside else (0, max(c.steps[-1] for c in clips))
+    steps = sorted({int(round(x)) for x in np.linspace(lo, hi, columns)})
+    fig, axes = plt.subplots(len(clips), len(steps), figsize=(1.9 * len(steps), 1.55 * len(clips) + 0.3), squeeze=False)
+    for r, c in enumerate(clips):
+        for j, step in enumerate(steps):
+            ax = axes[r, j]
+            frame, ended = c.frame_at(step)
+            ax.imshow(frame)
+            ax.set_xticks([]), ax.set_yticks([])
+            if r == 0:
+                ax.set_title(f"step {step}", fontsize=8)
+            if ended:
+                ax.text(0.5, 0.5, "ended", transform=ax.transAxes, ha="center", color="white", fontsize=9,
+                        bbox=dict(facecolor="black", alpha=0.5, lw=0))
+        axes[r, 0].set_ylabel(c.method, fontsize=8)
+    fig.suptitle(f"seed {clips[0].seed}: {phase}" if inside else f"seed {clips[0].seed}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return steps
+
+
+def same_episode(a: dict, b: dict) -> bool:
+    """Whether two records of one (method, seed) are the same episode: length, success step,
+    the first chunk's actions and the run's scores."""
+    return (a["steps"] == b["steps"] and a["success_step"] == b["success_step"]
+            and np.array_equal(np.asarray(a["first_actions"], np.float32), np.asarray(b["first_actions"], np.float32))
+            and _scores(a) == _scores(b))
+
+
+def _scores(r: dict) -> dict:
+    return {k: (v["receding"]["satisfied"], round(float(v["episode"]["robustness"]), 6)) for k, v in r["scores"].items()}
+
+
+def render_run(task, config, methods: list[str], seeds: list[int], out_dir, every: int, stored: list[dict] | None = None,
+               progress=None) -> dict:
+    """Render ``seeds`` of every method into ``out_dir`` (see the module's docstring); returns
+    the index written to ``out_dir/index.json``: per clip its frames, rendering seconds and
+    whether its episode matches the stored one of the same method and seed."""
+    from diffsim_guide import jsonio
+    from eval.runner import Runner
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    _video_modules()
+    runner = Runner(task, config)
+    model, _ = runner.env.model_data()
+    camera = Camera(model, task.camera)
+    by_key = {(e["method"], e["seed"]): e for e in stored or []}
+    index = {"backend": os.environ.get("MUJOCO_GL"), "camera": task.camera, "size": [WIDTH, HEIGHT], "every": every,
+             "fps": FPS, "clips": [], "side_by_side": [], "strips": []}
+    try:
+        for seed in seeds:
+            clips, labeled = [], []
+            for method in methods:
+                clip, states = Clip(method, seed), []
+
+                def take(env, step, clip=clip):
+                    clip.steps.append(step)
+                    clip.frames.append(camera(env.model_data()[1]))
+                    clip.phases.append(task.phase_of(env))
+
+                def on_step(env, step, take=take, states=states):  # step 0: after reset; then after each action
+                    states.append(env.state())
+                    if step % every == 0:
+                        take(env, step)
+
+                t0, s0 = time.perf_counter(), camera.seconds
+                record = runner.run(method, seed, on_step=on_step)
+                if "error" in record:
+                    raise RuntimeError(f"{method} seed {seed} failed while rendering: {record['error']}")
+                if clip.steps[-1] != record["steps"]:  # the episode's last state, whatever the stride
+                    take(runner.env, record["steps"])
+                rho = chunk_robustness(runner, record, np.array(states))
+                frames = annotate(clip, rho, runner.policy.config.n_action_steps, config.spec)
+                name = f"{method}_seed{seed}.mp4"
+                write_clip(out_dir / name, frames)
+                old = by_key.get((method, seed))
+                index["clips"].append({"file": name, "method": method, "seed": seed, "frames": len(frames),
+                                       "steps": record["steps"], "success": record["success"],
+                                       "render_s": round(camera.seconds - s0, 3),
+                                       "ms_per_frame": round(1e3 * (camera.seconds - s0) / max(len(frames), 1), 1),
+                                       "episode_s": round(time.perf_counter() - t0, 2),
+                                       "matches": None if old is None else same_episode(old, record)})
+                clips.append(clip)
+                labeled.append(frames)
+                if progress is not None:
+                    progress(index["clips"][-1])
+            if len(clips) > 1:
+                name = f"side_by_side_seed{seed}.mp4"
+                write_clip(out_dir / name, side_by_side(clips, labeled))
+                index["side_by_side"].append(name)
+            name = f"strip_seed{seed}.png"
+            index["strips"].append({"file": name, "steps": strip(clips, out_dir / name)})
+    finally:
+        camera.close()
+    n = sum(c["frames"] for c in index["clips"])
+    index["ms_per_frame"] = round(1e3 * sum(c["render_s"] for c in index["clips"]) / n, 1) if n else math.nan
+    (out_dir / "index.json").write_text(jsonio.dumps(index, indent=1))
+    return index
