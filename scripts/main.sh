@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # The main job on a fresh machine: install into .venv, then evaluate base, sample-and-rank and
-# learned-model guidance over 50 episodes on the shipped checkpoints and print the table.
+# learned-model guidance over 50 episodes on the shipped checkpoints and print the table. Every
+# version comes from requirements.lock; the episodes run 10 to a batch in each of 2 processes
+# (--lockstep 10: the same table as unbatched, in about two thirds of the time; RESULTS.md).
 # Extra arguments go to `diffsim-guide eval` (e.g. --episodes 10, --dynamics mujoco).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -11,8 +13,8 @@ source .venv/bin/activate
 python -c "import diffsim_guide, robosuite" 2>/dev/null || {
   pip install -q --upgrade pip
   pip install -q torch==2.13.0          # the CPU build (on this machine's disk)
-  pip install -q -e ".[test]"
+  pip install -q -c requirements.lock -e ".[test]"
 }
 out=runs/eval
 [ -e "$out/episodes.jsonl" ] && resume=--resume || resume=
-diffsim-guide eval --episodes 50 --workers 2 --out "$out" $resume "$@"
+diffsim-guide eval --episodes 50 --workers 2 --lockstep 10 --out "$out" $resume "$@"

@@ -16,13 +16,17 @@ What it takes to differentiate the Can scene (``scripts/autodiff_survey`` measur
   no object touches them), and, with ``contacts="objects"``, only the contacts of the task's
   objects (``Scene.object_bodies``: the can, with the fingers, the bins and the table). MuJoCo C
   replays robosuite's recorded controls on that model within 1.2e-4 of the original.
-- **Two patches of MJX's solver**, applied to the ``mujoco.mjx`` module when an engine is built:
+- **Two patches of MJX's solver**, applied to the ``mujoco.mjx`` module when the first engine is
+  built (``_process_switches``, the one place this module changes process-wide state):
   its line search takes ``sqrt`` of the tangential force's squared norm, 0 on every padded
   contact row, whose derivative is infinite (every tangent turns NaN): ``safe_sqrt_in_solver``
   gives it a zero derivative at 0, with the same values. Its ``while_loop`` refuses reverse
   mode: ``scan_solver`` runs it as a scan of ``iterations`` steps (MJX's own line-search form),
   and the model's ``opt.iterations`` is set to the same (MuJoCo C at 8 replays as at 100).
-- **float64** (``jax_enable_x64``, set for the whole process when an engine is built).
+  The patch is the process's: an engine asking for other ``iterations`` than the first's is
+  refused, not silently run with the first's.
+- **float64** (``jax_enable_x64``, set for the whole process by the same function: JAX arrays
+  made after it default to float64).
 
 Each action's substeps are rematerialized in the backward pass (``jax.checkpoint``), so the
 adjoint keeps one state per action, not per substep. Compiled functions are cached on disk
@@ -95,6 +99,28 @@ def scan_solver(iterations: int) -> None:
         return plain(cond, body, init)
 
     mjx_solver.jax = _Proxy(jax, lax=_Proxy(jax.lax, while_loop=while_loop))
+
+
+_SOLVER_ITERATIONS: int | None = None  # the iterations the patched solver scans (the first engine's)
+
+
+def _process_switches(iterations: int, cache_dir: str | None) -> None:
+    """Everything process-wide the mjx engine sets, in one place: float64, JAX's compilation
+    cache, and the two solver patches (once; a second engine must ask for the same iterations)."""
+    global _SOLVER_ITERATIONS
+    if _SOLVER_ITERATIONS is not None and _SOLVER_ITERATIONS != int(iterations):
+        raise ValueError(f"the mjx engines of a process share MJX's patched solver, set to {_SOLVER_ITERATIONS} "
+                         f"iterations by the first: got {iterations}; use one value per process")
+    jax.config.update("jax_enable_x64", True)
+    cache = os.environ.get("DIFFSIM_GUIDE_JAX_CACHE", str(Path.home() / ".cache/diffsim_guide/jax")) \
+        if cache_dir is None else cache_dir
+    if cache:
+        jax.config.update("jax_compilation_cache_dir", cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    if _SOLVER_ITERATIONS is None:
+        safe_sqrt_in_solver()
+        scan_solver(int(iterations))
+        _SOLVER_ITERATIONS = int(iterations)
 
 
 # -- the model MJX steps --------------------------------------------------------------------------
@@ -220,14 +246,7 @@ class MjxEngine:
             raise ValueError(f"the mjx engine takes no host threads (got {threads}): XLA spreads a batch itself")
         if not isinstance(scene.controller, (ControllerParams, DirectControl)):
             raise ValueError(f"the mjx engine runs OSC_POSE or direct control, not {type(scene.controller).__name__}")
-        jax.config.update("jax_enable_x64", True)
-        cache = os.environ.get("DIFFSIM_GUIDE_JAX_CACHE", str(Path.home() / ".cache/diffsim_guide/jax")) \
-            if cache_dir is None else cache_dir
-        if cache:
-            jax.config.update("jax_compilation_cache_dir", cache)
-            jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-        safe_sqrt_in_solver()
-        scan_solver(iterations)
+        _process_switches(iterations, cache_dir)
         self.scene, self.m = scene, scene.model
         self.physics = mjx_model(scene, maxhullvert, contacts, prune_parked, iterations) \
             if isinstance(scene.controller, ControllerParams) else self._direct_model(scene, iterations)

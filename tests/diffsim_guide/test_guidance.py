@@ -71,6 +71,25 @@ def test_guidance_raises_robustness(policy):
     assert sum(r > 0 for r in rg) > sum(r > 0 for r in rb)
 
 
+def test_the_sample_target_guides_through_the_noisy_chunk(policy):
+    """``target="sample"`` (the paper's form) takes the gradient at the noisy chunk a^k, not at
+    the predicted clean one: other chunks than ``pred_x0``'s, which still raise the robustness
+    over the base policy's on the same seeds (denoising guidance only: no final ascent)."""
+    phi = stl.parse("F[0,15](x > 0.8) & G(x > -0.05)")
+    chunks, rhos = {}, {}
+    for target in ("sample", "pred_x0"):
+        cfg = GuidanceConfig(scale=0.5, final_steps=0, target=target, margin=None, decline=False)
+        s = Sampler(policy, "guided", Objective(policy, Integrator(), phi, cfg), cfg)
+        out = [s.sample(OBS, 0.0, torch.Generator().manual_seed(seed)) for seed in range(8)]
+        assert all(rec.guided_steps == 8 for _, rec in out)
+        chunks[target] = torch.stack([c for c, _ in out])
+        rhos[target] = [_rho(phi, 0.0, c) for c, _ in out]
+    base = [_rho(phi, 0.0, Sampler(policy, "base").sample(OBS, 0.0, torch.Generator().manual_seed(seed))[0])
+            for seed in range(8)]
+    assert (chunks["sample"] - chunks["pred_x0"]).abs().max() > 1e-3
+    assert sum(rhos["sample"]) / 8 > sum(base) / 8 + 0.1
+
+
 def test_last_k_and_pred_x0_options(policy):
     phi = stl.parse("F[0,15](x > 0.3)")
     for cfg in (GuidanceConfig(last_k=3), GuidanceConfig(last_k=None, target="pred_x0", semantics="exact")):

@@ -163,9 +163,17 @@ def test_a_failed_start_leaves_nothing_and_the_corrected_command_runs(toy_eval, 
 # 7. unclear messages
 def test_a_formula_of_2000_conjuncts_runs_from_the_command_line(toy_eval, capsys, monkeypatch):
     argv, out = toy_eval
-    monkeypatch.setattr("eval.runner.run_evaluation", lambda *a, **k: [])
+    ran = []
+    monkeypatch.setattr("eval.runner.run_evaluation", lambda task, cfg, *a, **k: ran.append(cfg) or [])
     flat = " & ".join(["G(hand_y < 0.5)"] * 2000)
     assert main(argv + ["--methods", "base", "--spec", flat]) == 0, capsys.readouterr().err
+    import stl
+    import torch
+
+    (cfg,) = ran  # the run got the whole formula, and it scores a trace
+    assert cfg.spec == flat
+    rho = stl.parse(cfg.spec).robustness({"hand_y": torch.tensor([[0.0, 0.2, 0.4]])}, bounds="weak")
+    assert float(rho[0]) == pytest.approx(0.1)
     nested = "(" * 2000 + "G(hand_y < 0.5)" + ")" * 2000
     refused(capsys, argv + ["--methods", "base", "--spec", nested], "nested deeper than 100 levels", lines=3)
 

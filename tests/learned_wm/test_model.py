@@ -38,15 +38,27 @@ def test_shapes_and_unmodeled_entries_are_held():
         wm.rollout(torch.randn(3, 5), torch.randn(3, 8))
 
 
-def test_normalizer_round_trip():
+def test_the_normalizer_makes_the_model_blind_to_its_states_units():
+    """The same network fit on states in other units (each entry scaled and shifted) predicts the
+    same motion in those units, through ``step`` and ``rollout``: the network sees only
+    standardized states, and its output is scaled back by the changes' own spread."""
     S, A = _toy_data()
-    Sw, _ = state_windows(S, A, 8)
-    wm = WorldModel(cfg())
-    wm.fit_normalizer(Sw[:, 0], Sw[:, 1])
-    s = Sw[:, 0][:, wm.idx]
-    back = ((s - wm.s_mean) / wm.s_std) * wm.s_std + wm.s_mean
-    torch.testing.assert_close(back, s)
-    assert torch.allclose(((s - wm.s_mean) / wm.s_std).mean(0), torch.zeros(4), atol=1e-5)
+    Sw, Aw = state_windows(S, A, 8)
+    scale, shift = torch.tensor([1000.0, 0.01, 3.0, 1.0, 1.0]), torch.tensor([5.0, -2.0, 0.5, 100.0, 0.0])
+    a, b = WorldModel(cfg()), WorldModel(cfg())
+    torch.manual_seed(0)
+    for p in a.net.parameters():  # a network that is not zero
+        torch.nn.init.normal_(p, std=0.3)
+    b.load_state_dict(a.state_dict())
+    a.fit_normalizer(Sw[:, 0], Sw[:, 1])
+    b.fit_normalizer(Sw[:, 0] * scale + shift, Sw[:, 1] * scale + shift)
+    torch.testing.assert_close(a.s_mean * scale[:4] + shift[:4], b.s_mean, rtol=1e-4, atol=1e-4)
+    s, act = Sw[:16, 0], Aw[:16, 0]
+    torch.testing.assert_close(b.step(s * scale + shift, act), a.step(s, act) * scale + shift, rtol=1e-4, atol=1e-4)
+    with torch.no_grad():
+        ra, rb = a.rollout(s, Aw[:16]), b.rollout(s * scale + shift, Aw[:16])
+    torch.testing.assert_close(rb, ra * scale + shift, rtol=1e-4, atol=1e-3)
+    assert (ra[:, -1] - s[:, None]).abs().max() > 0.1  # the motion compared is not nothing
 
 
 @pytest.mark.parametrize("loss", ["rollout", "one-step"])

@@ -38,8 +38,22 @@ ENV_KWARGS = dict(
 )
 
 
+# robosuite's notes at every import, about optional parts this project does not use
+STARTUP_NOTES = ("private macro file", "setup_macros.py", "robosuite_models", "mink-based whole-body IK")
+
+
+class _StartupNotes(logging.Filter):
+    def filter(self, record) -> bool:
+        return not any(note in record.getMessage() for note in STARTUP_NOTES)
+
+
 def _quiet_robosuite():
+    """Before robosuite's first import: its startup notes dropped (a filter on its logger, which
+    keeps every other message), its INFO lines off, and an offscreen GL default."""
     os.environ.setdefault("MUJOCO_GL", "egl")
+    logger = logging.getLogger("robosuite_logs")  # the logger robosuite's log_utils configures at import
+    if not any(isinstance(f, _StartupNotes) for f in logger.filters):
+        logger.addFilter(_StartupNotes())
     for name in ("robosuite", "robosuite_logs"):
         logging.getLogger(name).setLevel(logging.WARNING)
         for h in logging.getLogger(name).handlers:
