@@ -308,7 +308,9 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
                              f"an episode has {steps} steps: bounds up to {100 * (steps + horizon):,} are taken")
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} is a file, not a folder")
-    if (out / "episodes.jsonl").exists() and not resume:
+    from eval.runner import exists
+
+    if exists(out / "episodes.jsonl") and not resume:
         raise FileExistsError(f"{out / 'episodes.jsonl'} exists: pass --resume to continue it, or choose another --out")
 
 

@@ -9,6 +9,7 @@ the ``Task`` protocol (``diffsim_guide.types``), and backends only through the r
 
 from __future__ import annotations
 
+import gzip
 import json
 import logging
 import multiprocessing as mp
@@ -263,14 +264,56 @@ def _run(job) -> list[dict]:
         return [_failed(method, s, e) for s in seeds]
 
 
+def packed(path: Path) -> Path:
+    """Where ``episodes.jsonl`` is kept packed (``episodes.jsonl.gz``, ``pack``): the form in which
+    finished runs are committed. Every reader here reads either."""
+    path = Path(path)
+    return path.with_name(path.name + ".gz")
+
+
+def exists(path: Path) -> bool:
+    """Whether ``episodes.jsonl`` is there, plain or packed."""
+    return Path(path).exists() or packed(path).exists()
+
+
+def pack(path: Path) -> Path:
+    """Replace a finished run's ``episodes.jsonl`` by its gzip (byte-reproducible: no time stamp);
+    ``--resume`` unpacks it again. Returns the packed file."""
+    path = Path(path)
+    target, tmp = packed(path), packed(path).with_suffix(".gz.tmp")
+    with open(path, "rb") as src, open(tmp, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", compresslevel=9, mtime=0,
+                                                                           filename="") as z:
+        z.write(src.read())
+    tmp.replace(target)
+    path.unlink()
+    return target
+
+
+def _unpack(path: Path) -> None:
+    """A packed run being resumed: its lines back in ``episodes.jsonl`` (the packed file goes)."""
+    tmp = path.with_suffix(".jsonl.tmp")
+    tmp.write_bytes(gzip.decompress(packed(path).read_bytes()))
+    tmp.replace(path)
+    packed(path).unlink()
+
+
 def _records(path: Path):
-    """Every complete line of ``episodes.jsonl`` as a dict, in order; a torn line is skipped."""
-    if path.exists():
-        for line in path.read_text().splitlines():
-            try:
-                yield json.loads(line)
-            except json.JSONDecodeError:
-                continue
+    """Every complete line of ``episodes.jsonl`` (or its packed form) as a dict, in order; a torn
+    line is skipped."""
+    path = Path(path)
+    if path.suffix == ".gz" and path.exists():  # the packed file named itself
+        text = gzip.decompress(path.read_bytes()).decode()
+    elif not path.exists() and packed(path).exists():
+        text = gzip.decompress(packed(path).read_bytes()).decode()
+    elif path.exists():
+        text = path.read_text()
+    else:
+        return
+    for line in text.splitlines():
+        try:
+            yield json.loads(line)
+        except json.JSONDecodeError:
+            continue
 
 
 def done_jobs(path: Path) -> set:
@@ -369,18 +412,20 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
         raise ValueError(f"lockstep must be at least 1, got {lockstep}")
     out_dir = Path(out_dir)
     path = out_dir / "episodes.jsonl"
-    if path.exists() and not resume:
+    if exists(path) and not resume:
         raise FileExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
     for m in methods:
         parse_method(m)  # refused before anything is written
     record = {"config": asdict(config), "methods": methods, "seeds": seeds, **(setup or {})}
-    old = _stored_setup(out_dir) if resume and path.exists() else None
+    old = _stored_setup(out_dir) if resume and exists(path) else None
     if old is not None:
         check_resume(old, record, out_dir / "setup.json")
     if ray_address is not None:
         _import_ray()  # before anything is written: a failed start leaves nothing behind
     out_dir.mkdir(parents=True, exist_ok=True)
     with OutLock(out_dir):  # one run a folder at a time
+        if not path.exists() and packed(path).exists():
+            _unpack(path)
         _drop_torn_line(path)
         done = done_jobs(path)
         todo = [(m, [s for s in seeds if (m, s) not in done]) for m in methods]

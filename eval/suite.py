@@ -119,7 +119,7 @@ def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: l
     folder, so that a method added later to the same OUT (``--resume``) joins the table. Base
     episodes already in ``OUT/base`` are used when base is not asked for. Writes
     ``OUT/<name>.md`` and ``OUT/<name>.json``; returns the summary."""
-    from eval.runner import read_episodes
+    from eval.runner import exists, read_episodes
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -127,7 +127,7 @@ def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: l
     episodes = {}
     if "base" in methods:
         episodes["base"] = run(base_config(config, suite), ["base"], out / "base")
-    elif (out / "base" / "episodes.jsonl").exists():
+    elif exists(out / "base" / "episodes.jsonl"):
         episodes["base"] = [e for e in read_episodes(out / "base" / "episodes.jsonl")
                             if all(f in e.get("scores", {}) for f in formulas)]
     others = [m for m in methods if m != "base"]

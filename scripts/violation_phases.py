@@ -24,7 +24,6 @@ the executed one, whether guidance was declined, and a cause:
 """
 
 import collections
-import json
 import sys
 
 import numpy as np
@@ -99,7 +98,9 @@ def main(rows):
 
 
 if __name__ == "__main__":
-    rows = [json.loads(line) for p in sys.argv[1:] if p != "--explain" for line in open(p) if line.strip()]
+    from eval.runner import read_episodes  # episodes.jsonl or its packed episodes.jsonl.gz
+
+    rows = [r for p in sys.argv[1:] if p != "--explain" for r in read_episodes(p)]
     main(rows)
     if "--explain" in sys.argv[1:]:
         explain(rows)

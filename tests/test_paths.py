@@ -1,7 +1,9 @@
 """Every path the documents cite exists: README.md, RESULTS.md, DEVELOPERS.md, the READMEs under
 benchmarks/, checkpoints/ and eval/tasks/, and the docstrings of the packages. A path is a word
 in backticks, or a markdown link, that starts with one of the tree's folders; paths a command
-writes (``runs/``, ``.gpu/``, a name with a placeholder) are not cited files."""
+writes (``runs/``, ``.gpu/``, a name with a placeholder) are not cited files. A run's
+``episodes.jsonl`` is committed packed (``episodes.jsonl.gz``, which every reader takes by
+either name)."""
 
 import ast
 import re
@@ -50,5 +52,8 @@ def test_every_cited_path_exists():
     sources = {name: (ROOT / name).read_text() for name in DOCS if (ROOT / name).exists()}
     sources.update(_docstrings())
     cited = {(src, p) for src, text in sources.items() for p in _cited(text)}
-    missing = sorted((src, p) for src, p in cited if not (ROOT / p).exists() and not _written_by_a_command(p))
+    def there(p: str) -> bool:
+        return (ROOT / p).exists() or (p.endswith("episodes.jsonl") and (ROOT / (p + ".gz")).exists())
+
+    missing = sorted((src, p) for src, p in cited if not there(p) and not _written_by_a_command(p))
     assert not missing, "cited paths that do not exist:\n" + "\n".join(f"  {src}: {p}" for src, p in missing)

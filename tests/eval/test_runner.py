@@ -301,3 +301,31 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(toy_run, tmp_path, sig
     timing = {"chunk_ms", "guidance_ms", "wall_s", "chunks"}
     for e in b:
         assert {k: v for k, v in e.items() if k not in timing} == {k: v for k, v in a[key(e)].items() if k not in timing}
+
+
+def test_a_packed_run_is_read_as_it_is_and_resumed_unpacked(tmp_path):
+    from eval.runner import exists, pack, packed, read_episodes
+
+    path = tmp_path / "episodes.jsonl"
+    lines = [{"method": "base", "seed": s, "success": True} for s in range(3)] + [{"method": "base", "seed": 9, "error": "x"}]
+    path.write_text("".join(json.dumps(r) + "\n" for r in lines))
+    plain = read_episodes(path)
+    gz = pack(path)
+    assert not path.exists() and gz == packed(path) and exists(path)
+    assert read_episodes(path) == plain == read_episodes(gz)  # by the plain name or its own
+    again = tmp_path / "again.jsonl"
+    again.write_bytes(b"".join(json.dumps(r).encode() + b"\n" for r in lines))
+    assert pack(again).read_bytes()[4:8] == b"\0\0\0\0"  # no time stamp: the same bytes every time
+
+
+def test_a_packed_run_is_refused_without_resume_and_continued_with_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(runner, "Runner", FakeRunner)
+    FakeRunner.crash = False
+    runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, setup={"commit": "a"})
+    runner.pack(tmp_path / "episodes.jsonl")
+    with pytest.raises(FileExistsError, match="--resume"):
+        runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path)
+    eps = runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path, resume=True, setup={"commit": "b"})
+    assert sorted(e["seed"] for e in eps) == [1, 2, 3]  # seeds 1 and 2 kept, only 3 ran
+    assert (tmp_path / "episodes.jsonl").exists() and not runner.packed(tmp_path / "episodes.jsonl").exists()
+    assert [json.loads(x)["commit"] for x in (tmp_path / "episodes.jsonl").read_text().splitlines()] == ["a", "a", "b"]
