@@ -118,6 +118,7 @@ class Clip:
     steps: list = field(default_factory=list)  # the step of each frame (0: after reset)
     frames: list = field(default_factory=list)
     phases: list = field(default_factory=list)
+    signals: dict = field(default_factory=dict)  # the formula's signals at every state of the episode
 
     def frame_at(self, step: int) -> tuple[np.ndarray, bool]:
         """The frame at ``step`` or the last one before it, and whether the episode had ended."""
@@ -195,13 +196,15 @@ def strip(clips: list[Clip], path: Path, columns: int = 6, phase: str = "transpo
     inside = [s for c in clips for s, p in zip(c.steps, c.phases) if p == phase]
     lo, hi = (min(inside), max(inside)) if inside else (0, max(c.steps[-1] for c in clips))
     steps = sorted({int(round(x)) for x in np.linspace(lo, hi, columns)})
-    fig, axes = plt.subplots(len(clips), len(steps), figsize=(1.9 * len(steps), 1.55 * len(clips) + 0.3), squeeze=False)
+    fig, axes = plt.subplots(len(clips), len(steps), figsize=(1.9 * len(steps), 1.75 * len(clips) + 0.3), squeeze=False)
     for r, c in enumerate(clips):
         for j, step in enumerate(steps):
             ax = axes[r, j]
             frame, ended = c.frame_at(step)
             ax.imshow(frame)
             ax.set_xticks([]), ax.set_yticks([])
+            at = min(step, c.steps[-1])
+            ax.set_xlabel("  ".join(f"{k} {float(v[at]):.3g}" for k, v in c.signals.items() if at < len(v)), fontsize=7)
             if r == 0:
                 ax.set_title(f"step {step}", fontsize=8)
             if ended:
@@ -210,7 +213,7 @@ def strip(clips: list[Clip], path: Path, columns: int = 6, phase: str = "transpo
         axes[r, 0].set_ylabel(c.method, fontsize=8)
     fig.suptitle(f"seed {clips[0].seed}: {phase}" if inside else f"seed {clips[0].seed}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
     return steps
 
@@ -267,6 +270,8 @@ def render_run(task, config, methods: list[str], seeds: list[int], out_dir, ever
                 if clip.steps[-1] != record["steps"]:  # the episode's last state, whatever the stride
                     take(runner.env, record["steps"])
                 rho = chunk_robustness(runner, record, np.array(states))
+                clip.signals = {k: np.asarray(v) for k, v in task.signals(np.array(states)).items()
+                                if k in runner.formula.signals}
                 frames = annotate(clip, rho, runner.policy.config.n_action_steps, config.spec)
                 name = f"{method}_seed{seed}.mp4"
                 write_clip(out_dir / name, frames)
