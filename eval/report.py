@@ -15,6 +15,14 @@ from diffsim_guide import jsonio
 from diffsim_guide.types import Task
 from eval.scoring import mcnemar, rate, wilson
 
+
+def vacuous(score: dict, reading: str = "receding") -> bool | None:
+    """Whether one episode's score (``eval.scoring.score_episode``) satisfied its formula only
+    vacuously (``eval.scoring.vacuity``): None for a formula without an implication or until,
+    or a score recorded before vacuity was."""
+    v = score.get("vacuity")
+    return None if v is None else bool(score[reading]["satisfied"] and v["vacuous"])
+
 LABELS = {"base": "Base policy", "rank": "Sample & rank", "guided": "Guidance"}
 
 
@@ -24,7 +32,13 @@ def formula_summary(episodes: list[dict], text: str) -> dict:
     sc = [e["scores"][text] for e in episodes]
     rec, epi = rate(s["receding"]["satisfied"] for s in sc), rate(s["episode"]["satisfied"] for s in sc)
     share = [s["receding"]["chunks_satisfied"] / s["receding"]["chunks"] for s in sc if s["receding"]["chunks"]]
+    vac = [vacuous(s) for s in sc]
+    extra = {}
+    if sc and all(v is not None for v in vac):  # satisfied only vacuously, in the receding reading
+        r = rate(vac)
+        extra["vacuous"] = {"satisfied": r["rate"], "satisfied_ci": r["ci"], "count": r["count"]}
     return {
+        **extra,
         "text": text,
         "receding": {"satisfied": rec["rate"], "satisfied_ci": rec["ci"], "count": rec["count"],
                      "chunks_satisfied": float(np.mean(share)) if share else float("nan"),
@@ -72,7 +86,12 @@ def summarize(episodes: list[dict], task: Task, spec: str | None = None) -> dict
             if m == "base":
                 continue
             ok = lambda e: e["scores"][spec]["receding"]["satisfied"]  # noqa: E731
-            out[m]["vs_base"] = vs_base(base, es, ok if "formula" in out[m] and "formula" in out["base"] else None)
+            scored = "formula" in out[m] and "formula" in out["base"]
+            out[m]["vs_base"] = vs_base(base, es, ok if scored else None)
+            if scored and "vacuous" in out[m]["formula"] and "vacuous" in out["base"]["formula"]:
+                # good: not satisfied only vacuously; 'broke' counts the seeds that became vacuous
+                out[m]["vs_base"]["vacuity"] = mcnemar({e["seed"]: not vacuous(e["scores"][spec]) for e in base},
+                                                       {e["seed"]: not vacuous(e["scores"][spec]) for e in es})
     return out
 
 
@@ -125,9 +144,14 @@ FORMULA_COLUMNS = (
 )
 
 
+VACUOUS_COLUMN = ("Formula, vacuous (%)", "formula.vacuous.satisfied", "pct")
+
+
 def _columns(task: Task, summary: dict | None = None) -> list:
     head, *rest = task.table_columns()  # the task's first column (the paper's) before success
     formula = list(FORMULA_COLUMNS) if summary and any("formula" in s for s in summary.values()) else []
+    if summary and any("vacuous" in s.get("formula", {}) for s in summary.values()):
+        formula.append(VACUOUS_COLUMN)
     return [head, ("Success (%)", "success", "pct"), *formula, *rest, ("Chunk (ms)", "chunk_ms", "{:.0f}")]
 
 
@@ -144,6 +168,10 @@ def markdown_table(summary: dict, task: Task) -> str:
              "states; episode: over the whole span to success (README, 'Scoring')."] if spec else []
     notes += ["Rates: percent of episodes [Wilson 95% interval]. vs base: seeds fixed/broken against the "
               "base policy on the same seeds, exact McNemar p (formula's receding reading; success)."]
+    if any("vacuous" in s.get("formula", {}) for s in summary.values()):
+        notes.append("Vacuous: satisfied only because every implication's antecedent never held (or every until's "
+                     "right side held at once); in vs base, 'vacuous: -k' counts the seeds that became vacuous, "
+                     "and VACUITY ROSE marks a row where more did than stopped (exact McNemar p < 0.1).")
     note = task.table_note()
     return "\n".join(rows + [""] + notes + ([note] if note else []))
 
@@ -152,8 +180,17 @@ def _paired(s: dict) -> str:
     v = s.get("vs_base")
     if not v:
         return "-"
-    parts = [f"{k}: +{c['fixed']}/-{c['broke']} p={c['p']:.2g}" for k, c in (("formula", v.get("formula")), ("success", v["success"])) if c]
+    parts = [f"{k}: +{c['fixed']}/-{c['broke']} p={c['p']:.2g}"
+             for k, c in (("formula", v.get("formula")), ("success", v["success"]), ("vacuous", v.get("vacuity"))) if c]
+    if vacuity_rose(v):
+        parts.append("VACUITY ROSE")
     return "; ".join(parts)
+
+
+def vacuity_rose(paired: dict) -> bool:
+    """More seeds became satisfied only vacuously against base than stopped, exact McNemar p < 0.1."""
+    c = (paired or {}).get("vacuity")
+    return bool(c and c["broke"] > c["fixed"] and c["p"] < 0.1)
 
 
 def write_report(episodes: list[dict], task: Task, out_dir, spec: str | None = None) -> dict:

@@ -32,12 +32,42 @@ def task_span(num_states: int, success_at: int | None) -> int:
     return num_states if success_at is None else min(num_states, success_at + 2)
 
 
+def conditions(formula: stl.Formula) -> list[stl.Formula]:
+    """The parts of a formula through which it can hold vacuously: every implication (true
+    wherever its antecedent is false) and every until (true at once wherever its right side
+    already holds), outermost first."""
+    out = [formula] if isinstance(formula, (stl.Implies, stl.Until)) else []
+    for child in formula.children:
+        out += conditions(child)
+    return out
+
+
+def vacuity(formula: stl.Formula, sig: dict) -> dict | None:
+    """Whether an episode's span ``sig`` (``{name: [n]}`` tensors) met each of the formula's
+    ``conditions`` only vacuously: an implication whose antecedent never held at any step of
+    the span, an until whose right side held at its first step. ``{"conditions": [{"formula",
+    "kind", "vacuous"}], "vacuous": every one vacuous}``, or None for a formula without any."""
+    parts = conditions(formula)
+    if not parts:
+        return None
+    rows = []
+    for c in parts:
+        if isinstance(c, stl.Implies):
+            trace = c.left.robustness_trace({k: v[None] for k, v in sig.items() if k in c.left.signals}, bounds="weak")
+            rows.append({"formula": str(c), "kind": "implication", "vacuous": bool((trace < 0).all())})
+        else:
+            first = c.psi.robustness({k: v[None] for k, v in sig.items() if k in c.psi.signals}, bounds="weak")
+            rows.append({"formula": str(c), "kind": "until", "vacuous": bool(first[0] >= 0)})
+    return {"conditions": rows, "vacuous": all(r["vacuous"] for r in rows)}
+
+
 def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, every: int, horizon: int,
                   scales: dict | None = None, per_chunk: bool = False) -> dict:
     """One episode's formula scores from its signals ``{name: [T]}`` over every state.
 
     Returns ``{"span": n, "receding": {"satisfied", "chunks", "chunks_satisfied", "robustness"
-    (the lowest chunk start's)}, "episode": {"satisfied", "robustness"}}``; ``per_chunk``: also
+    (the lowest chunk start's)}, "episode": {"satisfied", "robustness"}}``, and ``"vacuity"``
+    (``vacuity``) for a formula with an implication or an until; ``per_chunk``: also
     ``receding["per_chunk"]``, every chunk start's robustness in order."""
     phi = stl.normalize(formula, scales or {})
     n = task_span(len(next(iter(signals.values()))), success_at)
@@ -55,6 +85,7 @@ def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, e
     else:
         chunk_rho = np.zeros(0)
     whole = float(phi.robustness({k: v[None] for k, v in sig.items()}, bounds="weak")[0])
+    vac = vacuity(phi, sig)
     return {
         "span": n,
         "receding": {"satisfied": bool(np.all(chunk_rho >= 0)), "chunks": len(chunk_rho),
@@ -62,6 +93,7 @@ def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, e
                      "robustness": float(chunk_rho.min()) if len(chunk_rho) else math.inf,
                      **({"per_chunk": chunk_rho.tolist()} if per_chunk else {})},
         "episode": {"satisfied": whole >= 0, "robustness": whole},
+        **({"vacuity": vac} if vac is not None else {}),
     }
 
 

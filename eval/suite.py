@@ -29,8 +29,8 @@ from pathlib import Path
 
 import stl
 from diffsim_guide import jsonio
-from eval.report import chunk_counts, label, vs_base
-from eval.scoring import rate
+from eval.report import chunk_counts, label, vacuity_rose, vacuous, vs_base
+from eval.scoring import mcnemar, rate
 
 
 @dataclass(frozen=True)
@@ -162,8 +162,15 @@ def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds) -> dict
                  "success": rate(e["success"] for e in es)}
             c.update({k: rate(e[k] for e in es) for _, k in task_rates})
             c.update(chunk_counts(es))
+            vac = [vacuous(e["scores"][s.formula], s.reading) for e in es]
+            if es and all(v is not None for v in vac):
+                c["vacuous"] = rate(vac)
             if m != "base" and base:
                 c["vs_base"] = vs_base(base, es, ok)
+                if "vacuous" in c and base and all(vacuous(e["scores"][s.formula], s.reading) is not None for e in base):
+                    c["vs_base"]["vacuity"] = mcnemar(
+                        {e["seed"]: not vacuous(e["scores"][s.formula], s.reading) for e in base},
+                        {e["seed"]: not vacuous(e["scores"][s.formula], s.reading) for e in es})
             cells[m] = c
         rows.append({"name": s.name, "formula": s.formula, "anchor": s.anchor, "guide_during": s.guide_during,
                      "reading": s.reading,
@@ -187,6 +194,8 @@ def _flags(cells: dict) -> dict:
             f.append("lost success")
         if c["reading"]["rate"] < 0.95:
             f.append("below 95%")
+        if vacuity_rose(c.get("vs_base")):
+            f.append("vacuity rose")
         out[m] = f
     return out
 
@@ -205,9 +214,9 @@ def suite_table(summary: dict) -> str:
     for r in summary["rows"]:
         methods += [m for m in r["methods"] if m not in methods]
     rates = summary["task_rates"]
-    lines = ["| Formula | Reading | Method | Satisfied (%) | Success (%) |" + "".join(f" {h} |" for h, _ in rates)
+    lines = ["| Formula | Reading | Method | Satisfied (%) | Vacuous (%) | Success (%) |" + "".join(f" {h} |" for h, _ in rates)
              + " Declined chunks | vs base (formula) | Flags |",
-             "|---|---|---|---|---|" + "---|" * len(rates) + "---|---|---|"]
+             "|---|---|---|---|---|---|" + "---|" * len(rates) + "---|---|---|"]
     for r in summary["rows"]:
         for m in methods:
             c = r["methods"].get(m)
@@ -216,11 +225,15 @@ def suite_table(summary: dict) -> str:
             v = c.get("vs_base", {}).get("formula")
             paired = f"+{v['fixed']}/-{v['broke']}, p={v['p']:.2g}" if v else "-"
             flags = ", ".join(r["flags"].get(m, [])) or "-"
-            lines.append(f"| `{r['formula']}` | {r['reading']} | {label(m)} | {_pct(c['reading'])} | {_pct(c['success'])} |"
+            lines.append(f"| `{r['formula']}` | {r['reading']} | {label(m)} | {_pct(c['reading'])} | {_pct(c.get('vacuous'))} "
+                         f"| {_pct(c['success'])} |"
                          + "".join(f" {_pct(c.get(k))} |" for _, k in rates)
                          + f" {c['declined_chunks']} of {c['guided_chunks']} | {paired} | {flags} |")
     lines += ["", "Satisfied: the formula's reading (receding: at every chunk start over the next 16 executed "
               "states; episode: over the whole span to success) in percent of episodes [Wilson 95%]. "
               "Flags: 'lost success' where guidance broke more seeds' success than it fixed (exact McNemar "
-              "p < 0.1) or fell more than 2 points below base: the formula conflicts with the task."]
+              "p < 0.1) or fell more than 2 points below base: the formula conflicts with the task. Vacuous: "
+              "satisfied only because every implication's antecedent never held (or every until's right side "
+              "held at once); '-' for a formula without either. 'vacuity rose' where more seeds became vacuous "
+              "against base than stopped (exact McNemar p < 0.1)."]
     return "\n".join(lines)

@@ -62,3 +62,61 @@ def test_mcnemar_exact_against_known_values():
     assert m["fixed_seeds"] == list(range(10)) and m["broke_seeds"] == [10, 11]
     assert mcnemar({1: True}, {1: True})["p"] == 1.0
     assert mcnemar({1: True, 2: False}, {2: True, 3: True})["paired"] == 1  # only the seeds both hold
+
+
+def test_vacuity_of_implications_and_untils():
+    from eval.scoring import conditions
+
+    phi = stl.parse("G(can_height > 0.06 -> can_tilt_deg < 5) & ((can_z < 1.05) U (can_bin_dist < 0))")
+    assert [type(c).__name__ for c in conditions(phi)] == ["Implies", "Until"]
+    assert "vacuity" not in score_episode(stl.parse("G(can_tilt_deg < 5)"), {"can_tilt_deg": np.ones(20)}, None, 8, 16)
+    never = {"can_height": np.full(30, 0.02), "can_tilt_deg": np.full(30, 10.0)}
+    imp = stl.parse("G(can_height > 0.06 -> can_tilt_deg < 5)")
+    s = score_episode(imp, never, None, 8, 16)
+    assert s["receding"]["satisfied"] and s["vacuity"]["vacuous"]  # true only because the can was never lifted
+    lifted = {**never, "can_height": np.r_[np.full(10, 0.02), np.full(20, 0.1)]}
+    s = score_episode(imp, lifted, None, 8, 16)
+    assert not s["vacuity"]["vacuous"] and not s["receding"]["satisfied"]
+    lifted_late = {**never, "can_height": np.r_[np.full(25, 0.02), np.full(5, 0.1)]}
+    s = score_episode(imp, lifted_late, 20, 8, 16)  # lifted after the task's span: still vacuous
+    assert s["vacuity"]["vacuous"]
+    until = stl.parse("(can_z < 1.05) U (can_bin_dist < 0)")
+    at_once = score_episode(until, {"can_z": np.ones(20), "can_bin_dist": -np.ones(20)}, None, 8, 16)
+    later = score_episode(until, {"can_z": np.ones(20), "can_bin_dist": np.r_[np.ones(5), -np.ones(15)]}, None, 8, 16)
+    assert at_once["vacuity"]["vacuous"] and not later["vacuity"]["vacuous"]
+
+
+def _episode(method, seed, score):
+    return {"method": method, "seed": seed, "success": True, "steps": 10, "chunk_ms": 1.0, "guidance_ms": 0.0,
+            "skipped_nonfinite": 0, "chunks": [], "max_y_m": 0.0, "violation": False, "scores": {SPEC: score}}
+
+
+SPEC = "G(a > 0 -> b > 0)"
+
+
+def _score(satisfied, vacuous):
+    return {"receding": {"satisfied": satisfied, "chunks": 1, "chunks_satisfied": int(satisfied), "robustness": 1.0},
+            "episode": {"satisfied": satisfied, "robustness": 1.0},
+            "vacuity": {"conditions": [], "vacuous": vacuous}}
+
+
+def test_a_row_whose_vacuity_rose_is_flagged_in_both_tables():
+    from eval.report import markdown_table, summarize
+    from eval.suite import SuiteSpec, suite_table, summarize_suite
+    from eval.tasks.toy import TASK
+
+    base = [_episode("base", s, _score(s < 4, False)) for s in range(10)]  # satisfied on 4 seeds, never vacuously
+    guided = [_episode("guided-learned", s, _score(True, s >= 2)) for s in range(10)]  # 8 seeds satisfied vacuously
+    summary = summarize(base + guided, TASK, spec=SPEC)
+    assert summary["guided-learned"]["formula"]["vacuous"]["count"] == 8
+    assert summary["guided-learned"]["vs_base"]["vacuity"]["broke"] == 8
+    table = markdown_table(summary, TASK)
+    row = next(line for line in table.splitlines() if line.startswith("| Guidance"))
+    assert "Formula, vacuous (%)" in table and "VACUITY ROSE" in row and "| 80 [49, 94] |" in row
+    honest = [_episode("guided-learned", s, _score(True, False)) for s in range(10)]
+    table = markdown_table(summarize(base + honest, TASK, spec=SPEC), TASK)
+    assert "VACUITY ROSE" not in next(line for line in table.splitlines() if line.startswith("| Guidance"))
+    suite = [SuiteSpec(name="imp", formula=SPEC)]
+    rows = summarize_suite(suite, {"base": base, "imp": guided}, TASK, range(10))
+    assert "vacuity rose" in rows["rows"][0]["flags"]["guided-learned"]
+    assert "| 80 [49, 94] |" in suite_table(rows)
