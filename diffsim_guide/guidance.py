@@ -82,6 +82,8 @@ class Objective:
                  scales: dict | None = None):
         self.policy, self.dynamics, self.cfg = policy, dynamics, cfg
         self.formula = stl.normalize(formula, scales) if cfg.normalize and scales else formula
+        if cfg.antecedents == "held":  # the same robustness; no gradient through an antecedent
+            self.formula = stl.held_antecedents(self.formula)
         self.horizon = min(cfg.horizon or dynamics.horizon, policy.config.horizon)
         check_formula(formula, dynamics, self.horizon, cfg.truncate or cfg.anchor == "episode")
 

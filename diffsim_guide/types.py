@@ -298,9 +298,14 @@ class GuidanceConfig:
     # most favourable: a deadline not yet in view costs nothing, what the trace violates still
     # counts) or 'weak' (windows cut at the prediction's end, rtamt's weak bounds)
     future: str = "optimistic"
+    # implications' antecedents: 'guided' (the gradient may raise an implication by falsifying its
+    # antecedent) or 'held' (read, not changed: only the consequent is guided; stl.held_antecedents)
+    antecedents: str = "guided"
 
     def __post_init__(self):
         self.frozen_dims = tuple(int(d) for d in self.frozen_dims)
+        if self.antecedents not in ("guided", "held"):
+            raise ValueError(f"antecedents must be 'guided' or 'held', got {self.antecedents!r}")
         if self.target not in ("sample", "pred_x0"):
             raise ValueError(f"target must be 'sample' or 'pred_x0', got {self.target!r}")
         if self.anchor not in ("chunk", "episode"):

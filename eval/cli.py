@@ -251,7 +251,8 @@ def _eval_config(args, task, **extra):
                               temperature=args.temperature, rank_samples=args.rank_samples, target=args.target,
                               last_k=args.last_k or None, truncate=args.truncate, margin=args.margin,
                               normalize=args.normalize, unit_step=args.unit_step, decline=args.decline,
-                              anchor=args.anchor, future=args.future, frozen_dims=task.frozen_action_dims)
+                              anchor=args.anchor, future=args.future, antecedents=args.antecedents,
+                              frozen_dims=task.frozen_action_dims)
     sim = SimConfig(estimator=args.sim_estimator, step=args.sim_step, samples=args.sim_samples, threads=args.sim_threads,
                     device=args.sim_device, prune_parked=args.sim_prune_parked)
     # paths as Path spells them ('./checkpoints/policy.pt' is 'checkpoints/policy.pt'), so that a resume compares them alike
@@ -661,6 +662,9 @@ def _add_run_options(v) -> None:
     v.add_argument("--final-keep-best", action="store_true",
                    help="return the final ascent's chunk of highest predicted robustness, not its last step's")
     v.add_argument("--semantics", choices=["exact", "smooth"], default=d.semantics)
+    v.add_argument("--antecedents", choices=["guided", "held"], default=d.antecedents,
+                   help="an implication's antecedent: guided (the default: guidance may also meet the wish by "
+                   "falsifying it) or held (read, not changed: only the consequent is guided; RESULTS.md, 'Vacuity')")
     v.add_argument("--temperature", type=float, default=d.temperature,
                    help=f"of the smooth min/max, in signal scales (default {d.temperature})")
     v.add_argument("--target", choices=["sample", "pred_x0"], default=d.target,

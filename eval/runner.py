@@ -507,7 +507,9 @@ def check_resume(old: dict, new: dict, where) -> None:
     commit may differ). Raises ValueError naming the fields that differ."""
     old, new = (_flat(jsonio.finite(d)) for d in (old, new))  # as JSON holds them: tuples as lists
     keys = sorted(k for k in set(old) | set(new) if k == "sha256" or k.startswith("config."))
-    diff = [k for k in keys if old.get(k) != new.get(k)]
+    added = _flat(jsonio.finite({"config": asdict(EvalConfig())}))  # a field added since the run, at its default,
+    diff = [k for k in keys if old.get(k) != new.get(k)  # changes nothing the run did
+            and not (k not in old and k in added and new.get(k) == added[k])]
     if diff:
         shown = "; ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in diff[:4])
         raise ValueError(f"--resume with other settings than {where} ({shown}{' ...' if len(diff) > 4 else ''}): "

@@ -13,18 +13,20 @@ from stl.formula import (
     Comparison,
     Eventually,
     Formula,
+    Held,
     Implies,
     Not,
     Or,
     Predicate,
     Until,
     conjunction,
+    held_antecedents,
     normalize,
 )
 from stl.parser import parse
 
 __all__ = [
-    "Always", "And", "Comparison", "Eventually", "Formula", "HorizonError", "Implies",
+    "Always", "And", "Comparison", "Eventually", "Formula", "Held", "HorizonError", "Implies",
     "MissingSignalError", "Not", "Or", "Predicate", "STLSyntaxError", "Until", "conjunction",
-    "normalize", "parse",
+    "held_antecedents", "normalize", "parse",
 ]

@@ -414,6 +414,39 @@ class Implies(Formula):
         return f"({self.left} -> {self.right})"
 
 
+@dataclass(frozen=True)
+class Held(Formula):
+    """``child`` with the same robustness and no gradient (a stop-gradient): what guidance may
+    read but not change. ``held_antecedents`` puts every implication's antecedent in one."""
+
+    child: Formula
+
+    @property
+    def children(self):
+        return (self.child,)
+
+    def _eval(self, sig, ctx, n):
+        return self.child._eval(sig, ctx, n).detach()
+
+    def __str__(self) -> str:
+        return str(self.child)
+
+
+def held_antecedents(formula: Formula) -> Formula:
+    """The same formula, the same robustness, with every implication's antecedent ``Held``: a
+    gradient ascent on it can raise an implication only through its consequent, never by
+    falsifying the antecedent (a wish about the grasp met by never grasping)."""
+    if isinstance(formula, Implies):
+        return Implies(Held(held_antecedents(formula.left)), held_antecedents(formula.right))
+    if not formula.children or isinstance(formula, Held):
+        return formula
+    fields = {f.name: getattr(formula, f.name) for f in dataclasses.fields(formula)}
+    for k, v in fields.items():
+        if isinstance(v, Formula):
+            fields[k] = held_antecedents(v)
+    return type(formula)(**fields)
+
+
 # ---------------------------------------------------------------------------------------
 # Temporal operators
 # ---------------------------------------------------------------------------------------

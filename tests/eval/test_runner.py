@@ -329,3 +329,14 @@ def test_a_packed_run_is_refused_without_resume_and_continued_with_it(tmp_path, 
     assert sorted(e["seed"] for e in eps) == [1, 2, 3]  # seeds 1 and 2 kept, only 3 ran
     assert (tmp_path / "episodes.jsonl").exists() and not runner.packed(tmp_path / "episodes.jsonl").exists()
     assert [json.loads(x)["commit"] for x in (tmp_path / "episodes.jsonl").read_text().splitlines()] == ["a", "a", "b"]
+
+
+def test_a_run_from_before_a_field_existed_resumes_at_its_default_only():
+    from dataclasses import asdict, replace
+
+    old = {"config": asdict(CONFIG)}
+    del old["config"]["guidance"]["antecedents"]  # recorded before the option existed
+    runner.check_resume(old, {"config": asdict(CONFIG)}, "setup.json")  # its default: what the run did
+    with pytest.raises(ValueError, match=r"config\.guidance\.antecedents"):
+        runner.check_resume(old, {"config": asdict(replace(CONFIG, guidance=replace(CONFIG.guidance, antecedents="held")))},
+                            "setup.json")

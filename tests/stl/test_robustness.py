@@ -208,3 +208,23 @@ def test_the_unknown_future_bounds_every_continuation(f, data, T):
     assert ra == rb
     assert ra >= f.robustness(a, bounds="weak").item() and ra >= f.robustness(b, bounds="weak").item()
     assert f.robustness(a, bounds="weak", known=T).item() == f.robustness(a, bounds="weak").item()
+
+
+def test_held_antecedents_keep_the_robustness_and_guide_only_the_consequent():
+    import stl
+
+    phi = stl.parse("G(near < 0.03 -> tilt < 3)")
+    held = stl.held_antecedents(phi)
+    near = torch.tensor([[0.01, 0.02, 0.05, 0.01]], requires_grad=True)
+    tilt = torch.tensor([[3.01, 1.0, 9.0, 3.01]], requires_grad=True)  # violated where the hand is near
+    for semantics in ("exact", "smooth"):
+        a = phi.robustness({"near": near, "tilt": tilt}, semantics=semantics, temperature=0.05)
+        b = held.robustness({"near": near, "tilt": tilt}, semantics=semantics, temperature=0.05)
+        torch.testing.assert_close(a, b)
+        g_free = torch.autograd.grad(a.sum(), (near, tilt), allow_unused=True)
+        g_held = torch.autograd.grad(b.sum(), (near, tilt), allow_unused=True)
+        assert g_held[0] is None or g_held[0].abs().sum() == 0  # held: never push the hand away from the can
+        assert g_held[1].abs().sum() > 0  # the tilt is still guided
+        if semantics == "smooth":  # guided: the max shares its gradient with the antecedent too
+            assert g_free[0].abs().sum() > 0
+    assert str(held) == str(phi) and held.horizon == phi.horizon
