@@ -398,13 +398,15 @@ def _videos(args, task, config, methods: list[str], seeds: list[int], out: Path,
     from eval import render
 
     shown = seeds[: args.video]
+    lockstep = getattr(args, "lockstep", 1)  # the run's groups, so that each clip is the run's episode
+    groups = [g for g in (seeds[i:i + lockstep] for i in range(0, len(seeds), lockstep)) if set(g) & set(shown)]
     bar = tqdm(total=len(shown) * len(methods), desc="video", unit="clip")
 
     def progress(clip):
         bar.update(1)
         bar.set_postfix(last=f"{clip['method']} seed {clip['seed']}", ms_frame=clip["ms_per_frame"])
 
-    index = render.render_run(task, config, methods, shown, out / "videos", args.video_every, stored, progress)
+    index = render.render_run(task, config, methods, shown, out / "videos", args.video_every, stored, progress, groups)
     bar.close()
     differ = [f"{c['method']} seed {c['seed']}" for c in index["clips"] if c["matches"] is False]
     print(f"videos in {out / 'videos'}/ ({len(index['clips'])} clips, {len(index['side_by_side'])} side by side, "
@@ -705,8 +707,8 @@ def _add_video_options(v) -> None:
                    help="after the run, render the first K seeds of every method into OUT/videos: a clip per episode "
                    "(<method>_seed<seed>.mp4) with the step, phase and the formula's robustness of the executed window "
                    "on each frame, the methods side by side, a strip of transport frames (pip install -e '.[video]'; "
-                   "on a CPU machine OSMesa: apt-get install libosmesa6). The episodes are run again for it and "
-                   "checked against the run's; the run's timings do not include rendering")
+                   "on a CPU machine OSMesa: apt-get install libosmesa6). The episodes are run again for it (in "
+                   "the run's lockstep groups) and checked against the run's; the run's timings do not include rendering")
     v.add_argument("--video-every", type=int, default=4, metavar="N",
                    help="a frame every N steps (default 4: a 300-step episode is a 7.5 s clip at 10 fps)")
 

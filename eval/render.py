@@ -231,10 +231,12 @@ def _scores(r: dict) -> dict:
 
 
 def render_run(task, config, methods: list[str], seeds: list[int], out_dir, every: int, stored: list[dict] | None = None,
-               progress=None) -> dict:
+               progress=None, groups: list[list[int]] | None = None) -> dict:
     """Render ``seeds`` of every method into ``out_dir`` (see the module's docstring); returns
     the index written to ``out_dir/index.json``: per clip its frames, rendering seconds and
-    whether its episode matches the stored one of the same method and seed."""
+    whether its episode matches the stored one of the same method and seed. ``groups``: the
+    run's lockstep groups (lists of seeds) that hold ``seeds``, each run again whole so that
+    its episodes are the run's to the bit (a batch's rounding is its own); None: one by one."""
     from diffsim_guide import jsonio
     from eval.runner import Runner
 
@@ -245,53 +247,65 @@ def render_run(task, config, methods: list[str], seeds: list[int], out_dir, ever
     model, _ = runner.env.model_data()
     camera = Camera(model, task.camera)
     by_key = {(e["method"], e["seed"]): e for e in stored or []}
+    shown = set(seeds)
+    groups = groups or [[s] for s in seeds]
     index = {"backend": os.environ.get("MUJOCO_GL"), "camera": task.camera, "size": [WIDTH, HEIGHT], "every": every,
-             "fps": FPS, "clips": [], "side_by_side": [], "strips": []}
+             "fps": FPS, "groups": groups, "clips": [], "side_by_side": [], "strips": []}
+    clips: dict = {}  # (method, seed) -> (Clip, its frames labeled)
     try:
-        for seed in seeds:
-            clips, labeled = [], []
-            for method in methods:
-                clip, states = Clip(method, seed), []
+        for method in methods:
+            for group in groups:
+                taken = {s: (Clip(method, s), []) for s in group if s in shown}  # seed -> (clip, every state)
 
-                def take(env, step, clip=clip):
+                def take(seed, env, step):
+                    clip = taken[seed][0]
                     clip.steps.append(step)
                     clip.frames.append(camera(env.model_data()[1]))
                     clip.phases.append(task.phase_of(env))
 
-                def on_step(env, step, take=take, states=states):  # step 0: after reset; then after each action
-                    states.append(env.state())
-                    if step % every == 0:
-                        take(env, step)
+                def on_step(seed, env, step):  # step 0: after reset; then after each action
+                    if seed in taken:
+                        taken[seed][1].append(env.state())
+                        if step % every == 0:
+                            take(seed, env, step)
 
                 t0, s0 = time.perf_counter(), camera.seconds
-                record = runner.run(method, seed, on_step=on_step)
-                if "error" in record:
-                    raise RuntimeError(f"{method} seed {seed} failed while rendering: {record['error']}")
-                if clip.steps[-1] != record["steps"]:  # the episode's last state, whatever the stride
-                    take(runner.env, record["steps"])
-                rho = chunk_robustness(runner, record, np.array(states))
-                clip.signals = {k: np.asarray(v) for k, v in task.signals(np.array(states)).items()
-                                if k in runner.formula.signals}
-                frames = annotate(clip, rho, runner.policy.config.n_action_steps, config.spec)
-                name = f"{method}_seed{seed}.mp4"
-                write_clip(out_dir / name, frames)
-                old = by_key.get((method, seed))
-                index["clips"].append({"file": name, "method": method, "seed": seed, "frames": len(frames),
-                                       "steps": record["steps"], "success": record["success"],
-                                       "render_s": round(camera.seconds - s0, 3),
-                                       "ms_per_frame": round(1e3 * (camera.seconds - s0) / max(len(frames), 1), 1),
-                                       "episode_s": round(time.perf_counter() - t0, 2),
-                                       "matches": None if old is None else same_episode(old, record)})
-                clips.append(clip)
-                labeled.append(frames)
-                if progress is not None:
-                    progress(index["clips"][-1])
-            if len(clips) > 1:
+                records = runner.run_many(method, list(group), on_step=on_step)
+                for slot, (seed, record) in enumerate(zip(group, records)):
+                    if seed not in taken:
+                        continue
+                    if "error" in record:
+                        raise RuntimeError(f"{method} seed {seed} failed while rendering: {record['error']}")
+                    clip, states = taken[seed]
+                    if clip.steps[-1] != record["steps"]:  # the episode's last state, whatever the stride
+                        take(seed, runner.slot_env(slot), record["steps"])
+                    rho = chunk_robustness(runner, record, np.array(states))
+                    clip.signals = {k: np.asarray(v) for k, v in task.signals(np.array(states)).items()
+                                    if k in runner.formula.signals}
+                    frames = annotate(clip, rho, runner.policy.config.n_action_steps, config.spec)
+                    name = f"{method}_seed{seed}.mp4"
+                    write_clip(out_dir / name, frames)
+                    old = by_key.get((method, seed))
+                    index["clips"].append({"file": name, "method": method, "seed": seed, "frames": len(frames),
+                                           "steps": record["steps"], "success": record["success"],
+                                           "matches": None if old is None else same_episode(old, record)})
+                    clips[(method, seed)] = (clip, frames)
+                render_s = camera.seconds - s0
+                n = sum(len(taken[s][0].frames) for s in taken)
+                for c in index["clips"][-len(taken):]:  # the group's rendering and wall time, shared by its clips
+                    c.update(render_s=round(render_s * c["frames"] / max(n, 1), 3),
+                             ms_per_frame=round(1e3 * render_s / max(n, 1), 1),
+                             group_s=round(time.perf_counter() - t0, 2))
+                    if progress is not None:
+                        progress(c)
+        for seed in seeds:
+            row = [clips[(m, seed)] for m in methods]
+            if len(row) > 1:
                 name = f"side_by_side_seed{seed}.mp4"
-                write_clip(out_dir / name, side_by_side(clips, labeled))
+                write_clip(out_dir / name, side_by_side([c for c, _ in row], [f for _, f in row]))
                 index["side_by_side"].append(name)
             name = f"strip_seed{seed}.png"
-            index["strips"].append({"file": name, "steps": strip(clips, out_dir / name)})
+            index["strips"].append({"file": name, "steps": strip([c for c, _ in row], out_dir / name)})
     finally:
         camera.close()
     n = sum(c["frames"] for c in index["clips"])

@@ -112,23 +112,26 @@ class Runner:
             self.envs.append(self.task.make_env())
         return self.envs[slot]
 
-    def run(self, method: str, seed: int, on_step=None) -> dict:
-        """One episode. ``on_step(env, t)``: called with the live environment after the reset
-        (t = 0) and after every action (t = 1, 2, ...), to read it, never to change it (the
-        videos of ``eval.render``)."""
-        return self.run_many(method, [seed], on_step)[0]
+    def run(self, method: str, seed: int) -> dict:
+        return self.run_many(method, [seed])[0]
 
     def run_many(self, method: str, seeds: list[int], on_step=None) -> list[dict]:
         """The episodes of ``seeds`` in lockstep, one environment each: at every chunk boundary
         the episodes that need a chunk are sampled in one batch (``Sampler.sample_many``). Each
         episode draws from its own generator, so a seed gives the same episode, up to the
         batched arithmetic's rounding, whichever episodes share its batch. An episode that
-        fails gives its error and the others go on; a failed batch fails its episodes."""
+        fails gives its error and the others go on; a failed batch fails its episodes.
+
+        ``on_step(seed, env, t)``: called with each episode's live environment after its reset
+        (t = 0) and after every action (t = 1, 2, ...), to read it, never to change it (the
+        videos of ``eval.render``)."""
         from diffsim_guide.guidance import Sampler
 
         sampler, dyn, refine = self.sampler(method)
         base = Sampler(self.policy, "base")
-        episodes = {i: self._episode(method, seed, self.slot_env(i), dyn, refine, on_step) for i, seed in enumerate(seeds)}
+        episodes = {i: self._episode(method, seed, self.slot_env(i), dyn, refine,
+                                     None if on_step is None else (lambda env, t, seed=seed: on_step(seed, env, t)))
+                    for i, seed in enumerate(seeds)}
         pending = {}  # slot -> (its episode's Request, whether it is guided)
         out: list[dict | None] = [None] * len(seeds)
 
@@ -167,8 +170,8 @@ class Runner:
     def _episode(self, method: str, seed: int, env, dyn, refine=None, on_step=None):
         """One episode as a coroutine: it yields ``(Request, guided)`` at every chunk boundary,
         is sent ``(chunk, record)`` back, and returns the episode's record. ``refine``: the
-        method's second dynamics (``split_dynamics``), started beside the first; ``on_step``:
-        ``run``'s."""
+        method's second dynamics (``split_dynamics``), started beside the first; ``on_step(env, t)``:
+        ``run_many``'s, for this episode."""
         from diffsim_guide.guidance import Request
 
         cfg, task = self.config, self.task

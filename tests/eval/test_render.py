@@ -115,12 +115,12 @@ import sys
 from eval.cli import main
 sys.exit(main(["eval", "--task", "toy", "--policy", {str(toy_run / 'policy.pt')!r}, "--wm", {str(toy_run / 'wm.pt')!r},
                "--methods", "base", "guided-learned", "--episodes", "2", "--spec", "G(hand_y < 0)",
-               "--video", "1", "--video-every", "10", "--out", {str(out)!r}]))
+               "--video", "1", "--video-every", "10", "--lockstep", "2", "--out", {str(out)!r}]))
 """
     r = _child(code)
     assert r.returncode == 0, r.stderr[-3000:]
     index = json.loads((out / "videos" / "index.json").read_text())
-    assert index["backend"] in GL and len(index["clips"]) == 2
+    assert index["backend"] in GL and len(index["clips"]) == 2 and len(index["groups"]) == 1  # the lockstep pair, rerun whole
     eps = {(e["method"], e["seed"]): e for e in map(json.loads, (out / "episodes.jsonl").read_text().splitlines())}
     import imageio.v2 as imageio
 
