@@ -1,0 +1,42 @@
+"""One table for several run folders of the same formula and seeds (for example a row added later
+in a folder of its own), each method's rates with their intervals and McNemar against base on
+the seeds both hold:
+
+    python scripts/merge_runs.py OUT SPEC FIRST_SEED EPISODES RUN[:SUFFIX] [RUN[:SUFFIX] ...]
+
+Writes OUT/table.md and OUT/summary.json; a (method, seed) found in two folders counts once (the
+first folder's). ``RUN:SUFFIX`` names that folder's methods apart (``guided-learned`` becomes
+``guided-learned-SUFFIX``): a run of the same method at another setting."""
+
+import sys
+from pathlib import Path
+
+from diffsim_guide import jsonio
+from eval.report import markdown_table, summarize
+from eval.runner import read_episodes
+from eval.tasks import get_task
+
+
+def main(argv: list[str]) -> int:
+    out, spec, first, n, *runs = argv
+    seeds = set(range(int(first), int(first) + int(n)))
+    seen, episodes = set(), []
+    for spec_run in runs:
+        run, _, suffix = spec_run.partition(":")
+        for e in read_episodes(Path(run) / "episodes.jsonl"):
+            if suffix and e["method"] != "base":
+                e = {**e, "method": f"{e['method']}-{suffix}"}
+            if e["seed"] in seeds and (e["method"], e["seed"]) not in seen:
+                seen.add((e["method"], e["seed"]))
+                episodes.append(e)
+    summary = summarize(episodes, get_task("can"), spec)
+    Path(out).mkdir(parents=True, exist_ok=True)
+    table = markdown_table(summary, get_task("can"))
+    (Path(out) / "table.md").write_text(table + "\n")
+    (Path(out) / "summary.json").write_text(jsonio.dumps(summary, indent=1))
+    print(table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
