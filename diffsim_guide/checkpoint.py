@@ -33,7 +33,7 @@ def config_diff(expected, actual, fields=None) -> dict:
     """{field: (expected, actual)} for the ``fields`` (default: all) of two config dataclasses
     that differ; a field of ``expected`` that is None is not compared."""
     names = fields or [f.name for f in dataclasses.fields(actual)]
-    return {f: (getattr(expected, f), getattr(actual, f)) for f in names
+    return {f: (getattr(expected, f), getattr(actual, f)) for f in names  # the configuration's fields by name
             if getattr(expected, f) is not None and getattr(expected, f) != getattr(actual, f)}
 
 
@@ -105,7 +105,7 @@ def plain(value):
     """``value`` as the plain data ``load_plain`` reads: dataclasses and mappings as dicts,
     numpy arrays as tensors, numpy scalars as Python numbers; anything else is refused."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        return {f.name: plain(getattr(value, f.name)) for f in dataclasses.fields(value)}  # a dataclass's fields by name
     if isinstance(value, dict):
         return {(k if isinstance(k, (str, int)) else str(k)): plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):

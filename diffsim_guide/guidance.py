@@ -261,7 +261,7 @@ class Sampler:
         """The requests' starts (or histories) for a batch of ``n`` rows per request: the one
         request's own when there is one (every backend takes that), else a list of one per row."""
         if len(requests) == 1:
-            return getattr(requests[0], field)
+            return getattr(requests[0], field)  # a Request field by name
         if all(getattr(r, field) is None for r in requests):
             return None
         return [getattr(r, field) for r in requests for _ in range(n)]

@@ -63,6 +63,7 @@ def _encode(value, arrays: dict):
         name = f"{cls.__module__}.{cls.__qualname__}"
         if not name.startswith(TRUSTED_MODULES):
             raise NotPlainData(f"{name} is not a dataclass of this project")
+        # a dataclass's fields by name
         return {"__dataclass__": name, "fields": {f.name: _encode(getattr(value, f.name), arrays)
                                                   for f in dataclasses.fields(value)}}
     raise NotPlainData(f"a {type(value).__name__} is not plain data")
@@ -72,7 +73,7 @@ def _dataclass(name: str, path):
     module, _, qualname = name.rpartition(".")
     if not name.startswith(TRUSTED_MODULES) or not module or "." in qualname:
         raise NotPlainData(f"{path} names {name!r}, which is not a dataclass of this project")
-    try:
+    try:  # a class of this project's, by name
         cls = getattr(importlib.import_module(module), qualname)
     except (ImportError, AttributeError):
         raise NotPlainData(f"{path} names {name!r}, which this version does not define") from None

@@ -197,7 +197,7 @@ def _load_libmujoco():
     fns = {}
     for name, args in (("mj_step1", [ptr, ptr]), ("mj_step2", [ptr, ptr]), ("mj_jacSite", [ptr, ptr, ptr, ptr, ctypes.c_int]),
                        ("mj_fullM", [ptr, ptr, ptr])):
-        f = getattr(lib, name)
+        f = getattr(lib, name)  # a compiled symbol by name
         f.argtypes, f.restype = args, None
         fns[name] = f
     return fns

@@ -72,7 +72,7 @@ class _Proxy:
         self.__dict__.update(replaced)
 
     def __getattr__(self, name):
-        return getattr(self._module, name)
+        return getattr(self._module, name)  # the proxied module's own attribute
 
 
 def safe_sqrt_in_solver() -> None:
@@ -94,7 +94,7 @@ def scan_solver(iterations: int) -> None:
     plain = jax.lax.while_loop
 
     def while_loop(cond, body, init):
-        if getattr(body, "__qualname__", "").startswith("solve."):
+        if getattr(body, "__qualname__", "").startswith("solve."):  # the solver's loop body, told by its name
             return mjx_solver._while_loop_scan(cond, body, init, iterations)
         return plain(cond, body, init)
 
@@ -355,6 +355,7 @@ class MjxEngine:
         else:
             grip = after = np.zeros((N, H, 0))
         load = np.arange(H)[None, :] == np.asarray(t0)[:, None]
+        # MJX state fields by name
         qpos, qvel, qacc = (np.stack([getattr(s.data, k) for s in starts]) for k in ("qpos", "qvel", "qacc_warmstart"))
         return (qpos, qvel, qacc, grip, load), after
 

@@ -173,6 +173,7 @@ def _physics_signature(scene: Scene) -> str | None:
     h = model_hash(scene.model)
     for f in dataclasses.fields(p):
         if f.name != "initial_joint":
+            # the controller's fields by name, for the digest
             h.update(f.name.encode() + np.asarray(getattr(p, f.name), float).tobytes())
     h.update(repr((scene.substeps, scene.state_dim, scene.parked_bodies)).encode())
     return h.hexdigest()

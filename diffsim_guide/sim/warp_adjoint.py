@@ -154,6 +154,7 @@ class WarpTape:
                 for t in range(H + 1):
                     mjw.step1(m, d)
                     if t:  # the previous action's end state, from this substep's fresh kinematics
+                        # the taped Data's fields by name
                         hist.append({k: wp.clone(getattr(d, k), requires_grad=True) for k in keys})
                     if t == H:
                         break
