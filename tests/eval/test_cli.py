@@ -151,3 +151,18 @@ def test_random_options_give_a_clear_error_or_a_run(toy_run, tmp_path_factory, m
             assert len(lines) == 1 or formula, text
 
     check()
+
+
+def test_every_shipped_suite_loads_against_its_tasks_signals():
+    from pathlib import Path
+
+    from eval.suite import load_suite
+    from eval.tasks import get_task
+
+    root = Path(__file__).resolve().parents[2] / "eval" / "tasks"
+    files = sorted(root.glob("*/specs*.toml"))
+    assert {f.name for f in files} >= {"specs.toml", "specs_sim.toml", "specs_heldout.toml"}
+    for f in files:
+        task = get_task(f.parent.name)
+        suite = load_suite(f, {s.name for s in task.signal_table}, task.phases)
+        assert len({s.name for s in suite}) == len(suite) >= 3, f
