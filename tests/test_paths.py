@@ -57,3 +57,13 @@ def test_every_cited_path_exists():
 
     missing = sorted((src, p) for src, p in cited if not there(p) and not _written_by_a_command(p))
     assert not missing, "cited paths that do not exist:\n" + "\n".join(f"  {src}: {p}" for src, p in missing)
+
+
+def test_no_committed_result_names_a_machine_path():
+    files = subprocess.run(["git", "ls-files", "results"], cwd=ROOT, capture_output=True, text=True).stdout.split()
+    found = []
+    for f in files:
+        if f.endswith((".txt", ".log", ".json", ".md", ".csv")):
+            text = (ROOT / f).read_text(errors="replace")
+            found += [f"{f}: {p}" for p in ("/root/", "/work/", "/tmp/", "/home/") if p in text]
+    assert not found, "machine paths in committed results:\n" + "\n".join(found[:20])
