@@ -87,11 +87,8 @@ def summarize(episodes: list[dict], task: Task, spec: str | None = None) -> dict
                 continue
             ok = lambda e: e["scores"][spec]["receding"]["satisfied"]  # noqa: E731
             scored = "formula" in out[m] and "formula" in out["base"]
-            out[m]["vs_base"] = vs_base(base, es, ok if scored else None)
-            if scored and "vacuous" in out[m]["formula"] and "vacuous" in out["base"]["formula"]:
-                # good: not satisfied only vacuously; 'broke' counts the seeds that became vacuous
-                out[m]["vs_base"]["vacuity"] = mcnemar({e["seed"]: not vacuous(e["scores"][spec]) for e in base},
-                                                       {e["seed"]: not vacuous(e["scores"][spec]) for e in es})
+            out[m]["vs_base"] = vs_base(base, es, ok if scored else None,
+                                        (lambda e: vacuous(e["scores"][spec])) if scored else None)
     return out
 
 
@@ -102,11 +99,16 @@ def chunk_counts(episodes: list[dict]) -> dict:
             "declined_chunks": int(sum(bool(c.get("declined")) for c in chunks))}
 
 
-def vs_base(base: list[dict], episodes: list[dict], satisfied=None) -> dict:
+def vs_base(base: list[dict], episodes: list[dict], satisfied=None, vacuous_in=None) -> dict:
     """The paired comparison of a method's episodes with base's on the seeds both hold
-    (``eval.scoring.mcnemar``): of success, and of ``satisfied(episode)`` when given."""
+    (``eval.scoring.mcnemar``): of success, of ``satisfied(episode)`` when given, and, when
+    ``vacuous_in(episode)`` (``vacuous`` of its score) is known for every episode of both, of
+    not being satisfied only vacuously (``vacuity``: 'broke' counts the seeds that became so)."""
     pair = lambda ok: mcnemar({e["seed"]: ok(e) for e in base}, {e["seed"]: ok(e) for e in episodes})  # noqa: E731
-    return {"success": pair(lambda e: e["success"]), **({"formula": pair(satisfied)} if satisfied else {})}
+    out = {"success": pair(lambda e: e["success"]), **({"formula": pair(satisfied)} if satisfied else {})}
+    if vacuous_in is not None and all(vacuous_in(e) is not None for e in base + episodes):
+        out["vacuity"] = pair(lambda e: not vacuous_in(e))
+    return out
 
 
 def _order(m: str):

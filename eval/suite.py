@@ -30,7 +30,7 @@ from pathlib import Path
 import stl
 from diffsim_guide import jsonio
 from eval.report import chunk_counts, label, vacuity_rose, vacuous, vs_base
-from eval.scoring import mcnemar, rate
+from eval.scoring import rate
 
 
 @dataclass(frozen=True)
@@ -166,11 +166,7 @@ def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds) -> dict
             if es and all(v is not None for v in vac):
                 c["vacuous"] = rate(vac)
             if m != "base" and base:
-                c["vs_base"] = vs_base(base, es, ok)
-                if "vacuous" in c and base and all(vacuous(e["scores"][s.formula], s.reading) is not None for e in base):
-                    c["vs_base"]["vacuity"] = mcnemar(
-                        {e["seed"]: not vacuous(e["scores"][s.formula], s.reading) for e in base},
-                        {e["seed"]: not vacuous(e["scores"][s.formula], s.reading) for e in es})
+                c["vs_base"] = vs_base(base, es, ok, lambda e: vacuous(e["scores"][s.formula], s.reading))
             cells[m] = c
         rows.append({"name": s.name, "formula": s.formula, "anchor": s.anchor, "guide_during": s.guide_during,
                      "reading": s.reading,
