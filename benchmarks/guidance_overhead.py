@@ -16,7 +16,7 @@ from diffsim_guide.checkpoint import load_policy
 from diffsim_guide.dynamics import make_dynamics
 from diffsim_guide.guidance import Objective, Sampler
 from diffsim_guide.types import GuidanceConfig
-from eval.robomimic import load_arrays
+from eval.tasks.robomimic import load_arrays
 from eval.tasks.can import TASK
 
 

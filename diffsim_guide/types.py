@@ -153,6 +153,7 @@ class Task(Protocol):
     default_spec: str
     phases: tuple  # phase names ``TaskEnv.in_phase`` knows (``guide_during`` may name one)
     horizon_steps: int  # steps of an evaluation episode
+    prediction_horizon: int  # steps a policy for the task predicts (train-wm's default, check-sim's chunk)
     steps_after_success: int  # an episode may end this many steps after its first success
     eval_seed_base: int  # evaluation episodes use eval_seed_base + i
     rollout_seed_base: int  # on-policy data collection uses rollout_seed_base + i
@@ -178,11 +179,17 @@ class Task(Protocol):
 
     def table_columns(self) -> tuple: ...  # ((header, summary key, format), ...) for the report's table
 
+    def episode_rates(self) -> tuple: ...  # ((header, key), ...): booleans of episode_metrics the suite rates
+
     def table_note(self) -> str: ...  # a line under the table (e.g. the published numbers)
 
     def plots(self, episodes: list[dict], summary: dict, out_dir) -> None: ...  # the task's own plots
 
     def pose_deviation(self, a: np.ndarray, b: np.ndarray) -> dict: ...  # states [H, D] x2 -> {key: [H]}
+
+    def add_demo_arguments(self, group) -> None: ...  # the demonstrator's options of ``demos`` (an argparse group)
+
+    def demo_options(self, args) -> dict: ...  # ``generate_demos``' options from the parsed ``demos`` arguments
 
     def generate_demos(self, num: int, out, seed: int = 0, workers: int = 1, **options) -> dict: ...  # robomimic HDF5
 

@@ -40,17 +40,6 @@ def _positive_float(text: str) -> float:
     return value
 
 
-def _parse_mixture(text: str) -> dict:
-    out = {}
-    for part in text.split(","):
-        try:
-            k, v = part.split("=")
-            out[k.strip()] = float(v)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"mixture must look like 'upright=0.25,tilt=0.75', got {text!r}")
-    return out
-
-
 def _task(args):
     from eval.tasks import get_task
 
@@ -97,13 +86,7 @@ def cmd_demos(args) -> int:
     _at_least("--num", args.num)
     _at_least("--workers", args.workers)
     out = args.out or task.default_data
-    options = {}
-    if args.mixture is not None:
-        options["mixture"] = args.mixture
-    if (args.noise_pos, args.noise_rot) != (0.0, 0.0):
-        from eval.tasks.can.demos import DemoNoise
-
-        options["noise"] = DemoNoise(pos=args.noise_pos, rot=args.noise_rot, hold=args.noise_hold, gap=args.noise_gap)
+    options = task.demo_options(args)
     summary = task.generate_demos(args.num, out, seed=args.seed, workers=args.workers, **options)
     print(json.dumps(summary, indent=2))
     print(f"wrote {out}")
@@ -111,7 +94,7 @@ def cmd_demos(args) -> int:
 
 
 def cmd_arrays(args) -> int:
-    from eval.robomimic import export_arrays
+    from eval.tasks.robomimic import export_arrays
 
     task = _task(args)
     out = args.out or f"data/{task.name}_arrays.npz"
@@ -124,7 +107,7 @@ def cmd_arrays(args) -> int:
 
 def _training_arrays(path, task, split):
     """(obs, executed actions, states) per episode from a robomimic HDF5 or an exported .npz."""
-    from eval.robomimic import episode_arrays, load_arrays, read_dataset
+    from eval.tasks.robomimic import episode_arrays, load_arrays, read_dataset
 
     if str(path).endswith(".npz"):
         return load_arrays(path, split)
@@ -158,7 +141,7 @@ def cmd_train_policy(args) -> int:
     from diffsim_guide.device import pick_device
     from diffsim_guide.policy import PolicyConfig
     from diffsim_guide.policy.train import TrainConfig, train_policy
-    from eval.robomimic import policy_arrays
+    from eval.tasks.robomimic import policy_arrays
 
     task = _task(args)
     _training_options(args, {"--steps": args.steps, "--batch-size": args.batch_size, "--down-dims": args.down_dims,
@@ -173,7 +156,8 @@ def cmd_train_policy(args) -> int:
         raise ValueError(f"{', '.join(map(str, data))}: no training episodes (its train split is empty)")
     cfg = PolicyConfig(obs_keys=task.obs_keys, obs_dim=o[0].shape[1], action_dim=task.action_dim, denoiser=args.denoiser,
                        down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden, mlp_layers=args.mlp_layers,
-                       sampler=args.sampler, num_inference_steps=args.inference_steps)
+                       sampler=args.sampler, num_inference_steps=args.inference_steps,
+                       horizon=task.prediction_horizon)
     report = train_policy(o, a, ov, av, args.out, cfg, tc, resume=args.resume, train_clean=clean, valid_clean=clean_v)
     print(json.dumps(report, indent=2))
     return 0
@@ -193,6 +177,7 @@ def cmd_train_wm(args) -> int:
     _training_options(args, {"--hidden": args.hidden, "--layers": args.layers})
     tc = WMTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, loss=args.loss, seed=args.seed,
                        device=str(pick_device(args.device)), time_limit_s=args.time_limit)
+    args.horizon = task.prediction_horizon if args.horizon is None else args.horizon
     _at_least("--horizon", args.horizon)
     data = args.data or [task.default_data]
     a, s = _joined_arrays(data, task, "train")
@@ -340,7 +325,7 @@ def check_out(out: Path, folder: bool) -> None:
 
 def _valid_demos(args, task) -> list:
     """The task's validation demonstrations, the starting states of check-sim and compare-gradients."""
-    from eval.robomimic import read_dataset
+    from eval.tasks.robomimic import read_dataset
 
     path = args.data or task.default_data
     if not args.data and not Path(path).exists() and task.default_valid_data and Path(task.default_valid_data).exists():
@@ -488,7 +473,10 @@ def _eval_suite(args, task, config, methods, seeds, out: Path) -> int:
 
     t0 = time.time()
     name = Path(args.spec_file).stem
-    run_suite(task, config, suite, methods, seeds, out, run, name=name)
+    from diffsim_guide.checkpoint import load_policy
+
+    horizon = load_policy(config.policy).config.horizon  # the receding reading's window
+    run_suite(task, config, suite, methods, seeds, out, run, horizon, name=name)
     print((out / f"{name}.md").read_text())
     print(f"wall time {time.time() - t0:.0f} s; results in {out}/ ({name}.md, {name}.json, one folder per formula)")
     if failed:
@@ -548,7 +536,8 @@ def cmd_check_sim(args) -> int:
     if args.cases:  # recorded elsewhere: no robosuite needed here
         cases = load_cases(args.cases)
     else:
-        cases = record_cases(task, demo_starts(_valid_demos(args, task), args.states, args.seed), seed=args.seed)
+        h = task.prediction_horizon
+        cases = record_cases(task, demo_starts(_valid_demos(args, task), args.states, h, args.seed), h, seed=args.seed)
     if args.save_cases:
         save_cases(args.save_cases, cases)
         print(f"wrote {len(cases)} cases to {args.save_cases}")
@@ -713,29 +702,26 @@ def _add_video_options(v) -> None:
                    help="a frame every N steps (default 4: a 300-step episode is a 7.5 s clip at 10 fps)")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
+    """The command line; ``demo_task`` names the task whose demonstrator's options ``demos`` takes
+    (default: the default task's)."""
+    from eval.tasks import DEFAULT, names
+    from eval.tasks import get_task as _get_task
+
     p = argparse.ArgumentParser(prog="diffsim-guide", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     sub = p.add_subparsers(dest="command", required=True)
 
-    d = sub.add_parser("demos", help="generate scripted multimodal Can demonstrations (robomimic HDF5)",
-                       description="Record scripted pick-and-place demonstrations with behaviour modes "
-                       "(upright carry, tilted carry); failed attempts are discarded and counted.")
+    demo_task = _get_task(demo_task or DEFAULT)
+    d = sub.add_parser("demos", help="generate a task's scripted multimodal demonstrations (robomimic HDF5)",
+                       description="Record a task's scripted demonstrations with behaviour modes; failed attempts are "
+                       f"discarded and counted. The options below the general ones are the {demo_task.name} task's "
+                       "demonstrator's (demos --task NAME --help shows another task's).")
     d.add_argument("--num", type=int, default=200, help="successful demonstrations to keep (default 200)")
-    d.add_argument("--out", help="output HDF5 (default: the task's, data/can_multimodal.hdf5)")
+    d.add_argument("--out", help=f"output HDF5 (default: the task's, {demo_task.default_data})")
     d.add_argument("--seed", type=int, default=0, help="seed of the attempt sequence (default 0)")
-    d.add_argument("--mixture", type=_parse_mixture, default=None, help="mode weights, e.g. 'upright=0.25,tilt=0.75' (the default)")
     d.add_argument("--workers", type=int, default=1, help="parallel processes (the result does not depend on it)")
-    d.add_argument("--noise-pos", type=float, default=0.0,
-                   help="DART: std of Gaussian offsets on the executed translation actions (action units; 0.1 = 5 mm) "
-                   "while the expert reaches for the can (a quarter of it, horizontal only, in the final descent); "
-                   "the expert's own action is stored as expert_actions, which train-policy learns (default 0)")
-    d.add_argument("--noise-rot", type=float, default=0.0,
-                   help="the same on the rotation actions (0.02 = 0.6 deg; default 0)")
-    d.add_argument("--noise-hold", type=int, default=8, help="steps each noise draw is held (default 8, one executed chunk)")
-    d.add_argument("--noise-gap", type=int, default=24,
-                   help="clean steps after each held draw, the expert's recovery (default 24; train-policy learns "
-                   "from the windows whose 16 steps are all clean)")
+    demo_task.add_demo_arguments(d.add_argument_group(f"the {demo_task.name} task's demonstrator"))
     d.set_defaults(func=cmd_demos)
 
     x = sub.add_parser("arrays", help="export a dataset's training arrays as .npz (trains without h5py or robosuite)")
@@ -744,7 +730,7 @@ def build_parser() -> argparse.ArgumentParser:
     x.set_defaults(func=cmd_arrays)
 
     t = sub.add_parser("train-policy", help="train the action-only diffusion policy",
-                       description="Train the diffusion policy (obs horizon 2, prediction horizon 16, DDPM-100, EMA, AdamW, "
+                       description="Train the diffusion policy (obs horizon 2, the task's prediction horizon (16 for Can), DDPM-100, EMA, AdamW, "
                        "cosine schedule). Writes OUT (EMA weights with config and normalizer), OUT.last.pt (resume), "
                        "OUT.loss.png and OUT.train.json.")
     t.add_argument("--data", nargs="+",
@@ -774,7 +760,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="one or more datasets (HDF5 or .npz), joined: demonstrations and rollouts of the policy")
     w.add_argument("--out", required=True, help="the checkpoint to write (beside it: .loss.png, .train.json)")
     w.add_argument("--loss", choices=["rollout", "one-step"], default="rollout")
-    w.add_argument("--horizon", type=int, default=16)
+    w.add_argument("--horizon", type=int, default=None, help="steps of the rollout loss (default: the task's prediction horizon, 16 for Can)")
     w.add_argument("--hidden", type=int, default=512)
     w.add_argument("--layers", type=int, default=4)
     w.add_argument("--steps", type=int, default=20000)
@@ -911,7 +897,6 @@ def build_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_rollouts)
     n = sub.add_parser("signals", help="the task's signals: unit, typical scale, definition")
     n.set_defaults(func=cmd_signals)
-    from eval.tasks import DEFAULT, names
 
     for q in sub.choices.values():  # every command runs on one task
         q.add_argument("--task", default=DEFAULT, choices=names(), help=f"the task (default {DEFAULT}; see eval/tasks/)")
@@ -928,12 +913,27 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt  # SIGTERM as SIGINT: the worker pools close, the episodes written stay
 
 
+def _demo_task(argv) -> str | None:
+    """The task a ``demos`` command line names (its demonstrator's options are parsed with it);
+    None for another command or a name argparse will refuse."""
+    from eval.tasks import names
+
+    argv = list(argv)
+    if not argv or argv[0] != "demos":
+        return None
+    for i, a in enumerate(argv):
+        name = argv[i + 1] if a == "--task" and i + 1 < len(argv) else a.split("=", 1)[1] if a.startswith("--task=") else None
+        if name is not None:
+            return name if name in names() else None
+    return None
+
+
 def main(argv=None) -> int:
     import signal
 
     if threading_main():
         signal.signal(signal.SIGTERM, _interrupt)
-    parser = build_parser()
+    parser = build_parser(_demo_task(sys.argv[1:] if argv is None else argv))
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     try:

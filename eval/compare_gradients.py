@@ -78,7 +78,7 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
     t0 = time.time()
     for i in tqdm(range(n_states), desc="compare-gradients", unit="state"):
         ep = episodes[int(rng.integers(len(episodes)))]
-        t = int(rng.integers(2, max(3, ep.num_samples - 16)))
+        t = int(rng.integers(2, max(3, ep.num_samples - policy.config.horizon)))
         if per_phase is not None and len(counts) >= len(phases) and min(counts.values()) >= per_phase:
             break  # every phase has its rows
         if i in done:  # the same draws, so that the states after it are the same too

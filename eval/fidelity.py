@@ -1,7 +1,7 @@
 """A simulator engine against the task's own environment: the fidelity check.
 
 From a live state (a demonstration seed's episode advanced by some recorded actions), one
-random 16-step chunk is applied by the environment (robosuite, for Can) and by the engine.
+random chunk of the task's prediction horizon (16 steps for Can) is applied by the environment (robosuite, for Can) and by the engine.
 Both states are read through the same observation function on fresh kinematics; the largest
 deviations the task defines (``Task.pose_deviation``: for Can, the can's and the end
 effector's position in m and rotation in rad) are reported per step.
@@ -32,7 +32,7 @@ from diffsim_guide.sim.mujoco_engine import fresh_state, model_hash
 from diffsim_guide.types import SimState, Task
 
 
-def record_cases(task: Task, starts, horizon: int = 16, seed: int = 0, env=None) -> list[dict]:
+def record_cases(task: Task, starts, horizon: int, seed: int = 0, env=None) -> list[dict]:
     """The environment's side of the check, per start: the scene, the simulator start, a random
     chunk, the environment's states under it, under the 1e-12 nudge and under the one-ulp
     controls (the floors).
@@ -202,12 +202,13 @@ def mujoco_state(d, m) -> np.ndarray:
     return out
 
 
-def demo_starts(episodes, n: int, seed: int = 0):
-    """n (seed, action prefix) pairs spread over the demonstrations' steps."""
+def demo_starts(episodes, n: int, horizon: int, seed: int = 0):
+    """n (seed, action prefix) pairs spread over the demonstrations' steps, each at least
+    ``horizon`` steps before its episode's end."""
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
         ep = episodes[i % len(episodes)]
-        t = int(rng.integers(0, max(1, ep.num_samples - 16)))
+        t = int(rng.integers(0, max(1, ep.num_samples - horizon)))
         out.append((int(ep.attrs["seed"]), ep.actions[:t]))
     return out

@@ -4,7 +4,7 @@ A world model trained on demonstrations alone has seen the expert's grasps and c
 policy's; guidance then asks it about the policy's chunks, and about guided ones. This runs the
 policy (any methods of ``eval.runner``, optionally with Gaussian noise on the executed arm
 actions) on seeds disjoint from the demonstrations' and the evaluation's, and writes the state
-vectors and executed actions in the arrays format of ``eval.robomimic`` (``train_*`` and
+vectors and executed actions in the arrays format of ``eval.tasks.robomimic`` (``train_*`` and
 ``valid_*``, split by seed, so that a validation scene is never trained on). ``train-wm`` reads
 it beside the demonstrations. Failed episodes are kept: a missed grasp is data too.
 
@@ -51,7 +51,7 @@ def collect(task: Task, config: EvalConfig, methods: list[str], episodes: int, o
 
 
 def write_arrays(split: dict[str, list[dict]], path) -> None:
-    """Episodes (with ``states`` and ``actions``) as the .npz of ``eval.robomimic.load_arrays``;
+    """Episodes (with ``states`` and ``actions``) as the .npz of ``eval.tasks.robomimic.load_arrays``;
     no policy observations (``{split}_obs`` has zero columns)."""
     arrays = {}
     for name, eps in split.items():

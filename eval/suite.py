@@ -112,7 +112,7 @@ def formula_config(config, s: SuiteSpec):
                    guidance=replace(config.guidance, anchor=s.anchor))
 
 
-def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: list[int], out, run,
+def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: list[int], out, run, horizon: int,
               name: str = "suite") -> dict:
     """Run the suite: ``run(config, methods, out_dir) -> episodes`` runs one evaluation (the
     caller's ``run_evaluation`` with its workers and resume) and returns every episode of that
@@ -134,17 +134,17 @@ def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: l
     for s in suite:
         if others:
             episodes[s.name] = run(formula_config(config, s), others, out / s.name)
-    summary = summarize_suite(suite, episodes, task, seeds)
+    summary = summarize_suite(suite, episodes, task, seeds, horizon)
     (out / f"{name}.json").write_text(jsonio.dumps(summary, indent=1))
     (out / f"{name}.md").write_text(suite_table(summary) + "\n")
     return summary
 
 
-def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds) -> dict:
+def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds, horizon: int) -> dict:
     """Per formula, per method: the primary reading (rate, interval, count), both readings,
     success, the task's violation column, declined chunks, and the paired comparison with base."""
     seeds = set(seeds)
-    task_rates = [(h, k) for h, k, f in task.table_columns() if f == "pct"]  # the task's own rates (Can: tilt)
+    task_rates = list(task.episode_rates())  # the task's own per-episode booleans (Can: the tilt violations)
     base = [e for e in episodes.get("base", []) if e["seed"] in seeds]
     rows = []
     for s in suite:
@@ -172,7 +172,7 @@ def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds) -> dict
                      "reading": s.reading,
                      "conflict_expected": s.conflict, "why": s.why, "methods": cells,
                      "flags": _flags(cells)})
-    return {"rows": rows, "seeds": sorted(seeds), "task_rates": task_rates}
+    return {"rows": rows, "seeds": sorted(seeds), "task_rates": task_rates, "horizon": horizon}
 
 
 def _flags(cells: dict) -> dict:
@@ -225,7 +225,7 @@ def suite_table(summary: dict) -> str:
                          f"| {_pct(c['success'])} |"
                          + "".join(f" {_pct(c.get(k))} |" for _, k in rates)
                          + f" {c['declined_chunks']} of {c['guided_chunks']} | {paired} | {flags} |")
-    lines += ["", "Satisfied: the formula's reading (receding: at every chunk start over the next 16 executed "
+    lines += ["", f"Satisfied: the formula's reading (receding: at every chunk start over the next {summary['horizon']} executed "
               "states; episode: over the whole span to success) in percent of episodes [Wilson 95%]. "
               "Flags: 'lost success' where guidance broke more seeds' success than it fixed (exact McNemar "
               "p < 0.1) or fell more than 2 points below base: the formula conflicts with the task. Vacuous: "

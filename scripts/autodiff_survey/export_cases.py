@@ -20,7 +20,7 @@ import numpy as np
 
 from diffsim_guide.sim.mujoco_engine import MujocoEngine, physics_model
 from eval.fidelity import demo_starts
-from eval.robomimic import read_dataset
+from eval.tasks.robomimic import read_dataset
 from eval.tasks import get_task
 
 
@@ -36,7 +36,7 @@ def main():
     env = task.make_env()
     rng = np.random.default_rng(0)
     rec = {k: [] for k in ("qpos0", "qvel0", "qacc0", "ctrl", "qpos", "seed", "t")}
-    for seed, prefix in demo_starts(eps, args.states, seed=0):
+    for seed, prefix in demo_starts(eps, args.states, task.prediction_horizon, seed=0):
         env.reset(seed)
         for a in prefix:
             env.step(a)

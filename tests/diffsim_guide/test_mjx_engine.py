@@ -130,6 +130,6 @@ def test_mjx_engine_follows_robosuite_on_the_can_scene():
     from eval.tasks.can import TASK
 
     rng = np.random.default_rng(7)
-    cases = record_cases(TASK, [(3, rng.uniform(-1, 1, (20, 7))), (4, np.zeros((0, 7)))])
+    cases = record_cases(TASK, [(3, rng.uniform(-1, 1, (20, 7))), (4, np.zeros((0, 7)))], TASK.prediction_horizon)
     rep = compare_cases(TASK, cases, engine="mjx")
     assert rep["max"]["eef_pos_m"] < 1e-3 and rep["max"]["can_pos_m"] < 1e-3

@@ -84,7 +84,7 @@ def test_a_suite_of_whole_episode_formulas_alone_is_accepted(toy_run, tmp_path, 
     from eval.cli import main
 
     ran = []
-    monkeypatch.setattr(eval.suite, "summarize_suite", lambda *a, **k: {"rows": [], "seeds": [], "task_rates": []})
+    monkeypatch.setattr(eval.suite, "summarize_suite", lambda *a, **k: {"rows": [], "seeds": [], "task_rates": [], "horizon": 16})
     monkeypatch.setattr("eval.runner.run_evaluation",
                         lambda task, cfg, ms, seeds, out, **kw: ran.append((cfg.spec, cfg.guidance.anchor, ms)) or [])
     path = tmp_path / "s.toml"

@@ -5,7 +5,7 @@ import numpy as np
 import eval.rollouts as rollouts
 import eval.runner as runner
 from eval.config import EvalConfig
-from eval.robomimic import load_arrays
+from eval.tasks.robomimic import load_arrays
 from eval.tasks.toy import TASK as TOY
 
 

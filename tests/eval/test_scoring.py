@@ -117,6 +117,6 @@ def test_a_row_whose_vacuity_rose_is_flagged_in_both_tables():
     table = markdown_table(summarize(base + honest, TASK, spec=SPEC), TASK)
     assert "VACUITY ROSE" not in next(line for line in table.splitlines() if line.startswith("| Guidance"))
     suite = [SuiteSpec(name="imp", formula=SPEC)]
-    rows = summarize_suite(suite, {"base": base, "imp": guided}, TASK, range(10))
+    rows = summarize_suite(suite, {"base": base, "imp": guided}, TASK, range(10), 16)
     assert "vacuity rose" in rows["rows"][0]["flags"]["guided-learned"]
     assert "| 80 [49, 94] |" in suite_table(rows)

@@ -12,7 +12,7 @@ import numpy as np
 from tqdm import tqdm
 
 from diffsim_guide import jsonio
-from eval.robomimic import Episode, write_dataset
+from eval.tasks.robomimic import Episode, write_dataset
 from eval.tasks.can.demonstrator import DEFAULT_MIXTURE, ScriptedExpert, params_dict, sample_params
 from eval.tasks.can.env import HORIZON, CanEnv
 from eval.tasks.can.metrics import LIMIT_DEG, episode_tilt_stats

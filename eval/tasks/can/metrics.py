@@ -26,6 +26,8 @@ COLUMNS = (  # (header, summary key, format) of the report's table
     ("Violations, whole episode (%)", "violation_episode", "pct"),
     ("Mean tilt (deg)", "tilt_deg_mean", "{:.2f}"),
 )
+# (header, key) of episode_tilt_stats' booleans, rated with intervals in the suite's table
+EPISODE_RATES = (("Violations (%)", "violation"), ("Violations, whole episode (%)", "violation_episode"))
 
 
 def transport_window(can_z, in_bin, can_z0: float) -> tuple[int, int]:

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from diffsim_guide.types import SignalSpec
-from eval.robomimic import state_from_obs as layout_vector
+from eval.tasks.robomimic import state_from_obs as layout_vector
 
 # (key, size) in the order they are concatenated into the state vector. The first four are
 # robomimic's low-dim Can observation; quaternions are (x, y, z, w) as robosuite gives them.

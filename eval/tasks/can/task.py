@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,19 @@ import numpy as np
 from eval.tasks.can import metrics
 from eval.tasks.can.env import LIFT_M
 from eval.tasks.can.signals import SIGNAL_TABLE, SLICES, STATE_DIM, STATE_LAYOUT, WM_MODELED, can_signals
+
+
+def parse_mixture(text: str) -> dict:
+    """'upright=0.25,tilt=0.75' -> {'upright': 0.25, 'tilt': 0.75} (the demonstrator's mode weights)."""
+    out = {}
+    for part in text.split(","):
+        try:
+            k, v = part.split("=")
+            out[k.strip()] = float(v)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"mixture must look like 'upright=0.25,tilt=0.75', got {text!r}") from None
+    return out
+
 
 def angle_between(q1, q2):
     """Rotation angle (rad) of q1^-1 q2 for (x, y, z, w) quaternions [..., 4], accurate near 0."""
@@ -36,6 +50,7 @@ class CanTask:
     default_spec = "G(can_tilt_deg < 5)"
     phases = ("transport",)
     horizon_steps = 500  # robomimic's Can mh horizon
+    prediction_horizon = 16  # the policy's chunk, the world model's rollout loss, check-sim's chunks
     steps_after_success = 10  # the transport window is over by then
     eval_seed_base = 10_000_000_000  # disjoint from every demonstration seed (eval.tasks.can.demos)
     rollout_seed_base = 20_000_000_000  # on-policy data: disjoint from both
@@ -64,6 +79,9 @@ class CanTask:
     def table_columns(self) -> tuple:
         return metrics.COLUMNS
 
+    def episode_rates(self) -> tuple:
+        return metrics.EPISODE_RATES
+
     def table_note(self) -> str:
         return metrics.paper_line()
 
@@ -80,6 +98,34 @@ class CanTask:
             "eef_pos_m": np.abs(a[:, SLICES["robot0_eef_pos"]] - b[:, SLICES["robot0_eef_pos"]]).max(1),
             "eef_rot_rad": angle_between(qa, qb),
         }
+
+    def add_demo_arguments(self, group) -> None:
+        """The scripted demonstrator's options of ``diffsim-guide demos``: its mixture and DART noise."""
+        group.add_argument("--mixture", type=parse_mixture, default=None,
+                           help="mode weights, e.g. 'upright=0.25,tilt=0.75' (the default)")
+        group.add_argument("--noise-pos", type=float, default=0.0,
+                           help="DART: std of Gaussian offsets on the executed translation actions (action units; 0.1 = "
+                           "5 mm) while the expert reaches for the can (a quarter of it, horizontal only, in the final "
+                           "descent); the expert's own action is stored as expert_actions, which train-policy learns "
+                           "(default 0)")
+        group.add_argument("--noise-rot", type=float, default=0.0,
+                           help="the same on the rotation actions (0.02 = 0.6 deg; default 0)")
+        group.add_argument("--noise-hold", type=int, default=8,
+                           help="steps each noise draw is held (default 8, one executed chunk)")
+        group.add_argument("--noise-gap", type=int, default=24,
+                           help="clean steps after each held draw, the expert's recovery (default 24; train-policy "
+                           "learns from the windows whose prediction-horizon steps are all clean)")
+
+    def demo_options(self, args) -> dict:
+        """``generate_demos``' options from the parsed ``demos`` arguments."""
+        options = {}
+        if args.mixture is not None:
+            options["mixture"] = args.mixture
+        if (args.noise_pos, args.noise_rot) != (0.0, 0.0):
+            from eval.tasks.can.demos import DemoNoise
+
+            options["noise"] = DemoNoise(pos=args.noise_pos, rot=args.noise_rot, hold=args.noise_hold, gap=args.noise_gap)
+        return options
 
     def generate_demos(self, num: int, out, seed: int = 0, workers: int = 1, **options) -> dict:
         """The scripted multimodal demonstrations (options: ``mixture``, ``noise``; see ``demos.py``)."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from eval.robomimic import Episode, write_dataset
+from eval.tasks.robomimic import Episode, write_dataset
 from eval.tasks.toy.task import GOAL, STATE_LAYOUT, ToyEnv
 
 DEMO_SEED_STRIDE = 1000

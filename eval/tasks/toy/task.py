@@ -158,6 +158,7 @@ class ToyTask:
     default_spec = f"G(hand_y < {LINE_Y_M})"
     phases = ()
     horizon_steps = 60
+    prediction_horizon = 16
     steps_after_success = 2
     eval_seed_base = 1_000_000
     rollout_seed_base = 2_000_000
@@ -184,6 +185,9 @@ class ToyTask:
                 "violation": float(np.mean([e["violation"] for e in episodes])),
                 "violation_count": int(np.sum([e["violation"] for e in episodes]))}
 
+    def episode_rates(self) -> tuple:
+        return (("Above the line (%)", "violation"),)
+
     def table_columns(self) -> tuple:
         return (("Max y (m)", "max_y_m_mean", "{:.3f}"), ("Above the line (%)", "violation", "pct"))
 
@@ -198,6 +202,12 @@ class ToyTask:
 
     def phase_of(self, env) -> str:
         return "free"
+
+    def add_demo_arguments(self, group) -> None:
+        """The two-arc demonstrator has no options."""
+
+    def demo_options(self, args) -> dict:
+        return {}
 
     def generate_demos(self, num: int, out, seed: int = 0, workers: int = 1, **options) -> dict:
         from eval.tasks.toy.demos import generate

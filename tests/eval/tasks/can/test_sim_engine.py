@@ -45,7 +45,7 @@ def test_axis_angle_is_robosuites_to_the_bit():
 def test_engine_matches_robosuite_env_step(env):
     rng = np.random.default_rng(1)
     starts = [(3, rng.uniform(-1, 1, (k, 7))) for k in (0, 20, 45)]
-    rep = compare_cases(TASK, record_cases(TASK, starts, env=env))
+    rep = compare_cases(TASK, record_cases(TASK, starts, TASK.prediction_horizon, env=env))
     assert "_pre_action" not in vars(env.env) or vars(env.env)["_pre_action"] == type(env.env)._pre_action.__get__(env.env)
     assert all("floor_ulp_can_pos_m" in r for r in rep["per_state"]) and rep["beyond_floors"] == []
     assert rep["max"]["can_pos_m"] < 1e-4 and rep["max"]["eef_pos_m"] < 1e-4
@@ -253,7 +253,7 @@ def test_warp_engine_matches_robosuite_within_float32(env):
     pytest.importorskip("warp")
     pytest.importorskip("mujoco_warp")
     rng = np.random.default_rng(7)
-    cases = record_cases(TASK, [(3, rng.uniform(-1, 1, (20, 7)))], env=env)
+    cases = record_cases(TASK, [(3, rng.uniform(-1, 1, (20, 7)))], TASK.prediction_horizon, env=env)
     rep = compare_cases(TASK, cases, engine="warp", engine_options={"device": "cpu"})
     assert rep["max"]["eef_pos_m"] < 1e-4 and rep["max"]["eef_rot_rad"] < 1e-3
     assert rep["max"]["can_pos_m"] < 1e-3 and rep["max"]["can_rot_rad"] < 1e-2

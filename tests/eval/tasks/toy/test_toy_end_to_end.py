@@ -55,11 +55,11 @@ def test_guidance_through_the_mjx_adjoint(toy_run, tmp_path, capsys):
 
 def test_fidelity_check_of_the_toy_scene_matches_to_rounding(toy_run):
     from eval.fidelity import compare_cases, demo_starts, record_cases
-    from eval.robomimic import read_dataset
+    from eval.tasks.robomimic import read_dataset
     from eval.tasks.toy import TASK
 
     eps, _ = read_dataset(toy_run / "toy.hdf5", TASK.state_layout)
-    cases = record_cases(TASK, demo_starts(eps, 3))
+    cases = record_cases(TASK, demo_starts(eps, 3, TASK.prediction_horizon), TASK.prediction_horizon)
     rep = compare_cases(TASK, cases, "mujoco")
     assert rep["states"] == 3 and rep["max"]["hand_pos_m"] < 1e-12  # the same MuJoCo, the same steps
     assert rep["floor_max"]["hand_pos_m"] > 0  # robosuite-free floors still measure something
@@ -69,7 +69,7 @@ def test_gradient_comparison_over_the_toy_task(toy_run, tmp_path):
     from diffsim_guide.checkpoint import load_policy
     from eval.config import EvalConfig
     from eval.compare_gradients import compare, write_report
-    from eval.robomimic import read_dataset
+    from eval.tasks.robomimic import read_dataset
     from eval.tasks.toy import TASK
 
     eps, _ = read_dataset(toy_run / "toy.hdf5", TASK.state_layout)
@@ -89,7 +89,7 @@ def test_gradient_comparison_with_the_autodiff_column_resumes(toy_run, tmp_path)
     from diffsim_guide.checkpoint import load_policy
     from eval.config import EvalConfig
     from eval.compare_gradients import compare, write_report
-    from eval.robomimic import read_dataset
+    from eval.tasks.robomimic import read_dataset
     from eval.tasks.toy import TASK
 
     eps, _ = read_dataset(toy_run / "toy.hdf5", TASK.state_layout)
