@@ -24,7 +24,6 @@ from pathlib import Path
 import numpy as np
 
 
-
 def state_from_obs(obs: dict, layout) -> np.ndarray:
     """Concatenate an observation dict (entries [..., n]) into state vectors by ``layout``."""
     parts = []

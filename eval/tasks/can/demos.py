@@ -12,12 +12,17 @@ import numpy as np
 from tqdm import tqdm
 
 from diffsim_guide import jsonio
-from eval.tasks.robomimic import Episode, write_dataset
-from eval.tasks.can.demonstrator import DEFAULT_MIXTURE, ScriptedExpert, params_dict, sample_params
+from eval.tasks.can.demonstrator import (
+    DEFAULT_MIXTURE,
+    ScriptedExpert,
+    params_dict,
+    sample_params,
+)
 from eval.tasks.can.env import HORIZON, CanEnv
 from eval.tasks.can.metrics import LIMIT_DEG, episode_tilt_stats
 from eval.tasks.can.signals import STATE_LAYOUT
 from eval.tasks.can.task import TASK
+from eval.tasks.robomimic import Episode, write_dataset
 
 log = logging.getLogger(__name__)
 

@@ -16,6 +16,13 @@ import torch
 
 from diffsim_guide.types import SignalSpec
 from eval.tasks.robomimic import state_from_obs as layout_vector
+from eval.tasks.signal_ops import (
+    DT_S,
+    box_signed_distance,
+    norm,
+    speed,
+    tilt_deg_from_quat,
+)
 
 # (key, size) in the order they are concatenated into the state vector. The first four are
 # robomimic's low-dim Can observation; quaternions are (x, y, z, w) as robosuite gives them.
@@ -48,7 +55,6 @@ WM_MODELED = tuple(
                       ("robot0_joint_pos", None), ("robot0_joint_vel", None))
     for i in range(STATE_DIM)[SLICES[key]][part or slice(None)]
 )
-DT_S = 0.05  # one control step at 20 Hz
 TABLE_Z = 0.82  # the bins' floor, the surface the can stands on
 # robosuite's target region for the can (PickPlace.not_in_bin, bin 3): x in (0.1, 0.295),
 # y in (0.28, 0.525), z in (0.8, 0.9); tests check these against a live environment
@@ -76,50 +82,6 @@ SIGNAL_TABLE = (
 SIGNALS = tuple(s.name for s in SIGNAL_TABLE)
 
 
-def tilt_deg_from_quat(q):
-    """Tilt of a body's z axis from the world's, degrees, from quaternions [..., 4] (x,y,z,w).
-
-    2 * atan2(|(qx, qy)|, |(qz, qw)|): exact for any unit quaternion, and its gradient stays
-    finite at zero tilt (unlike acos(R_zz)).
-    """
-    lib = torch if isinstance(q, torch.Tensor) else np
-    s = lib.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2 + 1e-16)
-    c = lib.sqrt(q[..., 2] ** 2 + q[..., 3] ** 2)
-    return 2.0 * lib.arctan2(s, c) * (180.0 / math.pi)
-
-
-def _norm(lib, v, eps: float = 1e-12):
-    return lib.sqrt(lib.sum(v**2, -1) + eps)  # eps: a finite gradient at zero
-
-
-def box_signed_distance(p, low, high):
-    """Signed distance [...] from points p [..., 3] to the box [low, high] (negative inside)."""
-    lib = torch if isinstance(p, torch.Tensor) else np
-    c = (np.asarray(low) + np.asarray(high)) / 2
-    h = (np.asarray(high) - np.asarray(low)) / 2
-    if lib is torch:
-        c, h = torch.as_tensor(c, dtype=p.dtype), torch.as_tensor(h, dtype=p.dtype)
-    q = lib.abs(p - c) - h
-    outside = _norm(lib, lib.clip(q, 0.0, None), 1e-16)
-    m = q.max(-1)
-    inside = lib.clip(m.values if lib is torch else m, None, 0.0)
-    return outside + inside
-
-
-def speed(pos, prev_pos=None, dt: float = DT_S):
-    """|pos(t) - pos(t-1)| / dt over a trace pos [..., T, k]; the first step's previous
-    position is ``prev_pos`` [..., k] (None: the first step's speed is 0)."""
-    lib = torch if isinstance(pos, torch.Tensor) else np
-    if prev_pos is None:
-        prev = pos[..., :1, :]
-    else:
-        prev = prev_pos[..., None, :]
-        prev = prev.expand(*pos.shape[:-2], 1, pos.shape[-1]) if lib is torch else np.broadcast_to(
-            prev, (*pos.shape[:-2], 1, pos.shape[-1]))
-    before = lib.concatenate([prev, pos[..., :-1, :]], -2) if lib is np else torch.cat([prev, pos[..., :-1, :]], -2)
-    return _norm(lib, pos - before) / dt
-
-
 def can_signals(state, prev=None) -> dict:
     """state: a trace [..., T, STATE_DIM] (numpy or torch) -> {name: [..., T]}; ``prev``
     [..., STATE_DIM] is the state just before the trace (the speeds' first step; None: 0).
@@ -145,7 +107,7 @@ def can_signals(state, prev=None) -> dict:
         "eef_y": eef[..., 1],
         "eef_z": eef[..., 2],
         "gripper_width": grip[..., 0] - grip[..., 1],
-        "can_eef_dist": _norm(lib, d),
+        "can_eef_dist": norm(lib, d),
         "can_height": can_pos[..., 2] - TABLE_Z,
         "eef_height": eef[..., 2] - TABLE_Z,
         "can_bin_dist": box_signed_distance(can_pos, BIN_LOW, BIN_HIGH),

@@ -9,7 +9,15 @@ import numpy as np
 
 from eval.tasks.can import metrics
 from eval.tasks.can.env import LIFT_M
-from eval.tasks.can.signals import SIGNAL_TABLE, SLICES, STATE_DIM, STATE_LAYOUT, WM_MODELED, can_signals
+from eval.tasks.can.signals import (
+    SIGNAL_TABLE,
+    SLICES,
+    STATE_DIM,
+    STATE_LAYOUT,
+    WM_MODELED,
+    can_signals,
+)
+from eval.tasks.signal_ops import angle_between
 
 
 def parse_mixture(text: str) -> dict:
@@ -22,16 +30,6 @@ def parse_mixture(text: str) -> dict:
         except ValueError:
             raise argparse.ArgumentTypeError(f"mixture must look like 'upright=0.25,tilt=0.75', got {text!r}") from None
     return out
-
-
-def angle_between(q1, q2):
-    """Rotation angle (rad) of q1^-1 q2 for (x, y, z, w) quaternions [..., 4], accurate near 0."""
-    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
-    q2 = q2 / np.linalg.norm(q2, axis=-1, keepdims=True)
-    v1, w1, v2, w2 = -q1[..., :3], q1[..., 3:], q2[..., :3], q2[..., 3:]  # conj(q1) * q2
-    v = w1 * v2 + w2 * v1 + np.cross(v1, v2)
-    w = (w1 * w2)[..., 0] - np.sum(v1 * v2, -1)
-    return 2 * np.arctan2(np.linalg.norm(v, axis=-1), np.abs(w))
 
 
 class CanTask:

@@ -1,0 +1,66 @@
+"""Signal arithmetic the tasks share, on numpy arrays and (differentiably) torch tensors:
+tilt from a quaternion, speeds over a trace, a signed distance to a box, the angle between two
+rotations. A task's signal function composes these over its own state layout."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+
+DT_S = 0.05  # one control step at 20 Hz, robosuite's control frequency here
+
+
+def tilt_deg_from_quat(q):
+    """Tilt of a body's z axis from the world's, degrees, from quaternions [..., 4] (x,y,z,w).
+
+    2 * atan2(|(qx, qy)|, |(qz, qw)|): exact for any unit quaternion, and its gradient stays
+    finite at zero tilt (unlike acos(R_zz)).
+    """
+    lib = torch if isinstance(q, torch.Tensor) else np
+    s = lib.sqrt(q[..., 0] ** 2 + q[..., 1] ** 2 + 1e-16)
+    c = lib.sqrt(q[..., 2] ** 2 + q[..., 3] ** 2)
+    return 2.0 * lib.arctan2(s, c) * (180.0 / math.pi)
+
+
+def norm(lib, v, eps: float = 1e-12):
+    return lib.sqrt(lib.sum(v**2, -1) + eps)  # eps: a finite gradient at zero
+
+
+def box_signed_distance(p, low, high):
+    """Signed distance [...] from points p [..., 3] to the box [low, high] (negative inside)."""
+    lib = torch if isinstance(p, torch.Tensor) else np
+    c = (np.asarray(low) + np.asarray(high)) / 2
+    h = (np.asarray(high) - np.asarray(low)) / 2
+    if lib is torch:
+        c, h = torch.as_tensor(c, dtype=p.dtype), torch.as_tensor(h, dtype=p.dtype)
+    q = lib.abs(p - c) - h
+    outside = norm(lib, lib.clip(q, 0.0, None), 1e-16)
+    m = q.max(-1)
+    inside = lib.clip(m.values if lib is torch else m, None, 0.0)
+    return outside + inside
+
+
+def speed(pos, prev_pos=None, dt: float = DT_S):
+    """|pos(t) - pos(t-1)| / dt over a trace pos [..., T, k]; the first step's previous
+    position is ``prev_pos`` [..., k] (None: the first step's speed is 0)."""
+    lib = torch if isinstance(pos, torch.Tensor) else np
+    if prev_pos is None:
+        prev = pos[..., :1, :]
+    else:
+        prev = prev_pos[..., None, :]
+        prev = prev.expand(*pos.shape[:-2], 1, pos.shape[-1]) if lib is torch else np.broadcast_to(
+            prev, (*pos.shape[:-2], 1, pos.shape[-1]))
+    before = lib.concatenate([prev, pos[..., :-1, :]], -2) if lib is np else torch.cat([prev, pos[..., :-1, :]], -2)
+    return norm(lib, pos - before) / dt
+
+
+def angle_between(q1, q2):
+    """Rotation angle (rad) of q1^-1 q2 for (x, y, z, w) quaternions [..., 4], accurate near 0."""
+    q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)
+    q2 = q2 / np.linalg.norm(q2, axis=-1, keepdims=True)
+    v1, w1, v2, w2 = -q1[..., :3], q1[..., 3:], q2[..., :3], q2[..., 3:]  # conj(q1) * q2
+    v = w1 * v2 + w2 * v1 + np.cross(v1, v2)
+    w = (w1 * w2)[..., 0] - np.sum(v1 * v2, -1)
+    return 2 * np.arctan2(np.linalg.norm(v, axis=-1), np.abs(w))
