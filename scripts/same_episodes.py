@@ -1,0 +1,39 @@
+"""Whether two runs recorded the same episodes: every (method, seed) of the first run compared
+field by field with the second's, timings (``*_ms``, ``*_s``) and the commit aside.
+
+    python scripts/same_episodes.py RUN_A/episodes.jsonl RUN_B/episodes.jsonl.gz
+
+Exits 1 when an episode of the first run differs from, or is missing in, the second."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from eval.runner import read_episodes  # noqa: E402
+
+
+def _clean(x):
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items() if not (k.endswith(("_ms", "_s")) or k == "commit")}
+    if isinstance(x, list):
+        return [_clean(v) for v in x]
+    return x
+
+
+def main(a: str, b: str) -> int:
+    first = {(e["method"], e["seed"]): _clean(e) for e in read_episodes(Path(a))}
+    second = {(e["method"], e["seed"]): _clean(e) for e in read_episodes(Path(b))}
+    differ = [k for k in first if first[k] != second.get(k)]
+    print(f"{len(first) - len(differ)} of {len(first)} episodes of {a} identical in {b} (timings and commit aside)")
+    for k in differ[:10]:
+        fields = sorted(f for f in first[k] if first[k][f] != (second.get(k) or {}).get(f)) if k in second else ["missing"]
+        print(f"  {k[0]} seed {k[1]}: {', '.join(fields[:6])}")
+    return 1 if differ else 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        sys.exit(__doc__)
+    sys.exit(main(sys.argv[1], sys.argv[2]))
