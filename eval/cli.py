@@ -755,7 +755,7 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     t.set_defaults(func=cmd_train_policy)
 
     w = sub.add_parser("train-wm", help="train the MLP world model (multi-step rollout loss)",
-                       description="Train s_{t+1} = f(s_t, a_t) with a 16-step rollout loss (or --loss one-step, the baseline).")
+                       description="Train s_{t+1} = f(s_t, a_t) with a rollout loss over the task's prediction horizon (16 steps; or --loss one-step, the baseline).")
     w.add_argument("--data", nargs="+",
                    help="one or more datasets (HDF5 or .npz), joined: demonstrations and rollouts of the policy")
     w.add_argument("--out", required=True, help="the checkpoint to write (beside it: .loss.png, .train.json)")
@@ -792,12 +792,12 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     v.set_defaults(func=cmd_convert_checkpoint)
 
     c = sub.add_parser("check-sim", help="fidelity of the simulator backend against robosuite's env.step",
-                       description="From recorded demonstration states, apply random 16-step chunks with robosuite and "
+                       description="From recorded demonstration states, apply random chunks of the task's prediction horizon (16 steps) with robosuite and "
                        "with the engine; report the largest position and rotation deviations per step.")
     c.add_argument("--engine", default="mujoco", help="a simulator backend: mujoco (default), warp or mjx")
     c.add_argument("--states", type=int, default=100)
     c.add_argument("--data", help="robomimic HDF5 of the demonstrations, for their seeds and actions (default: the task's; "
-                   "on a clean clone the shipped validation demonstrations, data/can_valid.hdf5, which give the same starts)")
+                   "on a clean clone the shipped validation demonstrations, e.g. data/can_valid.hdf5, which give the same starts)")
     c.add_argument("--json")
     c.add_argument("--threads", type=int, default=1, help="threads of the mujoco engine")
     c.add_argument("--device", help="Warp device of the warp engine (cuda:0, cpu; default Warp's)")
@@ -816,7 +816,7 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     g.add_argument("--steps", type=float, nargs="+", default=[1e-3, 1e-2, 5e-2], help="finite-difference steps (action units)")
     g.add_argument("--spec", help="the formula (default: the task's)")
     g.add_argument("--data", help="robomimic HDF5 of the demonstrations (default: the task's; on a clean clone the shipped "
-                   "validation demonstrations, data/can_valid.hdf5)")
+                   "validation demonstrations, e.g. data/can_valid.hdf5)")
     g.add_argument("--policy", help="default: the task's shipped policy")
     g.add_argument("--wm", help="default: the task's shipped world model")
     g.add_argument("--threads", type=int, default=2)

@@ -35,6 +35,22 @@ def state_from_obs(obs: dict, layout) -> np.ndarray:
     return np.concatenate(parts, -1)
 
 
+def layout_slices(layout) -> dict[str, slice]:
+    """Each observation key's slice of the state vector."""
+    out, i = {}, 0
+    for key, n in layout:
+        out[key] = slice(i, i + n)
+        i += n
+    return out
+
+
+def layout_entries(layout, parts) -> tuple[int, ...]:
+    """The state vector's indices of ``parts``: ((key, a slice of that key's entries, or None
+    for all of them), ...), in order."""
+    dim, slices = sum(n for _, n in layout), layout_slices(layout)
+    return tuple(i for key, part in parts for i in range(dim)[slices[key]][part or slice(None)])
+
+
 @dataclass
 class Episode:
     """One demonstration. Arrays are indexed by step; ``obs[k][t]`` precedes ``actions[t]``."""

@@ -45,6 +45,15 @@ def quiet_robosuite():
             h.setLevel(logging.WARNING)
 
 
+def env_kwargs(horizon: int, control_freq: int = 20, robot: str = "Panda") -> dict:
+    """``robosuite.make``'s keyword arguments as the tasks here use them: one robot with its
+    default OSC_POSE composite controller, low-dim observations (no cameras, no renderer),
+    ``ignore_done`` (the harness ends episodes), sparse rewards."""
+    return {"robots": robot, "has_renderer": False, "has_offscreen_renderer": False, "use_camera_obs": False,
+            "use_object_obs": True, "control_freq": control_freq, "horizon": horizon, "ignore_done": True,
+            "reward_shaping": False}
+
+
 class RobosuiteEnv:
     """One robosuite environment (``env_name``, ``env_kwargs`` as for ``robosuite.make``) whose
     observations are concatenated into state vectors by ``state_layout``. ``reset(seed)`` is
@@ -65,6 +74,7 @@ class RobosuiteEnv:
         """New episode with the object placement and robot noise drawn from ``seed``; returns
         the state. A task that tracks its episode extends ``_began`` and ``_stepped``."""
         self.env.rng = np.random.default_rng(seed)  # hard reset rebuilds the samplers from it
+        self._seeded()
         self._obs = self.env.reset()
         self._began()
         return self.state()
@@ -78,6 +88,10 @@ class RobosuiteEnv:
         self._obs, _, _, _ = self.env.step(np.clip(action, -1.0, 1.0))
         self._stepped()
         return self.state(), self.success()
+
+    def _seeded(self):
+        """Called after the seed's generator is set, before robosuite's reset: a task whose
+        environment keeps a sampler built once (with the first generator) hands it this one."""
 
     def _began(self):
         """Called after every reset (the first observation is ``self._obs``)."""

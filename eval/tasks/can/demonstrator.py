@@ -22,10 +22,11 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-POS_SCALE_M = 0.05  # OSC_POSE: one unit of translational action moves the goal 5 cm
-ROT_SCALE_RAD = 0.5  # and one unit of rotational action 0.5 rad
+from eval.tasks.demo_tools import pick_mode, pos_action, rot_action
+
 TILT_DIRECTIONS_DEG = (0.0, 90.0, 180.0, 270.0)  # azimuth of the tilt axis, per mode
 
+MODES = ("upright", "tilt")
 DEFAULT_MIXTURE = {"upright": 0.25, "tilt": 0.75}
 
 
@@ -53,13 +54,7 @@ class DemoParams:
 
 def sample_params(rng: np.random.Generator, mixture: dict | None = None) -> DemoParams:
     mixture = mixture or DEFAULT_MIXTURE
-    modes = list(mixture)
-    p = np.array([mixture[m] for m in modes], dtype=float)
-    if np.any(p < 0) or p.sum() <= 0:
-        raise ValueError(f"mixture weights must be non-negative and not all zero: {mixture}")
-    mode = modes[rng.choice(len(modes), p=p / p.sum())]
-    if mode not in ("upright", "tilt"):
-        raise ValueError(f"unknown mode {mode!r}; modes are 'upright' and 'tilt'")
+    mode = pick_mode(rng, mixture, MODES)
     params = DemoParams(
         mode=mode,
         hover_m=float(rng.uniform(0.08, 0.14)),
@@ -79,15 +74,6 @@ def sample_params(rng: np.random.Generator, mixture: dict | None = None) -> Demo
         params.tilt_start = float(rng.choice([rng.uniform(0.0, 0.15), rng.uniform(0.3, 0.5)]))
         params.tilt_end = float(rng.uniform(0.75, 0.9))
     return params
-
-
-def _rot_action(R_now: Rotation, R_goal: Rotation, limit: float) -> np.ndarray:
-    err = (R_goal * R_now.inv()).as_rotvec()  # world frame (= the robot base frame here)
-    return np.clip(err / ROT_SCALE_RAD, -limit, limit)
-
-
-def _pos_action(now, goal, limit: float, gain: float = 1.0) -> np.ndarray:
-    return np.clip(gain * (np.asarray(goal) - now) / POS_SCALE_M, -limit, limit)
 
 
 @dataclass
@@ -116,12 +102,12 @@ class ScriptedExpert:
 
         if self.phase == "approach":
             goal = np.r_[grasp_xy, can[2] + p.hover_m]
-            a[:3] = _pos_action(eef, goal, p.approach_speed)
+            a[:3] = pos_action(eef, goal, p.approach_speed)
             if np.linalg.norm(goal - eef) < 0.01:
                 self._next("descend")
         elif self.phase == "descend":
             goal = np.r_[grasp_xy, can[2] + p.grasp_dz_m]
-            a[:3] = _pos_action(eef, goal, 0.3)  # slow near the can: a fast descent knocks it over
+            a[:3] = pos_action(eef, goal, 0.3)  # slow near the can: a fast descent knocks it over
             if np.linalg.norm(goal - eef) < 0.006 or self._count > 60:
                 self._next("close")
         elif self.phase == "close":
@@ -131,7 +117,7 @@ class ScriptedExpert:
         elif self.phase == "lift":
             grip = 1.0
             goal = np.r_[eef[:2], p.lift_z_m]
-            a[:3] = _pos_action(eef, goal, 0.6)
+            a[:3] = pos_action(eef, goal, 0.6)
             if eef[2] - can[2] > 0.06:  # the can stayed behind: a missed grasp, try again
                 grip = -1.0
                 self._next("approach")
@@ -141,7 +127,7 @@ class ScriptedExpert:
         elif self.phase == "carry":
             grip = 1.0
             goal = np.r_[p.drop_xy_m, p.lift_z_m]
-            a[:3] = _pos_action(eef, goal, p.carry_speed, gain=1.5)
+            a[:3] = pos_action(eef, goal, p.carry_speed, gain=1.5)
             if p.mode == "tilt":
                 total = np.linalg.norm(goal[:2] - self._carry_from[:2]) + 1e-9
                 done = 1.0 - np.linalg.norm(goal[:2] - eef[:2]) / total
@@ -154,7 +140,7 @@ class ScriptedExpert:
         elif self.phase == "lower":
             grip = 1.0
             goal = np.r_[p.drop_xy_m, 0.93]
-            a[:3] = _pos_action(eef, goal, 0.5)
+            a[:3] = pos_action(eef, goal, 0.5)
             if abs(goal[2] - eef[2]) < 0.012 or self._count > 40:
                 self._next("release")
         elif self.phase == "release":
@@ -163,8 +149,8 @@ class ScriptedExpert:
                 self._next("retreat")
         elif self.phase == "retreat":
             goal = np.r_[eef[:2], 1.05]
-            a[:3] = _pos_action(eef, goal, 0.6)
-        a[3:6] = _rot_action(R, R_goal, 0.6 if self.phase == "carry" else 0.4)
+            a[:3] = pos_action(eef, goal, 0.6)
+        a[3:6] = rot_action(R, R_goal, 0.6 if self.phase == "carry" else 0.4)
         a[6] = grip
         return np.clip(a, -1.0, 1.0)
 

@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import logging
-import multiprocessing as mp
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from diffsim_guide import jsonio
+from eval.tasks.demo_tools import collect
 from eval.tasks.can.demonstrator import (
     DEFAULT_MIXTURE,
     ScriptedExpert,
@@ -153,29 +152,8 @@ def generate(num: int, out, seed: int = 0, mixture: dict | None = None, workers:
     max_attempts = max_attempts or 2 * num + 10
     out = Path(out)
     t0 = time.time()
-    episodes: list[Episode] = []
-    infos: list[dict] = []
-    seeds = iter(range(seed * DEMO_SEED_STRIDE, seed * DEMO_SEED_STRIDE + max_attempts))
-    ctx = mp.get_context("spawn")
-    pool = ctx.Pool(workers) if workers > 1 else None
-    bar = tqdm(total=num, desc="demos", unit="demo")
-    try:
-        while len(episodes) < num:
-            batch = [next(seeds, None) for _ in range(max(workers, 1))]
-            batch = [s for s in batch if s is not None]
-            if not batch:
-                raise RuntimeError(f"only {len(episodes)} of {num} demonstrations succeeded in {max_attempts} attempts")
-            results = pool.map(_work, [(s, mixture, noise) for s in batch]) if pool else [_work((s, mixture, noise)) for s in batch]
-            for ep, info in results:  # in seed order: the dataset does not depend on --workers
-                infos.append(info)
-                if ep is not None and len(episodes) < num:
-                    episodes.append(ep)
-                    bar.update(1)
-            bar.set_postfix(failed=sum(not i["success"] for i in infos))
-    finally:
-        bar.close()
-        if pool:
-            pool.close()
+    seeds = range(seed * DEMO_SEED_STRIDE, seed * DEMO_SEED_STRIDE + max_attempts)
+    episodes, infos = collect(num, seeds, _work, (mixture, noise), workers)
     env = CanEnv() if _worker_env is None else _worker_env
     write_dataset(out, episodes, env.env_args(), seed=seed)
     kept = [e.attrs for e in episodes]

@@ -13,7 +13,7 @@ import numpy as np
 
 from diffsim_guide.types import Scene
 from eval.tasks.can.signals import STATE_LAYOUT
-from eval.tasks.robosuite_env import RobosuiteEnv
+from eval.tasks.robosuite_env import RobosuiteEnv, env_kwargs
 
 ENV_NAME = "PickPlaceCan"
 HORIZON = 500
@@ -21,17 +21,7 @@ CONTROL_FREQ_HZ = 20
 ACTION_DIM = 7
 LIFT_M = 0.01  # the transport window opens when the can is this far above its start height
 
-ENV_KWARGS = dict(
-    robots="Panda",
-    has_renderer=False,
-    has_offscreen_renderer=False,
-    use_camera_obs=False,
-    use_object_obs=True,
-    control_freq=CONTROL_FREQ_HZ,
-    horizon=HORIZON,
-    ignore_done=True,
-    reward_shaping=False,
-)
+ENV_KWARGS = env_kwargs(HORIZON, CONTROL_FREQ_HZ)
 
 
 class CanEnv(RobosuiteEnv):

@@ -13,6 +13,7 @@ import numpy as np
 
 from eval.tasks.can.env import LIFT_M
 from eval.tasks.can.signals import can_signals
+from eval.tasks.plots import band_plot
 
 LIMIT_DEG = 5.0
 PAPER = {  # the paper's Can result, 50 rollouts
@@ -84,30 +85,5 @@ def paper_line() -> str:
 
 def plot_tilt(episodes: list[dict], methods: list[str], path) -> None:
     """Tilt over time per method (median, 10-90%), aligned at the transport window's start."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 3.8))
-    for m in methods:
-        traces = [np.array(e["tilt_deg"][e["window"][0]:e["window"][1]]) for e in episodes
-                  if e["method"] == m and e["window"][1] > e["window"][0]]
-        if not traces:
-            continue
-        M = np.full((len(traces), max(len(t) for t in traces)), np.nan)
-        for i, t in enumerate(traces):
-            M[i, : len(t)] = t
-        M = M[:, np.isfinite(M).sum(0) >= max(1, len(traces) // 4)]  # steps where a quarter of episodes remain
-        x = np.arange(M.shape[1])
-        ax.plot(x, np.nanmedian(M, 0), label=m)
-        ax.fill_between(x, np.nanpercentile(M, 10, 0), np.nanpercentile(M, 90, 0), alpha=0.2)
-    ax.axhline(LIMIT_DEG, color="k", ls="--", lw=1)
-    ax.set_xlabel("step since the can was lifted")
-    ax.set_ylabel("can tilt (deg): median, 10-90%")
-    ax.set_title("while at least a quarter of the episodes are still in transport", fontsize=9)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    band_plot(episodes, methods, "tilt_deg", LIMIT_DEG, path, "step since the can was lifted",
+              "can tilt (deg): median, 10-90%", "while at least a quarter of the episodes are still in transport")

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from diffsim_guide.types import SignalSpec
+from eval.tasks.robomimic import layout_entries, layout_slices
 from eval.tasks.robomimic import state_from_obs as layout_vector
 from eval.tasks.signal_ops import (
     DT_S,
@@ -37,24 +38,12 @@ STATE_LAYOUT: tuple[tuple[str, int], ...] = (
 STATE_DIM = sum(n for _, n in STATE_LAYOUT)
 
 
-def _offsets() -> dict[str, slice]:
-    out, i = {}, 0
-    for key, n in STATE_LAYOUT:
-        out[key] = slice(i, i + n)
-        i += n
-    return out
-
-
-SLICES = _offsets()
+SLICES = layout_slices(STATE_LAYOUT)
 # The entries the learned world model predicts: can pose, eef position, gripper, joint state.
 # The relative can-to-eef pose and the eef quaternion (whose sign flips between equivalent
 # values) are derived quantities that no signal reads; the model holds them at their start.
-WM_MODELED = tuple(
-    i
-    for key, part in (("object", slice(0, 7)), ("robot0_eef_pos", None), ("robot0_gripper_qpos", None),
-                      ("robot0_joint_pos", None), ("robot0_joint_vel", None))
-    for i in range(STATE_DIM)[SLICES[key]][part or slice(None)]
-)
+WM_MODELED = layout_entries(STATE_LAYOUT, (("object", slice(0, 7)), ("robot0_eef_pos", None), ("robot0_gripper_qpos", None),
+                                           ("robot0_joint_pos", None), ("robot0_joint_vel", None)))
 TABLE_Z = 0.82  # the bins' floor, the surface the can stands on
 # robosuite's target region for the can (PickPlace.not_in_bin, bin 3): x in (0.1, 0.295),
 # y in (0.28, 0.525), z in (0.8, 0.9); tests check these against a live environment

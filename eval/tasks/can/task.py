@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
@@ -17,19 +16,13 @@ from eval.tasks.can.signals import (
     WM_MODELED,
     can_signals,
 )
+from eval.tasks.demo_tools import parse_weights
 from eval.tasks.signal_ops import angle_between
 
 
 def parse_mixture(text: str) -> dict:
     """'upright=0.25,tilt=0.75' -> {'upright': 0.25, 'tilt': 0.75} (the demonstrator's mode weights)."""
-    out = {}
-    for part in text.split(","):
-        try:
-            k, v = part.split("=")
-            out[k.strip()] = float(v)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"mixture must look like 'upright=0.25,tilt=0.75', got {text!r}") from None
-    return out
+    return parse_weights(text, "upright=0.25,tilt=0.75")
 
 
 class CanTask:
