@@ -504,7 +504,8 @@ def cmd_rollouts(args) -> int:
                       successful_only=args.successful_only, first=args.first_seed, setup=_provenance(config.policy, config.wm, workers=args.workers))
     print(json.dumps(summary, indent=2))
     print(f"wrote {summary['path']}: train a world model on it with "
-          f"'diffsim-guide train-wm --data data/can_arrays.npz {summary['path']}'")
+          f"'diffsim-guide train-wm --task {task.name} --data <the task's arrays, e.g. data/{task.name}_arrays.npz> "
+          f"{summary['path']}'")
     if args.video:
         from dataclasses import replace
 
