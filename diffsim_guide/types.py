@@ -155,6 +155,7 @@ class Task(Protocol):
     horizon_steps: int  # steps of an evaluation episode
     prediction_horizon: int  # steps a policy for the task predicts (train-wm's default, check-sim's chunk)
     steps_after_success: int  # an episode may end this many steps after its first success
+    span_after_success: int  # of which the formulas' readings still score this many (0: the span ends at success)
     eval_seed_base: int  # evaluation episodes use eval_seed_base + i
     rollout_seed_base: int  # on-policy data collection uses rollout_seed_base + i
     default_policy: str

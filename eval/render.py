@@ -149,7 +149,8 @@ def chunk_robustness(runner, record: dict, states: np.ndarray) -> np.ndarray:
 
     c = runner.policy.config
     return np.asarray(score_episode(runner.formula, runner.task.signals(states), record["success_step"],
-                                    c.n_action_steps, c.horizon, runner.scales, per_chunk=True)["receding"]["per_chunk"])
+                                    c.n_action_steps, c.horizon, runner.scales, per_chunk=True,
+                                    after_success=runner.task.span_after_success)["receding"]["per_chunk"])
 
 
 def annotate(clip: Clip, rho: np.ndarray, every: int, spec: str) -> list[np.ndarray]:

@@ -82,7 +82,8 @@ class Runner:
 
         sig = self.task.signals(states)
         c = self.policy.config
-        return {text: score_episode(phi, sig, success_at, c.n_action_steps, c.horizon, self.scales)
+        return {text: score_episode(phi, sig, success_at, c.n_action_steps, c.horizon, self.scales,
+                                    after_success=self.task.span_after_success)
                 for text, phi in self.scored.items()}
 
     def dynamics(self, name: str):

@@ -1,7 +1,9 @@
 """A run scored by its own formula, on the states it executed, and the statistics of rates.
 
 The task's span of an episode runs from its first state to the first state at which the task
-succeeded (the steps after success are not the task), or to its end if it never succeeded.
+succeeded, or to its end if it never succeeded; a task whose success comes before its behaviour
+is over (Lift: robosuite counts the cube lifted 2 cm up, the lift goes on) extends the span by its
+``span_after_success`` steps. The steps after the span are not the task.
 Two readings of a formula over that span, both with weak bounds (windows cut at the span's
 end):
 
@@ -26,10 +28,11 @@ import torch
 import stl
 
 
-def task_span(num_states: int, success_at: int | None) -> int:
+def task_span(num_states: int, success_at: int | None, after_success: int = 0) -> int:
     """States in the task's span: ``success_at`` is the index of the action after which the
-    task first succeeded (state ``success_at + 1``), None if it never did."""
-    return num_states if success_at is None else min(num_states, success_at + 2)
+    task first succeeded (state ``success_at + 1``), None if it never did; ``after_success``
+    more states belong to it (the task's ``span_after_success``)."""
+    return num_states if success_at is None else min(num_states, success_at + 2 + after_success)
 
 
 def conditions(formula: stl.Formula) -> list[stl.Formula]:
@@ -62,15 +65,16 @@ def vacuity(formula: stl.Formula, sig: dict) -> dict | None:
 
 
 def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, every: int, horizon: int,
-                  scales: dict | None = None, per_chunk: bool = False) -> dict:
+                  scales: dict | None = None, per_chunk: bool = False, after_success: int = 0) -> dict:
     """One episode's formula scores from its signals ``{name: [T]}`` over every state.
 
     Returns ``{"span": n, "receding": {"satisfied", "chunks", "chunks_satisfied", "robustness"
     (the lowest chunk start's)}, "episode": {"satisfied", "robustness"}}``, and ``"vacuity"``
     (``vacuity``) for a formula with an implication or an until; ``per_chunk``: also
-    ``receding["per_chunk"]``, every chunk start's robustness in order."""
+    ``receding["per_chunk"]``, every chunk start's robustness in order; ``after_success``: the
+    task's ``span_after_success``."""
     phi = stl.normalize(formula, scales or {})
-    n = task_span(len(next(iter(signals.values()))), success_at)
+    n = task_span(len(next(iter(signals.values()))), success_at, after_success)
     sig = {k: torch.as_tensor(np.asarray(signals[k][:n], dtype=np.float64)) for k in phi.signals}
     starts = [c for c in range(0, n, every) if c + 1 < n]
     if starts:  # one batch of windows [chunks, horizon], the last ones cut at the span's end

@@ -120,3 +120,13 @@ def test_a_row_whose_vacuity_rose_is_flagged_in_both_tables():
     rows = summarize_suite(suite, {"base": base, "imp": guided}, TASK, range(10), 16)
     assert "vacuity rose" in rows["rows"][0]["flags"]["guided-learned"]
     assert "| 80 [49, 94] |" in suite_table(rows)
+
+
+def test_the_span_can_run_past_success():
+    """A task's span_after_success extends the scored span: a violation after success counts then."""
+    x = {"x": np.r_[np.zeros(20), 9 * np.ones(10)]}  # fine until step 20, violated after
+    early = score_episode(stl.parse("G(x < 5)"), x, success_at=10, every=8, horizon=16)
+    late = score_episode(stl.parse("G(x < 5)"), x, success_at=10, every=8, horizon=16, after_success=15)
+    assert early["span"] == 12 and early["receding"]["satisfied"] and early["episode"]["satisfied"]
+    assert late["span"] == 27 and not late["receding"]["satisfied"] and not late["episode"]["satisfied"]
+    assert task_span(30, 10, 100) == 30 == task_span(30, None, 0)

@@ -43,6 +43,7 @@ class CanTask:
     horizon_steps = 500  # robomimic's Can mh horizon
     prediction_horizon = 16  # the policy's chunk, the world model's rollout loss, check-sim's chunks
     steps_after_success = 10  # the transport window is over by then
+    span_after_success = 0  # the formulas are scored up to the can's arrival in the bin
     eval_seed_base = 10_000_000_000  # disjoint from every demonstration seed (eval.tasks.can.demos)
     rollout_seed_base = 20_000_000_000  # on-policy data: disjoint from both
     default_policy = "checkpoints/policy.pt"

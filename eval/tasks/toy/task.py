@@ -158,6 +158,7 @@ class ToyTask:
     default_spec = f"G(hand_y < {LINE_Y_M})"
     phases = ()
     horizon_steps = 60
+    span_after_success = 0
     prediction_horizon = 16
     steps_after_success = 2
     eval_seed_base = 1_000_000
