@@ -23,3 +23,20 @@ diffsim-guide rollouts --methods base guided-learned --episodes 150 --action-noi
 # 4. the shipped world model: demonstrations and those rollouts (451 s)
 diffsim-guide train-wm --data data/can_arrays.npz data/rollouts/rollouts_successful.npz --out checkpoints/wm.pt \
   --hidden 256 --layers 3 --loss rollout --steps 8000 --device cpu --seed 0
+
+# Lift (eval/tasks/lift/), everything on this project's 2-core CPU (checkpoints/README.md has the times)
+# 5. the demonstrations (200 of 200 attempts), their arrays and the shipped validation subset
+diffsim-guide demos --task lift --num 200 --seed 0 --workers 2
+diffsim-guide arrays --task lift --data data/lift/demos.hdf5 --out data/lift/arrays.npz
+python scripts/valid_subset.py --task lift data/lift/demos.hdf5 data/lift/valid.hdf5
+# 6. the policy: Can's CPU recipe, 40,000 steps at batch 256 (one thread, beside step 7)
+OMP_NUM_THREADS=1 diffsim-guide train-policy --task lift --data data/lift/arrays.npz --out checkpoints/lift/policy.pt \
+  --denoiser mlp --mlp-hidden 512 --batch-size 256 --lr 3e-4 --steps 40000 --sampler ddpm --device cpu --seed 0
+# 7. the world models, as Can's: on the demonstrations, then with the policy's own successful episodes
+OMP_NUM_THREADS=1 diffsim-guide train-wm --task lift --data data/lift/arrays.npz --out checkpoints/lift/wm_demos.pt \
+  --hidden 256 --layers 3 --loss rollout --steps 8000 --device cpu --seed 0
+diffsim-guide rollouts --task lift --methods base guided-learned --episodes 150 --action-noise 0.05 --last-k 1 \
+  --final-steps 1 --policy checkpoints/lift/policy.pt --wm checkpoints/lift/wm_demos.pt --workers 2 --successful-only \
+  --out data/lift/rollouts
+diffsim-guide train-wm --task lift --data data/lift/arrays.npz data/lift/rollouts/rollouts_successful.npz \
+  --out checkpoints/lift/wm.pt --hidden 256 --layers 3 --loss rollout --steps 8000 --device cpu --seed 0
