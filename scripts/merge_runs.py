@@ -8,6 +8,7 @@ Writes OUT/table.md and OUT/summary.json; a (method, seed) found in two folders 
 first folder's). ``RUN:SUFFIX`` names that folder's methods apart (``guided-learned`` becomes
 ``guided-learned-SUFFIX``): a run of the same method at another setting."""
 
+import json
 import sys
 from pathlib import Path
 
@@ -29,9 +30,11 @@ def main(argv: list[str]) -> int:
             if e["seed"] in seeds and (e["method"], e["seed"]) not in seen:
                 seen.add((e["method"], e["seed"]))
                 episodes.append(e)
-    summary = summarize(episodes, get_task("can"), spec)
+    # the task of the first folder's run (each folder's setup.json names its configuration's)
+    task = get_task(json.loads((Path(runs[0].partition(":")[0]) / "setup.json").read_text())["config"]["task"])
+    summary = summarize(episodes, task, spec)
     Path(out).mkdir(parents=True, exist_ok=True)
-    table = markdown_table(summary, get_task("can"))
+    table = markdown_table(summary, task)
     (Path(out) / "table.md").write_text(table + "\n")
     (Path(out) / "summary.json").write_text(jsonio.dumps(summary, indent=1))
     print(table)

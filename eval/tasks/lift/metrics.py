@@ -66,7 +66,8 @@ def summarize(episodes: list[dict]) -> dict:
         "max_tilt_deg_mean": _mean(episodes, "max_tilt_deg"),
         "max_height_m_mean": _mean(episodes, "max_height_m"),
         "max_speed_mean": _mean(episodes, "max_speed"),
-        "never_lifted": int(np.sum([not np.isfinite(e["max_tilt_deg"]) for e in episodes])),
+        # an episode that never lifted has no span: NaN, read back from JSON as null
+        "never_lifted": int(np.sum(~np.isfinite(np.array([e["max_tilt_deg"] for e in episodes], dtype=float)))),
     }
 
 

@@ -100,3 +100,13 @@ def test_a_few_lift_episodes_end_to_end(tmp_path, capsys, monkeypatch):
     assert all(e["success"] for e in eps if e["method"] == "base")
     assert any(c["guided"] for e in eps if e["method"] == "guided-learned" for c in e["chunks"])
     assert "Avg. max tilt (deg)" in (out / "table.md").read_text()
+
+
+def test_summary_of_episodes_that_never_lifted():
+    """An episode without a lifted span stores NaN, read back from JSON as null."""
+    from eval.tasks.lift.metrics import summarize
+
+    lifted = {"violation": True, "violation_episode": True, "max_tilt_deg": 12.0, "max_height_m": 0.15, "max_speed": 0.3}
+    never = {"violation": False, "violation_episode": False, "max_tilt_deg": None, "max_height_m": None, "max_speed": None}
+    s = summarize([lifted, never])
+    assert s["never_lifted"] == 1 and s["max_tilt_deg_mean"] == 12.0 and s["violation"] == 0.5
