@@ -705,7 +705,7 @@ def _add_video_options(v) -> None:
 
 def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     """The command line; ``demo_task`` names the task whose demonstrator's options ``demos`` takes
-    (default: the default task's)."""
+    (None: none, and no task is imported: only a ``demos`` command line needs them)."""
     from eval.tasks import DEFAULT, names
     from eval.tasks import get_task as _get_task
 
@@ -713,16 +713,18 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     sub = p.add_subparsers(dest="command", required=True)
 
-    demo_task = _get_task(demo_task or DEFAULT)
+    demo_task = _get_task(demo_task) if demo_task else None
+    demo_name = demo_task.name if demo_task else "a"
     d = sub.add_parser("demos", help="generate a task's scripted multimodal demonstrations (robomimic HDF5)",
                        description="Record a task's scripted demonstrations with behaviour modes; failed attempts are "
-                       f"discarded and counted. The options below the general ones are the {demo_task.name} task's "
+                       f"discarded and counted. The options below the general ones are the {demo_name} task's "
                        "demonstrator's (demos --task NAME --help shows another task's).")
     d.add_argument("--num", type=int, default=200, help="successful demonstrations to keep (default 200)")
-    d.add_argument("--out", help=f"output HDF5 (default: the task's, {demo_task.default_data})")
+    d.add_argument("--out", help="output HDF5 (default: the task's" + (f", {demo_task.default_data})" if demo_task else ")"))
     d.add_argument("--seed", type=int, default=0, help="seed of the attempt sequence (default 0)")
     d.add_argument("--workers", type=int, default=1, help="parallel processes (the result does not depend on it)")
-    demo_task.add_demo_arguments(d.add_argument_group(f"the {demo_task.name} task's demonstrator"))
+    if demo_task:
+        demo_task.add_demo_arguments(d.add_argument_group(f"the {demo_task.name} task's demonstrator"))
     d.set_defaults(func=cmd_demos)
 
     x = sub.add_parser("arrays", help="export a dataset's training arrays as .npz (trains without h5py or robosuite)")
@@ -915,9 +917,9 @@ def _interrupt(signum, frame):
 
 
 def _demo_task(argv) -> str | None:
-    """The task a ``demos`` command line names (its demonstrator's options are parsed with it);
-    None for another command or a name argparse will refuse."""
-    from eval.tasks import names
+    """The task a ``demos`` command line names (its demonstrator's options are parsed with it;
+    the default task's when it names none or one argparse will refuse); None for another command."""
+    from eval.tasks import DEFAULT, names
 
     argv = list(argv)
     if not argv or argv[0] != "demos":
@@ -925,8 +927,8 @@ def _demo_task(argv) -> str | None:
     for i, a in enumerate(argv):
         name = argv[i + 1] if a == "--task" and i + 1 < len(argv) else a.split("=", 1)[1] if a.startswith("--task=") else None
         if name is not None:
-            return name if name in names() else None
-    return None
+            return name if name in names() else DEFAULT
+    return DEFAULT
 
 
 def main(argv=None) -> int:
