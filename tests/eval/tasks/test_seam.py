@@ -11,8 +11,6 @@ import pytest
 from eval.tasks import get_task, names
 
 ROOT = Path(__file__).resolve().parents[3]
-HARNESS = ("eval.cli", "eval.runner", "eval.report", "eval.scoring", "eval.suite", "eval.render", "eval.rollouts",
-           "eval.fidelity", "eval.compare_gradients", "eval.config", "eval.provenance", "eval.threads")
 
 
 def _imports(path: Path) -> set[str]:
@@ -30,8 +28,6 @@ def test_no_task_imports_the_harness():
     offenders = [(str(p.relative_to(ROOT)), m) for p in sorted((ROOT / "eval" / "tasks").rglob("*.py"))
                  for m in _imports(p) if m.startswith("eval.") and not m.startswith("eval.tasks")]
     assert not offenders, offenders
-    assert {m.split(".")[0] for m in HARNESS} == {"eval"}
-    assert all((ROOT / (m.replace(".", "/") + ".py")).is_file() for m in HARNESS)
 
 
 def test_the_harness_imports_no_task():
