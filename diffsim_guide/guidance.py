@@ -9,7 +9,10 @@ then takes a few plain gradient-ascent steps on J from the final chunk a^0. The 
 taken in the policy's normalized action space; robustness is counted in the signals' typical
 scales and every step has one norm (``GuidanceConfig``: the same wish in any unit is guided
 alike). The guided chunk is executed only where its predicted robustness beats the chunk the
-policy samples from the same noise (``decline``: guidance does no harm where it cannot help).
+policy samples from the same noise (``decline``: guidance does no harm where it cannot help),
+and, with ``progress_tol``, only where it predicts no less of the task's progress (the task's
+``progress``: how far the episode has come, in metres) than that chunk, less the tolerance:
+a wish that would stall the task is then declined, not obeyed.
 With ``anchor="episode"`` time 0 of the formula is the episode's first step: J is taken over
 the executed states followed by the prediction. ``target="sample"`` rolls the dynamics over
 the current noisy chunk a^k (the paper's formulation); ``target="pred_x0"`` (the default)
@@ -51,6 +54,11 @@ class ChunkRecord:
     skipped_nonfinite: int = 0
     guided_steps: int = 0
     declined: bool = False  # the guided chunk did not beat the policy's own, which was executed
+    # the task's progress at the prediction's end of the policy's own chunk and of the guided one
+    # (with progress_tol), and whether the guided chunk was declined for progress alone
+    progress_own: float = math.nan
+    progress_guided: float = math.nan
+    declined_progress: bool = False
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -76,11 +84,12 @@ class Objective:
 
     ``scales``: the signals' typical scales (the task's signal table); with
     ``cfg.normalize`` robustness is counted in them (``stl.normalize``); None: every scale is 1,
-    robustness in the formula's own units."""
+    robustness in the formula's own units. ``progress``: the task's progress measure
+    ({name: [B, T]} -> [B, T], ``Task.progress``), read by ``measure``; None: not measured."""
 
     def __init__(self, policy: DiffusionPolicy, dynamics: Dynamics, formula: stl.Formula, cfg: GuidanceConfig,
-                 scales: dict | None = None):
-        self.policy, self.dynamics, self.cfg = policy, dynamics, cfg
+                 scales: dict | None = None, progress=None):
+        self.policy, self.dynamics, self.cfg, self.progress = policy, dynamics, cfg, progress
         self.formula = stl.normalize(formula, scales) if cfg.normalize and scales else formula
         if cfg.antecedents == "held":  # the same robustness; no gradient through an antecedent
             self.formula = stl.held_antecedents(self.formula)
@@ -94,8 +103,13 @@ class Objective:
         A batch that mixes episodes (lockstep) gives ``start`` and ``history`` as lists of one
         per row; the histories differ in length, so the result is then a list of
         ``(rows, signals)``, one per run of consecutive rows that share a history."""
+        return self._with_history(self._rollout(start, a_norm), history)
+
+    def _rollout(self, start, a_norm: torch.Tensor) -> dict:
         actions = self.policy.action_normalizer.unnormalize(a_norm)[:, : self.horizon]
-        sig = self.dynamics.rollout(start, actions)
+        return self.dynamics.rollout(start, actions)
+
+    def _with_history(self, sig: dict, history) -> dict | list:
         if history is None:
             return {k: sig[k] for k in self.formula.signals}
         if isinstance(history, list):
@@ -126,6 +140,15 @@ class Objective:
     def __call__(self, start, a_norm: torch.Tensor, semantics: str | None = None, history: dict | None = None) -> torch.Tensor:
         """a_norm: [B, H, A] normalized actions -> J [B]."""
         return self.robustness(self.signals(start, a_norm, history), semantics)
+
+    def measure(self, start, a_norm: torch.Tensor, history: dict | list | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """(exact J [B], the task's progress over the prediction [B, H]; NaN without
+        ``progress``) of one prediction."""
+        sig = self._rollout(start, a_norm)
+        J = self.robustness(self._with_history(sig, history), "exact")
+        if self.progress is None:
+            return J, torch.full((len(J), self.horizon), math.nan, dtype=J.dtype)
+        return J, self.progress(sig).to(J.dtype)
 
     def grad(self, start, a_norm: torch.Tensor, history: dict | list | None = None) -> "Gradient":
         """dJ/da (clipped; rows with a non-finite gradient are zero and flagged in ``finite``,
@@ -351,11 +374,21 @@ class Sampler:
             rec.rho_final = float(rho[e])
         if cfg.decline:  # the policy's own chunk, unless the guided one predicts better
             own = a[E:]
-            rho_own = obj(start, self.policy.action_normalizer.normalize(own), "exact", history)
+            rho_own, p_own = obj.measure(start, self.policy.action_normalizer.normalize(own), history)
+            stalls = torch.zeros(E, dtype=torch.bool)
+            if cfg.progress_tol is not None and obj.progress is not None and bool(moved.any()):
+                _, p_guided = obj.measure(start, a_norm, history)
+                made = (p_own[:, -1] - p_own[:, 0]).clamp(min=0.0)  # the policy's own chunk's progress
+                p_own, p_guided = p_own[:, -1], p_guided[:, -1]
+                stalls = p_guided < p_own - cfg.progress_tol - (1.0 - cfg.progress_keep) * made
+                for e, rec in enumerate(recs):
+                    rec.progress_own, rec.progress_guided = float(p_own[e]), float(p_guided[e])
             for e, rec in enumerate(recs):
                 rec.rho_first = float(rho_own[e])
-                if not moved[e] or not bool(rho[e] > rho_own[e]):
+                better = bool(rho[e] > rho_own[e])
+                if not moved[e] or not better or stalls[e]:
                     chunks[e], rec.declined, rec.rho_final = own[e], bool(moved[e]), rec.rho_first
+                    rec.declined_progress = bool(moved[e] and better and stalls[e])
         spent += time.perf_counter() - t
         for rec in recs:
             rec.guidance_ms = 1000 * spent / E

@@ -196,6 +196,17 @@ class Task(Protocol):
 
     def phase_of(self, env: TaskEnv) -> str: ...  # the phase of a live state (the gradient comparison's rows)
 
+    # how far an episode has come, in metres, higher further ({name: [..., T]} -> [..., T],
+    # differentiably for torch; reads the signals ``progress_signals``): guidance's do-no-harm
+    # declines a guided chunk that predicts less of it than the policy's own (``progress_tol``)
+    progress_signals: tuple
+    progress_definition: str
+
+    def progress(self, signals: dict): ...
+
+    # states [T, D] (numpy) -> bool [T]: the hand touches the object (train-wm's --contact-weight)
+    def contact(self, states: np.ndarray) -> np.ndarray: ...
+
 
 @runtime_checkable
 class Dynamics(Protocol):
@@ -299,6 +310,12 @@ class GuidanceConfig:
     # do no harm: execute the guided chunk only where its predicted robustness beats that of the
     # chunk the policy samples from the same noise; elsewhere the policy's own chunk
     decline: bool = True
+    # ... and only where it predicts at most this much less of the task's progress (metres, at the
+    # prediction's end) than the policy's own chunk (None: the task's progress is not compared),
+    # and keeps at least the share ``progress_keep`` of the progress that chunk makes over its
+    # prediction (1: all of it, up to the tolerance)
+    progress_tol: float | None = 0.02
+    progress_keep: float = 1.0
     # time 0 of the formula: the chunk's first predicted step ('chunk'), or the episode's first
     # step ('episode': the trace is the executed states, then the prediction)
     anchor: str = "chunk"
@@ -328,6 +345,10 @@ class GuidanceConfig:
         check_finite("temperature", self.temperature, 0.0, strict=True)
         check_finite("clip", self.clip, 0.0, strict=True, optional=True)
         check_finite("margin", self.margin, optional=True)
+        check_finite("progress_tol", self.progress_tol, 0.0, optional=True)
+        check_finite("progress_keep", self.progress_keep, 0.0)
+        if self.progress_keep > 1.0:
+            raise ValueError(f"progress_keep is a share of the policy's progress, in [0, 1], got {self.progress_keep}")
         if self.last_k is not None and self.last_k < 1:
             raise ValueError(f"last_k must be a positive count or None (every step), got {self.last_k}")
         if self.final_steps < 0:

@@ -176,7 +176,8 @@ def cmd_train_wm(args) -> int:
     task = _task(args)
     _training_options(args, {"--hidden": args.hidden, "--layers": args.layers})
     tc = WMTrainConfig(steps=args.steps, batch_size=args.batch_size, lr=args.lr, loss=args.loss, seed=args.seed,
-                       device=str(pick_device(args.device)), time_limit_s=args.time_limit)
+                       device=str(pick_device(args.device)), time_limit_s=args.time_limit,
+                       contact_weight=args.contact_weight)
     args.horizon = task.prediction_horizon if args.horizon is None else args.horizon
     _at_least("--horizon", args.horizon)
     data = args.data or [task.default_data]
@@ -184,9 +185,19 @@ def cmd_train_wm(args) -> int:
     if not a:
         raise ValueError(f"{', '.join(map(str, data))}: no training episodes (its train split is empty)")
     av, sv = _joined_arrays(data, task, "valid")
-    cfg = WorldModelConfig(state_dim=task.state_dim, action_dim=task.action_dim, modeled=task.wm_modeled,
-                           hidden=args.hidden, layers=args.layers, horizon=args.horizon)
-    wm, report, history = train_world_model(s, a, sv, av, cfg, tc)
+    init = None
+    if args.init:
+        import dataclasses
+
+        from diffsim_guide.checkpoint import load_world_model
+
+        init = load_world_model(args.init, state_dim=task.state_dim, action_dim=task.action_dim)
+        cfg = dataclasses.replace(init.config, horizon=args.horizon)
+    else:
+        cfg = WorldModelConfig(state_dim=task.state_dim, action_dim=task.action_dim, modeled=task.wm_modeled,
+                               hidden=args.hidden, layers=args.layers, horizon=args.horizon)
+    wm, report, history = train_world_model(s, a, sv, av, cfg, tc, contact=task.contact, init=init)
+    report["init"] = args.init
     save_trained(args.out, "world_model", wm, report, history, f"world model ({tc.loss} loss)",
                  extra={"train_config": report["train_config"]})
     print(json.dumps({k: v for k, v in report.items() if k != "train_config"}, indent=2))
@@ -236,6 +247,7 @@ def _eval_config(args, task, **extra):
                               temperature=args.temperature, rank_samples=args.rank_samples, target=args.target,
                               last_k=args.last_k or None, truncate=args.truncate, margin=args.margin,
                               normalize=args.normalize, unit_step=args.unit_step, decline=args.decline,
+                              progress_tol=args.progress_tol, progress_keep=args.progress_keep,
                               anchor=args.anchor, future=args.future, antecedents=args.antecedents,
                               frozen_dims=task.frozen_action_dims)
     sim = SimConfig(estimator=args.sim_estimator, step=args.sim_step, samples=args.sim_samples, threads=args.sim_threads,
@@ -589,15 +601,29 @@ def cmd_compare_gradients(args) -> int:
     if args.per_phase is not None:
         _at_least("--per-phase", args.per_phase)
     request = {"spec": config.spec, "states": args.states, "full": args.full, "per_phase": args.per_phase, "steps": list(args.steps), "seed": args.seed,
-               "autodiff": args.autodiff, "policy": config.policy, "wm": config.wm}
+               "autodiff": args.autodiff, "policy": config.policy, "wm": config.wm,
+               "draws": "t in [2, the demonstration's end)", "phases": list(task.comparison_phases)}
     if args.resume and (out / "request.json").exists():
         old = json.loads((out / "request.json").read_text())
         changed = sorted(k for k in request if old.get(k) != request[k] and k != "states")
         if changed:
             raise ValueError(f"--resume with other settings than {out / 'request.json'}: {', '.join(changed)}")
+    sim_rows = None
+    if args.sim_from:
+        from eval.compare_gradients import _read_rows
+
+        other = Path(args.sim_from)
+        if not (other / "request.json").exists():
+            raise FileNotFoundError(f"--sim-from {other}: no request.json there (a compare-gradients --out)")
+        theirs = json.loads((other / "request.json").read_text())
+        differ = sorted(k for k in request if k not in ("wm", "states") and theirs.get(k) != request[k])
+        if differ:
+            raise ValueError(f"--sim-from {other} compared other states or estimators: {', '.join(differ)} differ")
+        sim_rows = _read_rows(other / "rows.jsonl")
     (out / "request.json").write_text(json.dumps(request, indent=1))
     report = compare(task, policy, config, eps, args.states, args.full, steps=tuple(args.steps), seed=args.seed,
-                     autodiff=args.autodiff, rows_file=rows, first_state=args.first_state, per_phase=args.per_phase)
+                     autodiff=args.autodiff, rows_file=rows, first_state=args.first_state, per_phase=args.per_phase,
+                     sim_rows=sim_rows)
     write_report(report, args.out)
     print((Path(args.out) / "gradients.md").read_text())
     return 0
@@ -626,6 +652,7 @@ def cmd_signals(args) -> int:
     for s in task.signal_table:
         print(f"| {s.name} | {s.unit} | {s.scale:.4g} | {s.definition} |")
     print(f"\ndefault formula of the {task.name} task: {task.default_spec}")
+    print(f"the task's progress (do-no-harm's --progress-tol compares it, in m): {task.progress_definition}")
     return 0
 
 
@@ -674,6 +701,15 @@ def _add_run_options(v) -> None:
                    help="step along the gradient clipped to norm 1 instead of its direction at norm 1")
     v.add_argument("--no-decline", dest="decline", action="store_false",
                    help="execute the guided chunk even where it predicts no better than the policy's own")
+    v.add_argument("--progress-tol", type=float, default=d.progress_tol,
+                   help="decline a guided chunk that predicts more than this less of the task's progress (metres at "
+                   "the prediction's end; 'diffsim-guide signals' defines it) than the policy's own chunk"
+                   + (f" (default {d.progress_tol})" if d.progress_tol is not None else " (default: not compared)"))
+    v.add_argument("--progress-keep", type=float, default=d.progress_keep, metavar="SHARE",
+                   help="... and keeps at least this share of the progress the policy's own chunk makes over its "
+                   f"prediction (default {d.progress_keep})")
+    v.add_argument("--no-progress", dest="progress_tol", action="store_const", const=None,
+                   help="compare only the formula's robustness, not the task's progress")
     v.add_argument("--rank-samples", type=int, default=16)
     v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
     v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")
@@ -772,6 +808,12 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     w.add_argument("--device", default="auto")
     w.add_argument("--time-limit", type=float, metavar="SECONDS",
                    help="stop after this much wall time and save what was trained (the cosine schedule still spans --steps)")
+    w.add_argument("--init", metavar="CHECKPOINT",
+                   help="fine-tune this world model (its size and normalizer; --hidden and --layers are ignored) instead "
+                   "of training a new one")
+    w.add_argument("--contact-weight", type=float, default=1.0, metavar="K",
+                   help="draw the windows in which the hand touches the object (the task's contact: can, within 5 cm of "
+                   "the can) K times as often as the others (default 1: uniformly)")
     w.add_argument("--seed", type=int, default=0)
     w.set_defaults(func=cmd_train_wm)
 
@@ -833,8 +875,12 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
                    help="write the report of the rows in OUT/rows.jsonl as they are (a run in progress, or the ranges "
                    "of --first-state processes concatenated), computing nothing")
     g.add_argument("--per-phase", type=int, metavar="N",
-                   help="compare in full only while the state's phase (free, grasped, transport) has fewer than N rows: "
-                   "--states draws, of which the grasp's are rare (about 1 in 50)")
+                   help="compare in full only while the state's phase (the task's phase_of: can's free, approach, grasp, "
+                   "transport, release) has fewer than N rows, of --states draws: the grasp's and the release's are rare")
+    g.add_argument("--sim-from", metavar="DIR",
+                   help="take the simulator's gradients from the rows of a comparison of the same states with another "
+                   "--wm (the same --seed, --spec, --steps, --per-phase), estimating only the states it lacks: world "
+                   "models side by side at the learned model's cost")
     g.add_argument("--first-state", type=int, default=0,
                    help="skip the states before this one (the same states as a whole run): split a long comparison "
                    "over processes, each with its own --out; concatenate their rows.jsonl into one OUT and --resume")

@@ -5,7 +5,7 @@ policy proposes a chunk; the gradient of the robustness objective J w.r.t. the c
 computed with the learned world model and with the simulator (central differences at
 several step sizes, and the smoothed estimator). Reported per state: cosine similarity,
 sign agreement, the norm ratio, the robustness each model predicts, and the phase (free
-space, grasped, transport for Can: ``Task.phase_of``). The cheap check needs two simulator rollouts: the simulator's
+space, approach, grasp, transport, release for Can: ``Task.phase_of``). The cheap check needs two simulator rollouts: the simulator's
 directional derivative of J along the learned gradient, and whether a step along it raises
 the simulator's robustness.
 
@@ -48,7 +48,7 @@ def agreement(g_learned: np.ndarray, g_sim: np.ndarray, dims) -> dict:
 
 def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, full: int, steps=(1e-3, 1e-2, 5e-2),
             h_dir: float = 1e-2, samples: int = 32, seed: int = 0, autodiff: str | None = None,
-            rows_file=None, first_state: int = 0, per_phase: int | None = None) -> dict:
+            rows_file=None, first_state: int = 0, per_phase: int | None = None, sim_rows: dict | None = None) -> dict:
     """The first ``full`` states also get full simulator gradients (and ``autodiff``'s, a
     backend with an adjoint); all get the cheap check. ``config``: the world model, the formula
     and the simulator's threads. ``rows_file``: each finished row is appended there, and the
@@ -58,7 +58,10 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
     ``rows.jsonl`` files, concatenated, resume as one. ``per_phase``: draw up to ``n_states``
     states as before, but compare (in full) only while the state's phase has fewer than this many
     rows, so that rare phases (the grasp) get as many as common ones; the other draws are
-    skipped, and a row keeps the index of its draw (runs with the same seed share states)."""
+    skipped, and a row keeps the index of its draw (runs with the same seed share states).
+    ``sim_rows``: the rows (by state index) of a comparison of the same states with another
+    world model (the same seed, policy, formula, steps and ``per_phase``): its simulator
+    gradients, which do not depend on the world model, are taken from there, not estimated again."""
     env = task.make_env()
     spec = config.spec
     cfg = GuidanceConfig(semantics="smooth", margin=None, clip=None, frozen_dims=task.frozen_action_dims)
@@ -78,7 +81,7 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
     t0 = time.time()
     for i in tqdm(range(n_states), desc="compare-gradients", unit="state"):
         ep = episodes[int(rng.integers(len(episodes)))]
-        t = int(rng.integers(2, max(3, ep.num_samples - policy.config.horizon)))
+        t = int(rng.integers(2, max(3, ep.num_samples - 1)))  # to the demonstration's end: its release too
         if per_phase is not None and len(counts) >= len(phases) and min(counts.values()) >= per_phase:
             break  # every phase has its rows
         if i in done:  # the same draws, so that the states after it are the same too
@@ -143,7 +146,15 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
             if adj is not None:
                 estimators.append(("autodiff", lambda: _adjoint_grad(adj, env, raw, grad_of_states)))
             grads = {}
+            reuse = _same_state(sim_rows, i, row)
             for name, est in estimators:
+                if name in reuse:  # the other comparison's simulator gradient of this very state and chunk
+                    old = reuse[name]
+                    g_sim = np.asarray(old["g"])
+                    grads[name] = g_sim
+                    row[name] = {**agreement(g_l[: obj_l.horizon], g_sim, dims), "s": old["s"], "g": old["g"],
+                                 "dir_derivative_sim": old["dir_derivative_sim"], "step_raises_sim": old["step_raises_sim"]}
+                    continue
                 tt = time.time()
                 g_sim = est() * scale  # w.r.t. normalized actions
                 g_sim[:, list(frozen)] = 0.0
@@ -151,7 +162,7 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
                 grads[name] = g_sim
                 u_s = g_sim / (np.linalg.norm(g_sim) + 1e-12)  # the directional check along this gradient
                 up_s, down_s = J_sim(raw + h_dir * u_s * scale), J_sim(raw - h_dir * u_s * scale)
-                row[name] = {**agreement(g_l[: obj_l.horizon], g_sim, dims), "s": secs,
+                row[name] = {**agreement(g_l[: obj_l.horizon], g_sim, dims), "s": secs, "g": g_sim.tolist(),
                              "dir_derivative_sim": (up_s - down_s) / (2 * h_dir), "step_raises_sim": bool(up_s > J0)}
             if "autodiff" in grads:
                 row["autodiff"]["vs"] = {k: agreement(grads["autodiff"], g, dims) for k, g in grads.items() if k != "autodiff"}
@@ -161,6 +172,19 @@ def compare(task: Task, policy, config: EvalConfig, episodes, n_states: int, ful
                 f.write(jsonio.dumps(row) + "\n")
     return {"spec": spec, "states": n_states, "full": full, "steps": list(steps), "h_dir": h_dir, "autodiff": autodiff,
             "wall_s": time.time() - t0, "rows": rows}
+
+
+def _same_state(sim_rows: dict | None, i: int, row: dict) -> dict:
+    """The estimators of ``sim_rows``' row ``i`` that stored their gradient, after checking
+    that it is the same draw (a comparison of other states cannot lend its gradients)."""
+    other = (sim_rows or {}).get(i)
+    if other is None:
+        return {}
+    same_chunk = bool(np.isclose(other["rho_sim"], row["rho_sim"], rtol=1e-9, atol=0.0, equal_nan=True))
+    if (other["episode_seed"], other["t"]) != (row["episode_seed"], row["t"]) or not same_chunk:
+        raise ValueError(f"--sim-from: state {i} there is episode {other['episode_seed']} step {other['t']}, here "
+                         f"episode {row['episode_seed']} step {row['t']}: not the same comparison's states")
+    return {k: v for k, v in other.items() if isinstance(v, dict) and "g" in v}
 
 
 def _adjoint_grad(dyn, env, raw, grad_of_states):

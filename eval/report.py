@@ -93,10 +93,18 @@ def summarize(episodes: list[dict], task: Task, spec: str | None = None) -> dict
 
 
 def chunk_counts(episodes: list[dict]) -> dict:
-    """The guided chunks of some episodes, and those of them declined for the policy's own."""
+    """The guided chunks of some episodes, those of them declined for the policy's own, and
+    those declined for the task's progress alone (``progress_tol``)."""
     chunks = [c for e in episodes for c in e["chunks"]]
     return {"guided_chunks": int(sum(bool(c.get("guided_steps")) for c in chunks)),
-            "declined_chunks": int(sum(bool(c.get("declined")) for c in chunks))}
+            "declined_chunks": int(sum(bool(c.get("declined")) for c in chunks)),
+            "declined_progress": int(sum(bool(c.get("declined_progress")) for c in chunks))}
+
+
+def declined_text(c: dict) -> str:
+    """'D of G' guided chunks declined, and how many of them for progress where any were."""
+    p = c.get("declined_progress", 0)
+    return f"{c['declined_chunks']} of {c['guided_chunks']}" + (f" ({p} for progress)" if p else "")
 
 
 def vs_base(base: list[dict], episodes: list[dict], satisfied=None, vacuous_in=None) -> dict:
@@ -164,7 +172,7 @@ def markdown_table(summary: dict, task: Task) -> str:
             "|---|---|" + "---|" * (len(cols) + 2)]
     for m, s in summary.items():
         rows.append(f"| {label(m)} | {s['episodes']} | " + " | ".join(_cell(s, k, f) for _, k, f in cols)
-                    + f" | {s['declined_chunks']} of {s['guided_chunks']} | {_paired(s)} |")
+                    + f" | {declined_text(s)} | {_paired(s)} |")
     spec = next((s["formula"]["text"] for s in summary.values() if "formula" in s), None)
     notes = [f"Formula: `{spec}`. Receding: the formula held at every chunk start over the next executed "
              "states; episode: over the whole span to success (README, 'Scoring')."] if spec else []
@@ -200,7 +208,7 @@ def write_report(episodes: list[dict], task: Task, out_dir, spec: str | None = N
     summary = summarize(episodes, task, spec)
     (out_dir / "summary.json").write_text(jsonio.dumps(summary, indent=1))
     (out_dir / "table.md").write_text(markdown_table(summary, task) + "\n")
-    keys = ["episodes"] + [k for _, k, _ in _columns(task, summary)] + ["guidance_share", "declined_chunks"]
+    keys = ["episodes"] + [k for _, k, _ in _columns(task, summary)] + ["guidance_share", "declined_chunks", "declined_progress"]
     with open(out_dir / "table.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["method", *keys])

@@ -104,7 +104,8 @@ class Runner:
         g = self.config.guidance
         d = self.dynamics(guide)
         r = self.dynamics(refine) if refine else None
-        objective = lambda backend: Objective(self.policy, backend, self.formula, g, self.scales)  # noqa: E731
+        objective = lambda backend: Objective(self.policy, backend, self.formula, g, self.scales,  # noqa: E731
+                                              self.task.progress)
         return Sampler(self.policy, kind, objective(d), g, refine=objective(r) if r else None), d, r
 
     def slot_env(self, slot: int):
@@ -230,6 +231,7 @@ class Runner:
             "guidance_ms": float(np.mean([c["guidance_ms"] for c in chunks])),
             "skipped_nonfinite": int(sum(c["skipped_nonfinite"] for c in chunks)),
             "declined": int(sum(c["declined"] for c in chunks)),
+            "declined_progress": int(sum(c["declined_progress"] for c in chunks)),
             "scores": self.scores(np.array(states), success_at),
             "wall_s": round(time.perf_counter() - t0, 2),  # in lockstep: while the whole group ran
             "env_step_s": round(env_s, 3),  # the environment's own steps: the floor of the episode's cost

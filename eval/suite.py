@@ -29,7 +29,7 @@ from pathlib import Path
 
 import stl
 from diffsim_guide import jsonio
-from eval.report import chunk_counts, label, vacuity_rose, vacuous, vs_base
+from eval.report import chunk_counts, declined_text, label, vacuity_rose, vacuous, vs_base
 from eval.scoring import rate
 
 
@@ -224,7 +224,7 @@ def suite_table(summary: dict) -> str:
             lines.append(f"| `{r['formula']}` | {r['reading']} | {label(m)} | {_pct(c['reading'])} | {_pct(c.get('vacuous'))} "
                          f"| {_pct(c['success'])} |"
                          + "".join(f" {_pct(c.get(k))} |" for _, k in rates)
-                         + f" {c['declined_chunks']} of {c['guided_chunks']} | {paired} | {flags} |")
+                         + f" {declined_text(c)} | {paired} | {flags} |")
     lines += ["", f"Satisfied: the formula's reading (receding: at every chunk start over the next {summary['horizon']} executed "
               "states; episode: over the whole span to success) in percent of episodes [Wilson 95%]. "
               "Flags: 'lost success' where guidance broke more seeds' success than it fixed (exact McNemar "

@@ -274,6 +274,31 @@ def test_decline_executes_the_policys_chunk_where_guidance_does_not_help(policy)
                 assert not rec.declined and _rho(phi, 0.0, chunk) < _rho(phi, 0.0, own)
 
 
+def test_decline_for_progress_keeps_the_policys_chunk_where_the_wish_stalls_the_task(policy):
+    """The task's progress is x (higher further) and the wish drives x down: a guided chunk
+    that beats the policy's own on the formula but predicts more than ``progress_tol`` less
+    progress is declined for progress; without the comparison, or with a tolerance wider
+    than the loss, it is executed."""
+    phi = stl.parse("F[0,15](x < -0.8)")
+    base = Sampler(policy, "base")
+    progress = lambda sig: sig["x"]  # noqa: E731
+    for tol, declined in ((0.0, True), (None, False), (100.0, False)):
+        cfg = GuidanceConfig(margin=None, progress_tol=tol)
+        s = Sampler(policy, "guided", Objective(policy, Integrator(), phi, cfg, {"x": 0.1}, progress), cfg)
+        for seed in range(3):
+            own, _ = base.sample(OBS, 0.0, torch.Generator().manual_seed(seed))
+            chunk, rec = s.sample(OBS, 0.0, torch.Generator().manual_seed(seed))
+            assert rec.declined is declined and rec.declined_progress is declined
+            if declined:
+                assert torch.allclose(chunk, own, atol=1e-6)
+                assert rec.progress_guided < rec.progress_own
+            else:
+                assert _rho(phi, 0.0, chunk) > _rho(phi, 0.0, own)
+                if tol is not None:
+                    x_end = float(Integrator().rollout(0.0, chunk[None])["x"][0, -1])
+                    assert rec.progress_guided == pytest.approx(x_end, abs=1e-5)
+
+
 @pytest.fixture
 def float64():
     before = torch.get_default_dtype()

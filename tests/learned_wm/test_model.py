@@ -147,3 +147,49 @@ def test_prediction_errors_report():
     Sw, _ = state_windows(S, A, 8)
     true = np.linalg.norm((Sw[:, -1, 1:4] - Sw[:, 0, 1:4]).numpy(), axis=1)
     assert r["position"]["median_at_H"] == pytest.approx(float(np.median(true)), rel=1e-5)
+
+
+def test_contact_windows_are_flagged_by_any_of_their_states():
+    S, A = _toy_data(n=2, T=20)
+    flags = [np.zeros(20, bool), np.zeros(20, bool)]
+    flags[1][15] = True
+    _, _, F = state_windows(S, A, 8, flags)
+    assert F.tolist() == [False] * 12 + [i + 8 >= 15 for i in range(12)]
+
+
+def test_contact_weight_fits_the_contact_windows_better():
+    """Two regimes the model cannot tell apart (contact episodes move the other way): drawing
+    the contact windows 20 times as often fits them better than drawing uniformly."""
+    S, A = _toy_data()
+    for s in S[:2]:  # the contact episodes: s' = s - 0.1 B a, mirrored about their start
+        s[1:, :4] = 2 * s[0, :4] - s[1:, :4]
+    flags = {id(s): i < 2 for i, s in enumerate(S)}
+    contact = lambda s: np.full(len(s), flags[id(s)])  # noqa: E731
+    losses = {}
+    for k in (1.0, 20.0):
+        wm, report, _ = train_world_model(S, A, [], [], cfg(), WMTrainConfig(steps=300, batch_size=64, lr=3e-3, contact_weight=k),
+                                          contact=contact)
+        Sc, Ac = state_windows(S[:2], A[:2], 8)
+        with torch.no_grad():
+            losses[k] = float(rollout_loss(wm, Sc, Ac, "rollout"))
+        assert report["contact_windows"] == (None if k == 1.0 else 2 * (60 - 8))
+    assert losses[20.0] < 0.5 * losses[1.0], losses
+    with pytest.raises(ValueError, match="contact_weight must be"):
+        WMTrainConfig(contact_weight=0.5)
+    with pytest.raises(ValueError, match="needs the task's contact test"):
+        train_world_model(S, A, [], [], cfg(), WMTrainConfig(steps=1, contact_weight=2.0))
+
+
+def test_fine_tuning_starts_from_the_model_and_keeps_its_normalizer():
+    S, A = _toy_data()
+    base, _, _ = train_world_model(S[:6], A[:6], [], [], cfg(), WMTrainConfig(steps=100, batch_size=64, lr=3e-3))
+    shifted = [s * 10.0 for s in S]  # other data: a refit normalizer would differ
+    tuned, report, _ = train_world_model(shifted, A, [], [], cfg(), WMTrainConfig(steps=1, batch_size=8, lr=1e-9),
+                                         init=base)
+    assert report["fine_tuned"]
+    for name in ("s_mean", "s_std", "d_std"):
+        torch.testing.assert_close(getattr(tuned, name), getattr(base, name))
+    torch.testing.assert_close(tuned.net[0].weight, base.net[0].weight, rtol=0, atol=1e-6)
+    with pytest.raises(ValueError, match="configuration"):
+        train_world_model(S, A, [], [], WorldModelConfig(state_dim=5, action_dim=2, hidden=32, layers=2, horizon=8),
+                          WMTrainConfig(steps=1), init=base)

@@ -49,6 +49,7 @@ TABLE_Z = 0.82  # the bins' floor, the surface the can stands on
 # y in (0.28, 0.525), z in (0.8, 0.9); tests check these against a live environment
 BIN_LOW = (0.1, 0.28, 0.8)
 BIN_HIGH = (0.295, 0.525, 0.9)
+BIN_CENTRE_XY = tuple((lo + hi) / 2 for lo, hi in zip(BIN_LOW[:2], BIN_HIGH[:2]))
 SIGNAL_TABLE = (
     SignalSpec("can_x", "m", 0.05, "can body position in the world frame, x"),
     SignalSpec("can_y", "m", 0.05, "can body position in the world frame, y"),
@@ -65,6 +66,8 @@ SIGNAL_TABLE = (
     SignalSpec("eef_height", "m", 0.05, f"eef_z above the bins' floor ({TABLE_Z} m)"),
     SignalSpec("can_bin_dist", "m", 0.05, "signed distance from the can's centre to robosuite's target region "
                "for the can (a box over the target bin; negative inside, where success is counted)"),
+    SignalSpec("can_bin_xy_dist", "m", 0.05, "horizontal distance from the can's centre to the centre of "
+               "robosuite's target region (the task's progress: diffsim-guide signals)"),
     SignalSpec("eef_speed", "m/s", 0.2, f"end-effector speed, |eef_pos(t) - eef_pos(t-1)| / {DT_S} s"),
     SignalSpec("can_speed", "m/s", 0.2, f"can speed, |can_pos(t) - can_pos(t-1)| / {DT_S} s"),
 )
@@ -86,6 +89,7 @@ def can_signals(state, prev=None) -> dict:
     grip = state[..., SLICES["robot0_gripper_qpos"]]
     qn2 = lib.sum(can_q**2, -1)
     d = can_pos - eef
+    centre = can_pos.new_tensor(BIN_CENTRE_XY) if lib is torch else np.asarray(BIN_CENTRE_XY)
     return {
         "can_x": can_pos[..., 0],
         "can_y": can_pos[..., 1],
@@ -100,6 +104,7 @@ def can_signals(state, prev=None) -> dict:
         "can_height": can_pos[..., 2] - TABLE_Z,
         "eef_height": eef[..., 2] - TABLE_Z,
         "can_bin_dist": box_signed_distance(can_pos, BIN_LOW, BIN_HIGH),
+        "can_bin_xy_dist": norm(lib, can_pos[..., 0:2] - centre),
         "eef_speed": speed(eef, None if prev is None else prev[..., SLICES["robot0_eef_pos"]]),
         "can_speed": speed(can_pos, None if prev is None else prev[..., SLICES["object"]][..., 0:3]),
     }

@@ -9,6 +9,8 @@ import numpy as np
 from eval.tasks.can import metrics
 from eval.tasks.can.env import LIFT_M
 from eval.tasks.can.signals import (
+    BIN_HIGH,
+    BIN_LOW,
     SIGNAL_TABLE,
     SLICES,
     STATE_DIM,
@@ -18,6 +20,11 @@ from eval.tasks.can.signals import (
 )
 from eval.tasks.demo_tools import parse_weights
 from eval.tasks.signal_ops import angle_between
+
+
+CONTACT_M = 0.05  # the grasp: the hand within this distance of the can's centre (the world model's weighting)
+REST_HEIGHT_M = 0.04  # can_height of the can standing on the floor of a bin
+APPROACH_M = 0.10  # phase_of's approach: the hand within this distance of the can, not grasping
 
 
 def parse_mixture(text: str) -> dict:
@@ -51,8 +58,10 @@ class CanTask:
     default_data = "data/can_multimodal.hdf5"
     default_valid_data = "data/can_valid.hdf5"  # the 20 validation demonstrations, without sim states
     fidelity_keys = ("can_pos_m", "can_rot_rad", "eef_pos_m", "eef_rot_rad")
-    comparison_phases = ("free", "grasped", "transport")  # phase_of's answers
+    comparison_phases = ("free", "approach", "grasp", "transport", "release")  # phase_of's answers
     camera = "agentview"  # robosuite's front view of both bins (the videos)
+    progress_signals = ("can_eef_dist", "can_bin_xy_dist")
+    progress_definition = "-(can_eef_dist + can_bin_xy_dist): the hand reaches the can, then the can the target bin"
 
     def make_env(self):
         from eval.tasks.can.env import CanEnv
@@ -61,6 +70,18 @@ class CanTask:
 
     def signals(self, states, prev=None) -> dict:
         return can_signals(states, prev)
+
+    def progress(self, signals: dict):
+        return -(signals["can_eef_dist"] + signals["can_bin_xy_dist"])
+
+    def contact(self, states):
+        """Where contact begins and ends: the grasp (the hand within ``CONTACT_M`` of the can's
+        centre, the can not yet lifted ``LIFT_M`` off the floor) and the release (the can over
+        the target bin)."""
+        sig = can_signals(states)
+        resting = sig["can_height"] < REST_HEIGHT_M + LIFT_M
+        over_bin = np.all((states[..., 0:2] > BIN_LOW[:2]) & (states[..., 0:2] < BIN_HIGH[:2]), -1)
+        return ((sig["can_eef_dist"] < CONTACT_M) & resting) | over_bin
 
     def episode_metrics(self, states: np.ndarray, env) -> dict:
         return metrics.episode_tilt_stats(states, env.in_bin, env.can_z0)
@@ -126,15 +147,21 @@ class CanTask:
         return generate(num, out, seed=seed, workers=workers, **options)
 
     def phase_of(self, env) -> str:
-        """The phase of a live state, for the gradient comparison: free, grasped or transport."""
+        """The phase of a live state, for the gradient comparison: ``free`` (the hand away from
+        the can), ``approach`` (within 10 cm of it, open), ``grasp`` (the fingers closing on it,
+        not yet lifted), ``transport`` (lifted, not over the target bin) or ``release`` (the can
+        over or in the target bin)."""
         o = env.obs()
         can, eef = np.asarray(o["Can_pos"]), np.asarray(o["robot0_eef_pos"])
         width = o["robot0_gripper_qpos"][0] - o["robot0_gripper_qpos"][1]
-        if can[2] >= env.can_z0 + LIFT_M and not env.in_target_bin(can):
+        dist = np.linalg.norm(can - eef)
+        if all(lo < c < hi for c, lo, hi in zip(can[:2], BIN_LOW[:2], BIN_HIGH[:2])):
+            return "release"
+        if can[2] >= env.can_z0 + LIFT_M:
             return "transport"
-        if np.linalg.norm(can - eef) < 0.03 and width < 0.075:
-            return "grasped"
-        return "free"
+        if dist < 0.03 and width < 0.075:
+            return "grasp"
+        return "approach" if dist < APPROACH_M else "free"
 
 
 TASK = CanTask()

@@ -12,6 +12,9 @@ from eval.tasks.lift.signals import SIGNAL_TABLE, SLICES, STATE_DIM, STATE_LAYOU
 from eval.tasks.demo_tools import parse_weights
 from eval.tasks.signal_ops import angle_between
 
+CONTACT_M = 0.05  # the grasp: the hand within this distance of the cube's centre (the world model's weighting)
+REST_HEIGHT_M = 0.021  # cube_height of the cube resting on the table
+
 
 def parse_mixture(text: str) -> dict:
     """'gentle=0.4,swing=0.6' -> {'gentle': 0.4, 'swing': 0.6} (the lifter's mode weights)."""
@@ -44,6 +47,8 @@ class LiftTask:
     fidelity_keys = ("cube_pos_m", "cube_rot_rad", "eef_pos_m", "eef_rot_rad")
     comparison_phases = ("free", "grasped", "lifted")
     camera = "agentview"  # robosuite's front view of the table (the videos)
+    progress_signals = ("cube_eef_dist", "cube_height")
+    progress_definition = "cube_height - cube_eef_dist: the hand reaches the cube, then lifts it"
 
     def make_env(self):
         from eval.tasks.lift.env import LiftEnv
@@ -52,6 +57,15 @@ class LiftTask:
 
     def signals(self, states, prev=None) -> dict:
         return lift_signals(states, prev)
+
+    def progress(self, signals: dict):
+        return signals["cube_height"] - signals["cube_eef_dist"]
+
+    def contact(self, states):
+        """Where contact begins: the grasp (the hand within ``CONTACT_M`` of the cube's centre,
+        the cube not yet lifted ``LIFT_M`` off the table)."""
+        sig = lift_signals(states)
+        return (sig["cube_eef_dist"] < CONTACT_M) & (sig["cube_height"] < REST_HEIGHT_M + LIFT_M)
 
     def episode_metrics(self, states: np.ndarray, env) -> dict:
         return metrics.episode_stats(states, env.cube_z0)

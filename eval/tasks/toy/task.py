@@ -170,12 +170,21 @@ class ToyTask:
     fidelity_keys = ("hand_pos_m",)
     comparison_phases = ("free",)  # phase_of's one answer
     camera = "top"  # the videos' view from above: the goal (green) and the line y = 0.1 (red)
+    progress_signals = ("goal_dist",)
+    progress_definition = "-goal_dist: the point mass nears the goal"
 
     def make_env(self) -> ToyEnv:
         return ToyEnv()
 
     def signals(self, states, prev=None) -> dict:
         return toy_signals(states, prev)
+
+    def progress(self, signals: dict):
+        return -signals["goal_dist"]
+
+    def contact(self, states):
+        """The point mass touches nothing."""
+        return np.zeros(len(states), bool)
 
     def episode_metrics(self, states: np.ndarray, env) -> dict:
         y = np.asarray(states)[:, 1]

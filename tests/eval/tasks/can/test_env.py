@@ -46,3 +46,30 @@ def test_bad_action_is_refused(env):
         env.step([0.0] * 6)
     with pytest.raises(ValueError):
         env.step([np.nan] * 7)
+
+
+def test_a_demonstration_passes_through_every_phase_in_order_and_contact_marks_grasp_and_release(env):
+    """A shipped validation demonstration replayed: ``phase_of`` goes free -> approach -> grasp ->
+    transport -> release, each for some steps, never back; ``contact`` holds at the grasp and
+    the release, not in free space or mid-carry."""
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from eval.cli import _valid_demos
+    from eval.tasks.can import TASK
+
+    root = Path(__file__).resolve().parents[4]
+    ep = _valid_demos(SimpleNamespace(data=str(root / TASK.default_valid_data)), TASK)[0]
+    env.reset(int(ep.attrs["seed"]))
+    phases, states = [TASK.phase_of(env)], [env.state()]
+    for a in ep.actions:
+        state, _ = env.step(a)
+        phases.append(TASK.phase_of(env))
+        states.append(state)
+    order = list(TASK.comparison_phases)
+    seen = [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]]
+    assert seen == order, seen
+    contact = TASK.contact(np.array(states))
+    by_phase = {p: contact[[i for i, q in enumerate(phases) if q == p]] for p in order}
+    assert not by_phase["free"].any() and by_phase["grasp"].all() and by_phase["release"].all()
+    assert by_phase["transport"].mean() < 0.5

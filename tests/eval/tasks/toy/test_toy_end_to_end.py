@@ -138,6 +138,30 @@ def test_per_phase_fills_each_phase_and_stops(toy_run, tmp_path):
     assert [r["state"] for r in rows] == [0, 1] and all("fd_0.01" in r for r in rows)
 
 
+def test_sim_from_lends_the_simulator_gradients_to_another_world_models_comparison(toy_run, tmp_path, capsys):
+    """A second world model compared on the same states with --sim-from: its rows carry the
+    first comparison's simulator gradients (no new estimate: the same numbers and seconds) and
+    its own learned ones; a comparison of other states refuses to borrow them."""
+    common = ["compare-gradients", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--data",
+              str(toy_run / "toy.hdf5"), "--spec", "G(hand_y < 0)", "--states", "2", "--full", "2", "--steps", "1e-2"]
+    a, b = tmp_path / "a", tmp_path / "b"
+    tuned = tmp_path / "wm_tuned.pt"  # the other model: the toy one fine-tuned (train-wm --init)
+    assert main(["train-wm", "--task", "toy", "--data", str(toy_run / "toy.npz"), "--init", str(toy_run / "wm.pt"),
+                 "--steps", "30", "--batch-size", "64", "--lr", "1e-3", "--out", str(tuned)]) == 0
+    assert json.loads(tuned.with_suffix(".train.json").read_text())["fine_tuned"]
+    assert main([*common, "--wm", str(toy_run / "wm.pt"), "--out", str(a)]) == 0
+    assert main([*common, "--wm", str(tuned), "--sim-from", str(a), "--out", str(b)]) == 0
+    ra, rb = ([json.loads(line) for line in (d / "rows.jsonl").read_text().splitlines()] for d in (a, b))
+    for x, y in zip(ra, rb):
+        for k in ("fd_0.01", "smooth"):
+            assert y[k]["g"] == x[k]["g"] and y[k]["s"] == x[k]["s"]
+        assert y["learned_grad_norm"] != x["learned_grad_norm"]  # the other model's own gradient
+    capsys.readouterr()
+    assert main([*common[:-2], "--steps", "5e-2", "--wm", str(toy_run / "wm.pt"), "--sim-from", str(a), "--out",
+                 str(tmp_path / "c")]) != 0
+    assert "compared other states or estimators: steps differ" in capsys.readouterr().err
+
+
 def test_a_formula_suite_shares_the_base_episodes(toy_run, tmp_path, capsys):
     suite = tmp_path / "suite.toml"
     suite.write_text('[[spec]]\nname = "low"\nformula = "G(hand_y < 0.02)"\n\n'
