@@ -221,7 +221,7 @@ def cmd_eval_wm(args) -> int:
     reports = {}
     for path in args.wm or [task.default_wm]:
         wm = load_world_model(path, state_dim=task.state_dim, action_dim=task.action_dim)
-        reports[path] = prediction_errors(wm, s, a, task.signals, signals)
+        reports[path] = prediction_errors(wm, s, a, task.signals, signals, contact=task.contact, windows=args.windows)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(jsonio.dumps(reports, indent=1))
@@ -821,6 +821,9 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     e.add_argument("--data", nargs="+", help="one or more datasets, joined (default: the task's)")
     e.add_argument("--wm", nargs="+", help="one or more checkpoints, compared side by side (default: the task's shipped one)")
     e.add_argument("--signals", nargs="+", help="signals whose errors to report (default: all of the task's)")
+    e.add_argument("--windows", choices=["all", "contact", "no-contact"], default="all",
+                   help="every window, or only those with (without) a state of contact: the task's grasp and release "
+                   "(train-wm --contact-weight)")
     e.add_argument("--split", default="valid", choices=["train", "valid"])
     e.add_argument("--json", help="write the errors per step here")
     e.add_argument("--plot", help="write error-against-step plot here (PNG)")

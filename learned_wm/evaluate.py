@@ -13,15 +13,26 @@ from learned_wm.train import state_windows
 
 @torch.no_grad()
 def prediction_errors(wm: WorldModel, states, actions, signal_fn: Callable, signals: tuple, groups: dict | None = None,
-                      horizon: int | None = None) -> dict:
+                      horizon: int | None = None, contact: Callable | None = None, windows: str = "all") -> dict:
     """Roll ``wm`` open-loop from every window start of the given episodes.
 
     Returns per-step arrays ``[H]`` of the median and 90th percentile of the absolute error
     of each signal in ``signals``, and of the Euclidean error of each group of ``groups``
     (name -> signal names, e.g. a position's x, y, z), plus their values at the last step.
+    ``windows``: 'all', or only those with ('contact') or without ('no-contact') a state where
+    the task's ``contact`` (states [T, D] -> bool [T]) holds.
     """
     H = horizon or wm.config.horizon
-    S, A = state_windows(states, actions, H)
+    if windows == "all":
+        S, A = state_windows(states, actions, H)
+    else:
+        if windows not in ("contact", "no-contact") or contact is None:
+            raise ValueError(f"windows must be 'all', or 'contact' / 'no-contact' with the task's contact test, got {windows!r}")
+        S, A, touching = state_windows(states, actions, H, [contact(x) for x in states])
+        keep = touching if windows == "contact" else ~touching
+        S, A = S[keep], A[keep]
+        if not len(S):
+            raise ValueError(f"no {windows} window in the data")
     preds = torch.cat([wm.rollout(S[i:i + 4096, 0], A[i:i + 4096]) for i in range(0, len(S), 4096)])
     p, t = signal_fn(preds), signal_fn(S[:, 1:])
     out = {"windows": len(S), "horizon": H}

@@ -193,3 +193,21 @@ def test_fine_tuning_starts_from_the_model_and_keeps_its_normalizer():
     with pytest.raises(ValueError, match="configuration"):
         train_world_model(S, A, [], [], WorldModelConfig(state_dim=5, action_dim=2, hidden=32, layers=2, horizon=8),
                           WMTrainConfig(steps=1), init=base)
+
+
+def test_prediction_errors_on_the_contact_windows_alone():
+    S, A = _toy_data(n=3, T=30)
+    wm = WorldModel(cfg())
+    Sw, _ = state_windows(S, A, 8)
+    wm.fit_normalizer(Sw[:, 0], Sw[:, 1])
+    signal_fn = lambda x: {"s0": x[..., 0]}  # noqa: E731
+    flagged = {id(S[0])}
+    contact = lambda s: np.full(len(s), id(s) in flagged)  # noqa: E731
+    every = prediction_errors(wm, S, A, signal_fn, ("s0",))
+    touching = prediction_errors(wm, S, A, signal_fn, ("s0",), contact=contact, windows="contact")
+    free = prediction_errors(wm, S, A, signal_fn, ("s0",), contact=contact, windows="no-contact")
+    assert (every["windows"], touching["windows"], free["windows"]) == (66, 22, 44)
+    with pytest.raises(ValueError, match="no contact window"):
+        prediction_errors(wm, S, A, signal_fn, ("s0",), contact=lambda s: np.zeros(len(s), bool), windows="contact")
+    with pytest.raises(ValueError, match="windows must be"):
+        prediction_errors(wm, S, A, signal_fn, ("s0",), windows="contact")
