@@ -315,7 +315,7 @@ class GuidanceConfig:
     # and keeps at least the share ``progress_keep`` of the progress that chunk makes over its
     # prediction (1: all of it, up to the tolerance)
     progress_tol: float | None = 0.02
-    progress_keep: float = 1.0
+    progress_keep: float = 0.5
     # time 0 of the formula: the chunk's first predicted step ('chunk'), or the episode's first
     # step ('episode': the trace is the executed states, then the prediction)
     anchor: str = "chunk"

@@ -1,6 +1,6 @@
 """One suite run against another, formula by formula, on the seeds both ran: base's
-satisfaction, then each run's guided satisfaction, success, tilt violations and declined
-chunks (for progress among them), and its flags.
+satisfaction, then each run's guided satisfaction, vacuity, success, the task's first
+violation rate (Can: the tilt's) and declined chunks (for progress among them), and its flags.
 
     python scripts/suite_before_after.py eval/tasks/can/specs.toml results/suite results/suite_progress \
         --labels "no progress" "progress 0.02"
@@ -46,9 +46,10 @@ def main(argv=None) -> int:
     seeds = None
     for r in runs:
         for s in suite:
-            have = {e["seed"] for e in r.get(s.name, []) if e["method"] != "base"}
-            seeds = have if seeds is None else seeds & have
-    seeds &= {e["seed"] for e in base}
+            if r.get(s.name):  # a formula one run lacks is a row of dashes, not a reason to share no seed
+                have = {e["seed"] for e in r[s.name] if e["method"] != "base"}
+                seeds = have if seeds is None else seeds & have
+    seeds = (seeds or set()) & {e["seed"] for e in base}
     if not seeds:
         print("the two runs (and base) share no seed", file=sys.stderr)
         return 1
@@ -57,9 +58,9 @@ def main(argv=None) -> int:
     rates = summaries[0]["task_rates"]
     head = "| Formula | Satisfied, base (%) |"
     for lab in labels:
-        head += f" Satisfied, {lab} (%) | Success, {lab} (%) |" + "".join(f" {h}, {lab} |" for h, _ in rates[:1]) \
+        head += f" Satisfied, {lab} (%) | Vacuous, {lab} (%) | Success, {lab} (%) |" + "".join(f" {h}, {lab} |" for h, _ in rates[:1]) \
             + f" Declined, {lab} | Flags, {lab} |"
-    lines = [head, "|---|---|" + "---|---|---|---|---|" * len(labels)]
+    lines = [head, "|---|---|" + "---|---|---|---|---|---|" * len(labels)]
     for rows in zip(*(s["rows"] for s in summaries)):
         cells = [rows[0]["methods"].get("base", {})]
         line = f"| `{rows[0]['formula']}` | {_pct(cells[0].get('reading'))} |"
@@ -67,9 +68,9 @@ def main(argv=None) -> int:
             guided = [m for m in r["methods"] if m != "base"]
             c = r["methods"][guided[0]] if guided else None
             if c is None:
-                line += " - | - |" + " - |" * len(rates[:1]) + " - | - |"
+                line += " - | - | - |" + " - |" * len(rates[:1]) + " - | - |"
                 continue
-            line += (f" {_pct(c['reading'])} | {_pct(c['success'])} |" + "".join(f" {_pct(c.get(k))} |" for _, k in rates[:1])
+            line += (f" {_pct(c['reading'])} | {_pct(c.get('vacuous'))} | {_pct(c['success'])} |" + "".join(f" {_pct(c.get(k))} |" for _, k in rates[:1])
                      + f" {declined_text(c)} | {', '.join(r['flags'].get(guided[0], [])) or '-'} |")
         lines.append(line)
     lo, hi = min(seeds), max(seeds)

@@ -283,7 +283,7 @@ def test_decline_for_progress_keeps_the_policys_chunk_where_the_wish_stalls_the_
     base = Sampler(policy, "base")
     progress = lambda sig: sig["x"]  # noqa: E731
     for tol, declined in ((0.0, True), (None, False), (100.0, False)):
-        cfg = GuidanceConfig(margin=None, progress_tol=tol)
+        cfg = GuidanceConfig(margin=None, progress_tol=tol, progress_keep=1.0)
         s = Sampler(policy, "guided", Objective(policy, Integrator(), phi, cfg, {"x": 0.1}, progress), cfg)
         for seed in range(3):
             own, _ = base.sample(OBS, 0.0, torch.Generator().manual_seed(seed))
@@ -297,6 +297,29 @@ def test_decline_for_progress_keeps_the_policys_chunk_where_the_wish_stalls_the_
                 if tol is not None:
                     x_end = float(Integrator().rollout(0.0, chunk[None])["x"][0, -1])
                     assert rec.progress_guided == pytest.approx(x_end, abs=1e-5)
+
+
+def test_progress_keep_lets_a_wish_slow_the_task_by_that_share(policy):
+    """The rule: a guided chunk that predicts better is declined for progress exactly where its
+    progress at the prediction's end falls below the policy's own, less ``progress_tol``, less
+    the share ``1 - progress_keep`` of what the policy's own chunk makes over its prediction."""
+    phi = stl.parse("F[0,15](x < -0.8)")
+    base = Sampler(policy, "base")
+    progress = lambda sig: sig["x"]  # noqa: E731
+    decisions = {}
+    for keep in (1.0, 0.5, 0.0):
+        cfg = GuidanceConfig(margin=None, progress_tol=0.0, progress_keep=keep)
+        s = Sampler(policy, "guided", Objective(policy, Integrator(), phi, cfg, {"x": 0.1}, progress), cfg)
+        for seed in range(6):
+            own, _ = base.sample(OBS, 0.0, torch.Generator().manual_seed(seed))
+            _, rec = s.sample(OBS, 0.0, torch.Generator().manual_seed(seed))
+            x = Integrator().rollout(0.0, own[None])["x"][0]
+            made = max(0.0, float(x[-1] - x[0]))
+            assert rec.progress_own == pytest.approx(float(x[-1]), abs=1e-5)
+            assert rec.declined_progress == (rec.progress_guided < rec.progress_own - (1.0 - keep) * made)
+            decisions[keep, seed] = rec.declined_progress
+    assert any(decisions[1.0, s] for s in range(6))
+    assert all(decisions[1.0, s] >= decisions[0.5, s] >= decisions[0.0, s] for s in range(6))  # a lower share declines less
 
 
 @pytest.fixture
