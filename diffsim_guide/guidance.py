@@ -11,8 +11,10 @@ scales and every step has one norm (``GuidanceConfig``: the same wish in any uni
 alike). The guided chunk is executed only where its predicted robustness beats the chunk the
 policy samples from the same noise (``decline``: guidance does no harm where it cannot help),
 and, with ``progress_tol``, only where it predicts no less of the task's progress (the task's
-``progress``: how far the episode has come, in metres) than that chunk, less the tolerance:
-a wish that would stall the task is then declined, not obeyed.
+``progress``: how far the episode has come, in metres) at the prediction's end than that
+chunk, less the tolerance and less the share ``1 - progress_keep`` of the progress that chunk
+makes: a wish may slow the task (a speed limit), but one that would stall it (a wall in the
+way, a hand that hovers over the grasp) is declined, not obeyed.
 With ``anchor="episode"`` time 0 of the formula is the episode's first step: J is taken over
 the executed states followed by the prediction. ``target="sample"`` rolls the dynamics over
 the current noisy chunk a^k (the paper's formulation); ``target="pred_x0"`` (the default)
