@@ -294,7 +294,8 @@ def write_report(report: dict, out_dir) -> dict:
     fig.savefig(out_dir / "gradients.png", dpi=120)
     plt.close(fig)
     lines = [f"# Learned vs simulated gradients: `{report['spec']}`", "",
-             f"{report['states']} states ({report['full']} with full simulator gradients)"
+             f"{len(report['rows'])} states ({sum(any(k in r for k in fd_keys) for r in report['rows'])} with full "
+             f"simulator gradients; {report['states']} drawn at most)"
              + (f", wall time {report['wall_s']:.0f} s." if np.isfinite(report["wall_s"]) else "."), "",
              "| phase | states | step along learned gradient raises sim robustness | median prediction error at H | "
              + " | ".join(f"{k}: cos / sign / norm ratio" for k in fd_keys) + " |",

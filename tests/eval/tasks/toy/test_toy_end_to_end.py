@@ -124,7 +124,7 @@ def test_gradient_comparison_command_resumes_and_reports_its_rows(toy_run, tmp_p
     assert len(rows) == 2 and (out / "request.json").exists()
     (out / "rows.jsonl").write_text(rows[1] + "\n")  # a range of another process, say
     assert main(["compare-gradients", "--task", "toy", "--report-only", "--out", str(out)]) == 0
-    assert "1 states (0 with full simulator gradients)" in (out / "gradients.md").read_text()
+    assert "1 states (0 with full simulator gradients;" in (out / "gradients.md").read_text()
 
 
 def test_per_phase_fills_each_phase_and_stops(toy_run, tmp_path):
