@@ -40,3 +40,11 @@ diffsim-guide rollouts --task lift --methods base guided-learned --episodes 150 
   --out data/lift/rollouts
 diffsim-guide train-wm --task lift --data data/lift/arrays.npz data/lift/rollouts/rollouts_successful.npz \
   --out checkpoints/lift/wm.pt --hidden 256 --layers 3 --loss rollout --steps 8000 --device cpu --seed 0
+
+# Can's contact-weighted world model (RESULTS.md, "Contact"), 2-core CPU: 120 more episodes of the
+# policy's own (seeds +1000 on, noise 0.05; 116 successful kept), then wm.pt fine-tuned on them and the
+# demonstrations with the grasp's and the release's windows drawn 3 times as often (759 s, one thread)
+diffsim-guide rollouts --methods base guided-learned --episodes 60 --first-seed 1000 --action-noise 0.05 --last-k 1 \
+  --final-steps 1 --workers 1 --successful-only --out data/rollouts_contact
+OMP_NUM_THREADS=1 diffsim-guide train-wm --data data/can_arrays.npz data/rollouts_contact/rollouts_successful.npz \
+  --init checkpoints/wm.pt --contact-weight 3 --steps 3000 --lr 3e-4 --device cpu --seed 0 --out checkpoints/wm_contact.pt
