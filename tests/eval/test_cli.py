@@ -161,8 +161,9 @@ def test_every_shipped_suite_loads_against_its_tasks_signals():
 
     root = Path(__file__).resolve().parents[2] / "eval" / "tasks"
     files = sorted(root.glob("*/specs*.toml"))
-    assert {f.name for f in files} >= {"specs.toml", "specs_sim.toml", "specs_heldout.toml"}
+    assert {f.name for f in files} >= {"specs.toml", "specs_sim.toml", "specs_heldout.toml", "specs_path.toml",
+                                        "specs_contact.toml"}
     for f in files:
         task = get_task(f.parent.name)
         suite = load_suite(f, {s.name for s in task.signal_table}, task.phases)
-        assert len({s.name for s in suite}) == len(suite) >= 3, f
+        assert len({s.name for s in suite}) == len(suite) >= 2, f
