@@ -27,6 +27,11 @@ REST_HEIGHT_M = 0.04  # can_height of the can standing on the floor of a bin
 APPROACH_M = 0.10  # phase_of's approach: the hand within this distance of the can, not grasping
 
 
+def over_target_bin(xy: np.ndarray) -> np.ndarray:
+    """xy [..., 2] -> whether it lies over robosuite's target region for the can (release)."""
+    return np.all((xy > BIN_LOW[:2]) & (xy < BIN_HIGH[:2]), -1)
+
+
 def parse_mixture(text: str) -> dict:
     """'upright=0.25,tilt=0.75' -> {'upright': 0.25, 'tilt': 0.75} (the demonstrator's mode weights)."""
     return parse_weights(text, "upright=0.25,tilt=0.75")
@@ -80,7 +85,7 @@ class CanTask:
         the target bin)."""
         sig = can_signals(states)
         resting = sig["can_height"] < REST_HEIGHT_M + LIFT_M
-        over_bin = np.all((states[..., 0:2] > BIN_LOW[:2]) & (states[..., 0:2] < BIN_HIGH[:2]), -1)
+        over_bin = over_target_bin(np.stack([sig["can_x"], sig["can_y"]], -1))
         return ((sig["can_eef_dist"] < CONTACT_M) & resting) | over_bin
 
     def episode_metrics(self, states: np.ndarray, env) -> dict:
@@ -155,7 +160,7 @@ class CanTask:
         can, eef = np.asarray(o["Can_pos"]), np.asarray(o["robot0_eef_pos"])
         width = o["robot0_gripper_qpos"][0] - o["robot0_gripper_qpos"][1]
         dist = np.linalg.norm(can - eef)
-        if all(lo < c < hi for c, lo, hi in zip(can[:2], BIN_LOW[:2], BIN_HIGH[:2])):
+        if over_target_bin(can[:2]):
             return "release"
         if can[2] >= env.can_z0 + LIFT_M:
             return "transport"
