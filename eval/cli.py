@@ -25,7 +25,7 @@ import logging  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
-from types import SimpleNamespace  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 
 from diffsim_guide import jsonio  # noqa: E402
 
@@ -97,9 +97,10 @@ def cmd_arrays(args) -> int:
     from eval.tasks.robomimic import export_arrays
 
     task = _task(args)
-    out = args.out or f"data/{task.name}_arrays.npz"
+    out = args.out or f"runs/{task.name}/arrays.npz"
     if not str(out).endswith(".npz"):
         raise ValueError(f"--out {out}: the arrays are an .npz file; name it so (numpy would write {out}.npz)")
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
     export_arrays(args.data or task.default_data, out, task.obs_keys, task.state_layout)
     print(f"wrote {out}")
     return 0
@@ -272,7 +273,7 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
     methods and their backends, the checkpoints, the formula against the backends' signals."""
     import stl
     from diffsim_guide.checkpoint import load_policy, load_world_model
-    from diffsim_guide.dynamics import available, check_available
+    from diffsim_guide.dynamics import available, check_available, make_dynamics
     from diffsim_guide.guidance import check_formula
     from eval.runner import parse_method, split_dynamics
 
@@ -289,17 +290,22 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
     missing = sorted(set(policy.config.obs_keys) - {k for k, _ in task.state_layout} - set(task.obs_keys))
     if missing:
         raise ValueError(f"{config.policy} observes {missing}, which the {task.name} task does not give")
-    horizon = policy.config.horizon
-    if "learned" in dyns:
-        horizon = min(horizon, load_world_model(config.wm, state_dim=task.state_dim, action_dim=task.action_dim).config.horizon)
-    signals = SimpleNamespace(signals=tuple(s.name for s in task.signal_table), horizon=horizon)
-    # a malformed formula, an unknown signal or too long a horizon fails here, before any episode
+    if "learned" in dyns:  # its shapes against the task's, in one line naming the file
+        load_world_model(config.wm, state_dim=task.state_dim, action_dim=task.action_dim)
+    # every formula against each backend the methods use, as the sampler will build it (base and rank
+    # only: the task's signals over the policy's chunk); a malformed formula, an unknown signal or too
+    # long a horizon fails here, before any episode
+    backends = [make_dynamics(d, task, wm=config.wm, sim=config.sim) for d in dyns] or [
+        _TaskSignals(tuple(s.name for s in task.signal_table), policy.config.horizon)]
     g = config.guidance
+    for dynamics in backends:
+        horizon = min(g.horizon or dynamics.horizon, dynamics.horizon, policy.config.horizon)
+        for text in (config.spec, *config.score):
+            own = text == config.spec  # the others are only scored, over windows cut at the span's end
+            check_formula(stl.parse(text), dynamics, horizon, g.truncate or g.anchor == "episode" or not own)
+    horizon = min(d.horizon for d in backends)
+    steps = config.horizon_steps or task.horizon_steps
     for text in (config.spec, *config.score):
-        own = text == config.spec  # the others are only scored, over windows cut at the span's end
-        check_formula(stl.parse(text), signals, min(g.horizon or horizon, horizon),
-                      g.truncate or g.anchor == "episode" or not own)
-        steps = config.horizon_steps or task.horizon_steps
         if g.anchor == "episode" and stl.parse(text).bounded_horizon > 100 * (steps + horizon):
             # guidance pads the trace to the formula's windows: a bound far past the episode allocates for nothing
             raise ValueError(f"{text!r} looks {stl.parse(text).bounded_horizon:,} steps ahead of the episode's start; "
@@ -310,6 +316,15 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
 
     if exists(out / "episodes.jsonl") and not resume:
         raise FileExistsError(f"{out / 'episodes.jsonl'} exists: pass --resume to continue it, or choose another --out")
+
+
+@dataclass(frozen=True)
+class _TaskSignals:
+    """What a formula is checked against where no dynamics predicts (base, rank): the task's
+    signals over the policy's chunk."""
+
+    signals: tuple
+    horizon: int
 
 
 FOLDER_OUTPUTS = ("eval", "rollouts", "compare-gradients")  # the commands whose --out is a folder
@@ -414,8 +429,8 @@ def _videos(args, task, config, methods: list[str], seeds: list[int], out: Path,
 
 
 def cmd_eval(args) -> int:
-    from eval.report import markdown_table, write_report
-    from eval.runner import failed_jobs, run_evaluation
+    from eval.report import markdown_table, summarize, write_report
+    from eval.runner import failed_jobs, pending, run_evaluation
 
     task = _task(args)
     methods = list(args.methods or ["base", "rank-learned", "guided-learned"])
@@ -433,11 +448,14 @@ def cmd_eval(args) -> int:
     if args.video:
         _video_check(args, task, seeds)
     t0 = time.time()
+    ran = pending(out, methods, seeds) > 0  # a resume with nothing left to run rewrites nothing
     episodes = run_evaluation(task, config, methods, seeds, out, workers=args.workers, resume=args.resume,
                               ray_address=args.ray, time_limit=args.time_limit, lockstep=args.lockstep,
                               setup=_provenance(config.policy, config.wm, workers=args.workers, lockstep=args.lockstep))
     mine = [e for e in episodes if e["method"] in methods and e["seed"] in seeds]
-    summary = write_report(mine, task, out, spec=config.spec) if mine else {}
+    summary = (write_report(mine, task, out, spec=config.spec) if ran else summarize(mine, task, spec=config.spec)) if mine else {}
+    if not ran:
+        print(f"every episode is already in {out}: nothing ran and nothing was written")
     print(markdown_table(summary, task) if summary else "no episode finished")
     print(f"\nwall time {time.time() - t0:.0f} s; results in {out}/ (summary.json, table.md, episodes.jsonl, plots)")
     if args.video and mine:
@@ -460,7 +478,7 @@ def _eval_suite(args, task, config, methods, seeds, out: Path) -> int:
     from dataclasses import replace
 
     from eval.report import write_report
-    from eval.runner import failed_jobs, run_evaluation
+    from eval.runner import failed_jobs, pending, run_evaluation
     from eval.suite import base_config, formula_config, load_suite, run_suite
 
     if args.spec:
@@ -474,11 +492,12 @@ def _eval_suite(args, task, config, methods, seeds, out: Path) -> int:
     failed = {}
 
     def run(cfg, ms, run_out):
+        ran = pending(run_out, ms, seeds) > 0  # a folder with nothing left to run is not rewritten
         eps = run_evaluation(task, cfg, ms, seeds, run_out, workers=args.workers, resume=args.resume,
                              ray_address=args.ray, time_limit=args.time_limit, lockstep=args.lockstep,
                              setup=_provenance(cfg.policy, cfg.wm, workers=args.workers, lockstep=args.lockstep))
         mine = [e for e in eps if e["seed"] in seeds]  # every method of the folder: a later one joins the table
-        if mine:
+        if mine and ran:
             write_report(mine, task, run_out, spec=cfg.spec)
         failed.update({(run_out.name, *k): v for k, v in failed_jobs(run_out / "episodes.jsonl").items() if k[0] in ms})
         return mine
@@ -507,7 +526,7 @@ def cmd_rollouts(args) -> int:
     _seed_range("--first-seed", task.rollout_seed_base + args.first_seed, args.episodes, task.rollout_seed_base,
                 2 * task.rollout_seed_base - task.eval_seed_base, "rollout", given=args.first_seed)
     config = _eval_config(args, task, action_noise=args.action_noise)
-    out = Path(args.out)
+    out = Path(args.out or f"runs/{task.name}/rollouts")
     _check_run(task, config, list(args.methods), out, args.resume)
     seeds = [task.rollout_seed_base + args.first_seed + i for i in range(args.episodes)]
     if args.video:
@@ -765,7 +784,7 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
 
     x = sub.add_parser("arrays", help="export a dataset's training arrays as .npz (trains without h5py or robosuite)")
     x.add_argument("--data", help="robomimic HDF5 (default: the task's)")
-    x.add_argument("--out", help="the .npz to write (default: data/TASK_arrays.npz)")
+    x.add_argument("--out", help="the .npz to write (default: runs/TASK/arrays.npz)")
     x.set_defaults(func=cmd_arrays)
 
     t = sub.add_parser("train-policy", help="train the action-only diffusion policy",
@@ -887,7 +906,7 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     g.add_argument("--first-state", type=int, default=0,
                    help="skip the states before this one (the same states as a whole run): split a long comparison "
                    "over processes, each with its own --out; concatenate their rows.jsonl into one OUT and --resume")
-    g.add_argument("--out", default="results/gradients")
+    g.add_argument("--out", default="runs/gradients")
     g.set_defaults(func=cmd_compare_gradients)
 
     v = sub.add_parser("eval", help="the main job: base, sample-and-rank and guidance over evaluation episodes",
@@ -943,7 +962,7 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
                    help="keep only successful episodes (OUT/rollouts_successful.npz); with --resume, re-exports a finished run")
     _add_run_options(r)
     r.add_argument("--workers", type=int, default=1)
-    r.add_argument("--out", default="data/rollouts")
+    r.add_argument("--out", help="the folder to write (default: runs/TASK/rollouts)")
     r.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")
     _add_video_options(r)
     r.set_defaults(func=cmd_rollouts)

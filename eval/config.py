@@ -42,3 +42,83 @@ class EvalConfig:
         check_finite("action_noise", self.action_noise, 0.0)
         if self.horizon_steps is not None and self.horizon_steps < 1:
             raise ValueError(f"horizon_steps must be at least 1, got {self.horizon_steps}")
+
+
+# The configuration's version, recorded in every run's setup.json as ``config_version``. Bump it when
+# a field is added, and enter the field in ADDED_FIELDS with the value that does what a run made before
+# the field existed did (tests/eval/test_config.py holds the list of fields and fails until both are done).
+CONFIG_VERSION = 2
+
+# field (as setup.json nests it) -> (the first version that records it, the value that reproduces a run made
+# before it). A run recorded before a field existed is read with that value, not with today's default: a run
+# made before the progress rule resumes only without it. Versions before 2 were not recorded: a stored run
+# without ``config_version`` is version 1, and may lack any of the fields that version 2 lists.
+ADDED_FIELDS: dict[str, tuple[int, object]] = {
+    "config.guidance.future": (2, "weak"),  # before it, --anchor episode cut windows at the prediction's end
+    "config.guidance.final_keep_best": (2, False),  # the final ascent returned its last iterate
+    "config.sim.prune_parked": (2, None),  # each engine's own default
+    "config.guidance.antecedents": (2, "guided"),  # implications were guided whole
+    "config.guidance.progress_tol": (2, None),  # no progress rule: do-no-harm compared robustness only
+    "config.guidance.progress_keep": (2, 1.0),  # the rule's first form: the whole of the policy's progress
+}
+
+# fields that change nothing while another field has this value (compared only where they act)
+INERT_WHEN: dict[str, tuple[str, object]] = {
+    "config.guidance.progress_keep": ("config.guidance.progress_tol", None),
+}
+
+
+def stored_config(flat: dict, where) -> dict:
+    """A run's stored configuration (``flat``: setup.json's fields flattened to dotted names), each
+    field it lacks filled with the value that does what the run did (ADDED_FIELDS). Raises
+    ValueError, naming ``where``, for a configuration from a newer version, for none at all, or for
+    one that lacks a field whose old value is unknown."""
+    version = flat.get("config_version", 1)
+    if not isinstance(version, int) or isinstance(version, bool) or version < 1:
+        raise ValueError(f"{where}: config_version must be a positive integer, got {version!r}")
+    if version > CONFIG_VERSION:
+        raise ValueError(f"{where} was written by a newer diffsim-guide (configuration version {version}; this one "
+                         f"reads up to {CONFIG_VERSION}): resume it with that version")
+    if not any(k.startswith("config.") for k in flat):
+        raise ValueError(f"{where} records no configuration: what its episodes ran is unknown, so it is not resumed; "
+                         "choose another --out")
+    filled = dict(flat)
+    for key in _current_fields():
+        if key in flat:
+            continue
+        added, legacy = ADDED_FIELDS.get(key, (None, None))
+        if added is None or version >= added:
+            reason = (f"lacks {key}, which its version ({version}) had" if added is not None
+                      else f"lacks {key}, whose value for it is unknown")
+            raise ValueError(f"{where} {reason}: not resumed; choose another --out")
+        filled[key] = legacy
+    return filled
+
+
+def _current_fields() -> list[str]:
+    from dataclasses import asdict
+
+    from diffsim_guide import jsonio
+
+    return list(flat_fields(jsonio.finite({"config": asdict(EvalConfig())})))
+
+
+def flat_fields(d: dict, prefix: str = "") -> dict:
+    """``d``'s nested dictionaries as one, keys joined with dots (``sha256``'s paths kept whole)."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict) and k != "sha256":
+            out.update(flat_fields(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def differences(old: dict, new: dict, keys) -> list[str]:
+    """The ``keys`` whose values differ between two flattened configurations, leaving out a field
+    that acts in neither (INERT_WHEN)."""
+    def acts(d, k):
+        other, value = INERT_WHEN.get(k, (None, None))
+        return other is None or d.get(other) != value
+
+    return [k for k in keys if old.get(k) != new.get(k) and (acts(old, k) or acts(new, k))]

@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from diffsim_guide import jsonio
 from diffsim_guide.types import Task
-from eval.config import EvalConfig
+from eval.config import CONFIG_VERSION, EvalConfig, differences, flat_fields, stored_config
 
 log = logging.getLogger(__name__)
 
@@ -296,11 +296,29 @@ def pack(path: Path) -> Path:
 
 
 def _unpack(path: Path) -> None:
-    """A packed run being resumed: its lines back in ``episodes.jsonl`` (the packed file goes)."""
+    """A packed run being resumed with episodes to run: its lines back in ``episodes.jsonl``, which
+    then holds all of them (every reader prefers it); the packed file stays as it was, so that a
+    resume never removes a log (``pack`` replaces it with the longer one)."""
     tmp = path.with_suffix(".jsonl.tmp")
     tmp.write_bytes(gzip.decompress(packed(path).read_bytes()))
     tmp.replace(path)
-    packed(path).unlink()
+
+
+def _unpacked_text(gz: Path) -> str:
+    """A packed log's text; a torn or corrupt one is refused in one line (nothing is changed)."""
+    import zlib
+
+    try:
+        return gzip.decompress(gz.read_bytes()).decode()
+    except (EOFError, OSError, zlib.error, UnicodeDecodeError) as e:
+        raise ValueError(f"{gz} is not a whole gzip log ({type(e).__name__}: {e}); restore it (git checkout, "
+                         "or its copy) before reading or resuming the run") from None
+
+
+def pending(out_dir, methods: list[str], seeds: list[int]) -> int:
+    """How many of the (method, seed) episodes are not yet finished in ``out_dir``."""
+    done = done_jobs(Path(out_dir) / "episodes.jsonl")
+    return sum((m, s) not in done for m in methods for s in seeds)
 
 
 def _records(path: Path):
@@ -308,9 +326,9 @@ def _records(path: Path):
     line is skipped."""
     path = Path(path)
     if path.suffix == ".gz" and path.exists():  # the packed file named itself
-        text = gzip.decompress(path.read_bytes()).decode()
+        text = _unpacked_text(path)
     elif not path.exists() and packed(path).exists():
-        text = gzip.decompress(packed(path).read_bytes()).decode()
+        text = _unpacked_text(packed(path))
     elif path.exists():
         text = path.read_text()
     else:
@@ -422,7 +440,8 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
         raise FileExistsError(f"{path} exists: pass --resume to continue it, or choose another --out")
     for m in methods:
         parse_method(m)  # refused before anything is written
-    record = {"config": asdict(config), "methods": methods, "seeds": seeds, **(setup or {})}
+    record = {"config_version": CONFIG_VERSION, "config": asdict(config), "methods": methods, "seeds": seeds,
+              **(setup or {}), "lockstep": lockstep}
     old = _stored_setup(out_dir) if resume and exists(path) else None
     if old is not None:
         check_resume(old, record, out_dir / "setup.json")
@@ -430,17 +449,19 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
         _import_ray()  # before anything is written: a failed start leaves nothing behind
     out_dir.mkdir(parents=True, exist_ok=True)
     with OutLock(out_dir):  # one run a folder at a time
-        if not path.exists() and packed(path).exists():
-            _unpack(path)
         _drop_torn_line(path)
         done = done_jobs(path)
         todo = [(m, [s for s in seeds if (m, s) not in done]) for m in methods]
         jobs = [(m, tuple(left[i:i + lockstep])) for m, left in todo for i in range(0, len(left), lockstep)]
+        if not jobs:  # every episode is there: nothing is run, nothing written
+            return read_episodes(path)
+        if not path.exists() and packed(path).exists():
+            _unpack(path)
         n_todo = sum(len(group) for _, group in jobs)
         workers = max(1, min(workers, len(jobs)))  # no more processes than jobs
         if old is None:
             (out_dir / "setup.json").write_text(jsonio.dumps(record, indent=1))
-        elif jobs:  # a resumed run keeps where it first ran, and records where each resume ran
+        else:  # a resumed run keeps where it first ran, and records where each resume ran
             _record_resume(out_dir / "setup.json", old, record)
         deadline = None if time_limit is None else _clock() + time_limit
         bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - n_todo, desc="eval", unit="ep")
@@ -464,16 +485,6 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
 
 
 _clock = time.monotonic  # the time limit's clock (tests replace it)
-
-
-def _flat(d, prefix=""):
-    out = {}
-    for k, v in d.items():
-        if isinstance(v, dict) and k != "sha256":
-            out.update(_flat(v, f"{prefix}{k}."))
-        else:
-            out[prefix + k] = v
-    return out
 
 
 def _stored_setup(out_dir: Path) -> dict:
@@ -508,14 +519,17 @@ def _record_resume(where: Path, old: dict, new: dict) -> None:
 
 
 def check_resume(old: dict, new: dict, where) -> None:
-    """Refuse to continue a run with other settings: every configuration field and the
-    checkpoints' sha256 must match the stored ``setup.json`` (methods and seeds may grow; the
-    commit may differ). Raises ValueError naming the fields that differ."""
-    old, new = (_flat(jsonio.finite(d)) for d in (old, new))  # as JSON holds them: tuples as lists
-    keys = sorted(k for k in set(old) | set(new) if k == "sha256" or k.startswith("config."))
-    added = _flat(jsonio.finite({"config": asdict(EvalConfig())}))  # a field added since the run, at its default,
-    diff = [k for k in keys if old.get(k) != new.get(k)  # changes nothing the run did
-            and not (k not in old and k in added and new.get(k) == added[k])]
+    """Refuse to continue a run with other settings: every configuration field, the checkpoints'
+    sha256 and the lockstep group must match the stored ``setup.json`` (methods and seeds may grow;
+    the commit may differ). A field the stored run lacks is read as what the run did before the
+    field existed (``eval.config.ADDED_FIELDS``), not as today's default. Raises ValueError naming
+    the fields that differ."""
+    new = flat_fields(jsonio.finite(new))  # as JSON holds them: tuples as lists
+    old = stored_config(flat_fields(jsonio.finite(old)), where)
+    # the lockstep group is compared where the stored run recorded one
+    compared = ("sha256", "lockstep") if "lockstep" in old else ("sha256",)
+    keys = sorted(k for k in set(old) | set(new) if k in compared or k.startswith("config."))
+    diff = differences(old, new, keys)
     if diff:
         shown = "; ".join(f"{k}: {old.get(k)!r} there, {new.get(k)!r} now" for k in diff[:4])
         raise ValueError(f"--resume with other settings than {where} ({shown}{' ...' if len(diff) > 4 else ''}): "

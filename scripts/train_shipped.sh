@@ -26,7 +26,7 @@ diffsim-guide train-wm --data data/can_arrays.npz data/rollouts/rollouts_success
 
 # Lift (eval/tasks/lift/), everything on this project's 2-core CPU (checkpoints/README.md has the times)
 # 5. the demonstrations (200 of 200 attempts), their arrays and the shipped validation subset
-diffsim-guide demos --task lift --num 200 --seed 0 --workers 2
+diffsim-guide demos --task lift --num 200 --seed 0 --workers 2 --out data/lift/demos.hdf5
 diffsim-guide arrays --task lift --data data/lift/demos.hdf5 --out data/lift/arrays.npz
 python scripts/valid_subset.py --task lift data/lift/demos.hdf5 data/lift/valid.hdf5
 # 6. the policy: Can's CPU recipe, 40,000 steps at batch 256 (one thread, beside step 7)

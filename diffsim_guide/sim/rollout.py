@@ -39,9 +39,10 @@ class SimDynamics:
     physics (the same compiled model, the same controller but for its posture) shares one
     engine, and the finite differences of all their chunks run in one batch of worlds."""
 
-    def __init__(self, name: str, make_engine: Callable[[Scene], Engine], task: Task, sim: SimConfig, horizon: int = 16,
-                 has_adjoint: bool = False):
-        """``has_adjoint``: the engines ``make_engine`` builds have an adjoint (``Engine.has_adjoint``)."""
+    def __init__(self, name: str, make_engine: Callable[[Scene], Engine], task: Task, sim: SimConfig,
+                 horizon: int | None = None, has_adjoint: bool = False):
+        """``horizon``: the steps it predicts (None: the task's ``prediction_horizon``, the policy's
+        chunk). ``has_adjoint``: the engines ``make_engine`` builds have an adjoint (``Engine.has_adjoint``)."""
         if sim.estimator == "adjoint" and not has_adjoint:
             raise ValueError(f"the {name} engine has no adjoint here: use --sim-estimator fd or smooth")
         self.name = name
@@ -56,7 +57,9 @@ class SimDynamics:
         self.engine: Engine | None = None  # the engine of the episode begun last
         self.task, self.sim = task, sim
         self.signals = tuple(s.name for s in task.signal_table)
-        self.horizon = horizon
+        self.horizon = task.prediction_horizon if horizon is None else horizon
+        if self.horizon < 1:
+            raise ValueError(f"the {name} dynamics' horizon must be at least 1 step, got {self.horizon}")
         self.frozen = tuple(task.frozen_action_dims)
 
     def begin_episode(self, env: TaskEnv) -> None:

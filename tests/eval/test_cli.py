@@ -167,3 +167,26 @@ def test_every_shipped_suite_loads_against_its_tasks_signals():
         task = get_task(f.parent.name)
         suite = load_suite(f, {s.name for s in task.signal_table}, task.phases)
         assert len({s.name for s in suite}) == len(suite) >= 2, f
+
+
+def test_no_default_output_is_a_shipped_path():
+    """Every command's default output lies under runs/ (ignored by git): a command run with its
+    defaults never writes over a tracked file."""
+    import subprocess
+    from pathlib import Path
+
+    from eval.cli import build_parser
+    from eval.tasks import get_task, names
+
+    root = Path(__file__).resolve().parents[2]
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    defaults = {f"{name} --out": next((a.default for a in p._actions if a.dest == "out"), None)
+                for name, p in sub.choices.items()}
+    defaults.update({f"{t} default_data": get_task(t).default_data for t in names()})
+    given = {k: v for k, v in defaults.items() if v}
+    assert "eval --out" in given and "can default_data" in given
+    for what, path in given.items():
+        assert Path(path).parts[0] == "runs", f"{what} defaults to {path}, outside runs/"
+    ignored = subprocess.run(["git", "check-ignore", "-q", "runs/x"], cwd=root).returncode
+    assert ignored in (0, 128), "runs/ must be ignored by git"  # 128: not a git checkout (an unpacked copy)

@@ -327,8 +327,32 @@ def test_a_packed_run_is_refused_without_resume_and_continued_with_it(tmp_path, 
         runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path)
     eps = runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path, resume=True, setup={"commit": "b"})
     assert sorted(e["seed"] for e in eps) == [1, 2, 3]  # seeds 1 and 2 kept, only 3 ran
-    assert (tmp_path / "episodes.jsonl").exists() and not runner.packed(tmp_path / "episodes.jsonl").exists()
+    assert (tmp_path / "episodes.jsonl").exists()  # every line, the new one too
+    assert runner.packed(tmp_path / "episodes.jsonl").exists()  # the packed log is never removed by a resume
     assert [json.loads(x)["commit"] for x in (tmp_path / "episodes.jsonl").read_text().splitlines()] == ["a", "a", "b"]
+    assert len(runner.read_episodes(tmp_path / "episodes.jsonl")) == 3  # the plain file is read, not the stale packed one
+    runner.pack(tmp_path / "episodes.jsonl")
+    assert len(runner.read_episodes(tmp_path / "episodes.jsonl")) == 3 and not (tmp_path / "episodes.jsonl").exists()
+
+
+def test_a_resume_with_nothing_to_run_changes_no_file(tmp_path, monkeypatch):
+    monkeypatch.setattr(runner, "Runner", FakeRunner)
+    FakeRunner.crash = False
+    runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, setup={"commit": "a"})
+    runner.pack(tmp_path / "episodes.jsonl")
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.name != ".lock"}
+    assert runner.pending(tmp_path, ["base"], [1, 2]) == 0
+    eps = runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, resume=True, setup={"commit": "b"})
+    assert len(eps) == 2
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.name != ".lock"} == before
+
+
+def test_a_torn_packed_log_is_refused_in_one_line(tmp_path):
+    (tmp_path / "episodes.jsonl").write_text('{"method": "base", "seed": 1}\n')
+    gz = runner.pack(tmp_path / "episodes.jsonl")
+    gz.write_bytes(gz.read_bytes()[:-9])
+    with pytest.raises(ValueError, match="is not a whole gzip log"):
+        runner.read_episodes(tmp_path / "episodes.jsonl")
 
 
 def test_a_run_from_before_a_field_existed_resumes_at_its_default_only():

@@ -60,7 +60,7 @@ class CanTask:
     rollout_seed_base = 20_000_000_000  # on-policy data: disjoint from both
     default_policy = "checkpoints/policy.pt"
     default_wm = "checkpoints/wm.pt"
-    default_data = "data/can_multimodal.hdf5"
+    default_data = "runs/can/demos.hdf5"  # where demos writes (the shipped checkpoints: data/can_multimodal.hdf5)
     default_valid_data = "data/can_valid.hdf5"  # the 20 validation demonstrations, without sim states
     fidelity_keys = ("can_pos_m", "can_rot_rad", "eef_pos_m", "eef_rot_rad")
     comparison_phases = ("free", "approach", "grasp", "transport", "release")  # phase_of's answers

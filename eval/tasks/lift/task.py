@@ -42,7 +42,7 @@ class LiftTask:
     rollout_seed_base = 20_000_000_000
     default_policy = "checkpoints/lift/policy.pt"
     default_wm = "checkpoints/lift/wm.pt"
-    default_data = "data/lift/demos.hdf5"
+    default_data = "runs/lift/demos.hdf5"
     default_valid_data = "data/lift/valid.hdf5"  # the validation demonstrations, without sim states
     fidelity_keys = ("cube_pos_m", "cube_rot_rad", "eef_pos_m", "eef_rot_rad")
     comparison_phases = ("free", "grasped", "lifted")

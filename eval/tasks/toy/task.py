@@ -165,7 +165,7 @@ class ToyTask:
     rollout_seed_base = 2_000_000
     default_policy = "checkpoints/toy_policy.pt"
     default_wm = "checkpoints/toy_wm.pt"
-    default_data = "data/toy.hdf5"
+    default_data = "runs/toy/demos.hdf5"
     default_valid_data = ""  # nothing shipped: the toy task's demonstrations take seconds
     fidelity_keys = ("hand_pos_m",)
     comparison_phases = ("free",)  # phase_of's one answer

@@ -40,8 +40,10 @@ def test_the_harness_imports_no_task():
 def test_no_literal_prediction_horizon_in_the_harness():
     """The horizon comes from the policy or the task: no ``16`` in the code (docstrings and
     comments aside) of the modules that once wrote it."""
-    for name in ("rollouts", "fidelity", "compare_gradients", "suite"):
-        tree = ast.parse((ROOT / "eval" / f"{name}.py").read_text())
+    for name in ("eval/rollouts", "eval/fidelity", "eval/compare_gradients", "eval/suite",
+                 "diffsim_guide/sim/rollout", "diffsim_guide/dynamics/mujoco", "diffsim_guide/dynamics/warp",
+                 "diffsim_guide/dynamics/mjx", "diffsim_guide/dynamics/learned"):
+        tree = ast.parse((ROOT / f"{name}.py").read_text())
         strings = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Expr) and isinstance(n.value, ast.Constant)}
         literals = [n.lineno for n in ast.walk(tree)
                     if isinstance(n, ast.Constant) and n.value == 16 and id(n) not in strings]
@@ -69,3 +71,20 @@ def test_demos_takes_the_named_tasks_options(capsys):
     with pytest.raises(SystemExit):  # the toy demonstrator has no --mixture: argparse refuses it
         main(["demos", "--task", "toy", "--mixture", "a=1", "--num", "1"])
     assert "unrecognized arguments: --mixture" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name", ["mujoco", "mjx", "warp"])
+def test_a_simulator_predicts_the_tasks_horizon(name):
+    """A simulator backend predicts as far as the task's policy does (``prediction_horizon``), not a literal."""
+    import copy
+
+    from diffsim_guide.dynamics import make_dynamics
+    from diffsim_guide.types import SimConfig
+
+    task = copy.copy(get_task("toy"))
+    task.prediction_horizon = 12
+    try:
+        dyn = make_dynamics(name, task, sim=SimConfig())
+    except RuntimeError as e:  # its packages are not installed here
+        pytest.skip(str(e))
+    assert dyn.horizon == 12

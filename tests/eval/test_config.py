@@ -1,0 +1,87 @@
+"""The run configuration's version: what a stored run lacks is read as what it did, never as today's default."""
+
+import json
+from dataclasses import asdict, replace
+
+import pytest
+
+import eval.runner as runner
+from diffsim_guide import jsonio
+from eval.config import ADDED_FIELDS, CONFIG_VERSION, EvalConfig, _current_fields, flat_fields, stored_config
+
+# Every field of the configuration at CONFIG_VERSION. A field added to EvalConfig, GuidanceConfig or
+# SimConfig fails this test until it is entered here, CONFIG_VERSION is bumped and ADDED_FIELDS says
+# what a run made before it did.
+FIELDS_AT_VERSION = {2: {
+    "config.task", "config.policy", "config.wm", "config.spec", "config.guidance.scale", "config.guidance.last_k",
+    "config.guidance.target", "config.guidance.final_steps", "config.guidance.final_lr",
+    "config.guidance.final_keep_best", "config.guidance.semantics", "config.guidance.temperature",
+    "config.guidance.normalize", "config.guidance.unit_step", "config.guidance.clip", "config.guidance.horizon",
+    "config.guidance.truncate", "config.guidance.rank_samples", "config.guidance.frozen_dims",
+    "config.guidance.margin", "config.guidance.decline", "config.guidance.progress_tol",
+    "config.guidance.progress_keep", "config.guidance.anchor", "config.guidance.future", "config.guidance.antecedents",
+    "config.sim.estimator", "config.sim.step", "config.sim.samples", "config.sim.threads", "config.sim.device",
+    "config.sim.prune_parked", "config.sampler", "config.guide_during", "config.horizon_steps", "config.record",
+    "config.action_noise", "config.score"}}
+
+CONFIG = EvalConfig(task="toy", policy="p", wm="w", spec="G(hand_y < 0.1)")
+
+
+def test_every_field_belongs_to_the_current_version():
+    assert set(_current_fields()) == FIELDS_AT_VERSION[CONFIG_VERSION], (
+        "the configuration's fields changed: bump CONFIG_VERSION, list the fields here and enter each new one in "
+        "eval.config.ADDED_FIELDS with the value that does what a run made before it did")
+    for key, (version, _) in ADDED_FIELDS.items():
+        assert key in FIELDS_AT_VERSION[CONFIG_VERSION] and 1 <= version <= CONFIG_VERSION, key
+
+
+def _stored(config=CONFIG, drop=(), **extra) -> dict:
+    d = jsonio.finite({"config": asdict(config), **extra})
+    for key in drop:
+        *parents, last = key.split(".")
+        node = d
+        for p in parents:
+            node = node[p]
+        del node[last]
+    return d
+
+
+def test_a_run_made_before_the_progress_rule_resumes_only_without_it():
+    old = _stored(drop=["config.guidance.progress_tol", "config.guidance.progress_keep"])
+    with pytest.raises(ValueError, match=r"config\.guidance\.progress_tol: None there, 0\.02 now"):
+        runner.check_resume(old, {"config": asdict(CONFIG)}, "setup.json")
+    without = replace(CONFIG, guidance=replace(CONFIG.guidance, progress_tol=None))  # --no-progress
+    runner.check_resume(old, {"config": asdict(without)}, "setup.json")  # progress_keep acts only with the rule
+
+
+def test_a_run_of_the_first_progress_rule_kept_all_the_progress():
+    old = _stored(drop=["config.guidance.progress_keep"])
+    with pytest.raises(ValueError, match=r"progress_keep: 1\.0 there, 0\.5 now"):
+        runner.check_resume(old, {"config": asdict(CONFIG)}, "setup.json")
+    keep_all = replace(CONFIG, guidance=replace(CONFIG.guidance, progress_keep=1.0))
+    runner.check_resume(old, {"config": asdict(keep_all)}, "setup.json")
+
+
+def test_a_missing_configuration_or_an_unknown_gap_is_refused():
+    with pytest.raises(ValueError, match="records no configuration"):
+        runner.check_resume({"methods": ["base"], "seeds": [1]}, {"config": asdict(CONFIG)}, "setup.json")
+    with pytest.raises(ValueError, match=r"lacks config\.guidance\.scale, whose value for it is unknown"):
+        runner.check_resume(_stored(drop=["config.guidance.scale"]), {"config": asdict(CONFIG)}, "setup.json")
+    with pytest.raises(ValueError, match="lacks config.guidance.future, which its version"):
+        stored_config(flat_fields(_stored(drop=["config.guidance.future"], config_version=2)), "setup.json")
+    with pytest.raises(ValueError, match="newer diffsim-guide"):
+        stored_config(flat_fields(_stored(config_version=CONFIG_VERSION + 1)), "setup.json")
+
+
+def test_a_changed_lockstep_group_is_refused(tmp_path, monkeypatch):
+    from tests.eval.test_runner import FakeRunner
+    from eval.tasks.toy import TASK as TOY
+
+    monkeypatch.setattr(runner, "Runner", FakeRunner)
+    FakeRunner.crash = False
+    runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, lockstep=1)
+    assert json.loads((tmp_path / "setup.json").read_text())["config_version"] == CONFIG_VERSION
+    with pytest.raises(ValueError, match="lockstep: 1 there, 2 now"):
+        runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path, resume=True, lockstep=2)
+    eps = runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path, resume=True)
+    assert sorted(e["seed"] for e in eps) == [1, 2, 3]
