@@ -16,7 +16,7 @@ from diffsim_guide.checkpoint import load_policy
 from diffsim_guide.dynamics import make_dynamics
 from diffsim_guide.guidance import Objective, Sampler
 from diffsim_guide.types import GuidanceConfig
-from eval.tasks.robomimic import load_arrays
+from eval.tasks.robomimic import episode_arrays, load_arrays, read_dataset
 from eval.tasks.can import TASK
 
 
@@ -24,7 +24,8 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--policy", default="checkpoints/policy.pt")
     p.add_argument("--wm", default="checkpoints/wm.pt")
-    p.add_argument("--data", default="data/can_arrays.npz")
+    p.add_argument("--data", default="data/can_valid.hdf5",
+                   help="the validation demonstrations whose states start the chunks (an arrays .npz: its valid split)")
     p.add_argument("--spec", default="G(can_tilt_deg < 5)")
     p.add_argument("--chunks", type=int, default=30)
     args = p.parse_args()
@@ -32,7 +33,10 @@ def main():
     policy = load_policy(args.policy)
     dyn = make_dynamics("learned", TASK, wm=args.wm)
     phi = stl.parse(args.spec)
-    obs, _, states = load_arrays(args.data, "valid")
+    if args.data.endswith(".npz"):
+        obs, _, states = load_arrays(args.data, "valid")
+    else:
+        obs, _, states = episode_arrays(read_dataset(args.data, TASK.state_layout)[0], TASK.obs_keys, TASK.state_layout)
     rng = np.random.default_rng(0)
     picks = [(e, int(rng.integers(1, len(obs[e])))) for e in rng.integers(0, len(obs), args.chunks)]
     frozen = TASK.frozen_action_dims

@@ -665,6 +665,26 @@ def _gradient_report(out: Path) -> int:
     return 0
 
 
+def cmd_report(args) -> int:
+    from eval.report import markdown_table, rebuild_report
+    from eval.tasks import get_task
+
+    runs = [Path(r) for r in args.runs]
+    if len({r.resolve() for r in runs}) != len(runs):
+        raise ValueError("the same run is named twice")
+    if args.out and len(runs) > 1:
+        outs = [Path(args.out) / r.resolve().name for r in runs]
+    else:
+        outs = [Path(args.out) if args.out else Path("runs/report") / r.resolve().name for r in runs]
+    if len(set(outs)) != len(outs):
+        raise ValueError("two runs share a folder name: report them one at a time with --out")
+    for run, out in zip(runs, outs):
+        summary = rebuild_report(run, out)
+        task = get_task(json.loads((run / "setup.json").read_text())["config"]["task"])
+        print(f"{run}:\n{markdown_table(summary, task)}\nwrote {out}/ (summary.json, table.md, table.csv, plots)\n")
+    return 0
+
+
 def cmd_signals(args) -> int:
     task = _task(args)
     print("| signal | unit | typical scale | definition |\n|---|---|---|---|")
@@ -968,8 +988,19 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_rollouts)
     n = sub.add_parser("signals", help="the task's signals: unit, typical scale, definition")
     n.set_defaults(func=cmd_signals)
+    o = sub.add_parser("report", help="a finished run's tables and plots, rebuilt from its episodes",
+                       description="Rebuild the tables (table.md, table.csv, summary.json) and the plots of finished "
+                                   "runs from what each keeps, setup.json and episodes.jsonl(.gz), with the run's own "
+                                   "task and formula. Committed runs keep their episodes, not their figures: "
+                                   "diffsim-guide report results/eval draws them in runs/report/eval.")
+    o.add_argument("runs", nargs="+", help="run folders (an eval --out, or a suite's formula folder)")
+    o.add_argument("--out", help="where to write (default: runs/report/RUN for each run's folder name; "
+                                 "with one run, the folder itself)")
+    o.set_defaults(func=cmd_report)
 
-    for q in sub.choices.values():  # every command runs on one task
+    for name, q in sub.choices.items():  # every command runs on one task (a report: the run's own)
+        if name == "report":
+            continue
         q.add_argument("--task", default=DEFAULT, choices=names(), help=f"the task (default {DEFAULT}; see eval/tasks/)")
     return p
 

@@ -7,6 +7,7 @@ themselves; the task adds its own (``Task.summarize``, ``Task.table_columns``) a
 from __future__ import annotations
 
 import csv
+import json
 from pathlib import Path
 
 import numpy as np
@@ -278,3 +279,30 @@ def plot_table(summary: dict, task: Task, path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def rebuild_report(run_dir, out_dir) -> dict:
+    """A finished run's tables and plots written again into ``out_dir`` from what the run keeps
+    (``setup.json`` and ``episodes.jsonl``, plain or packed), with its own task and formula:
+    the figures of a committed run are rebuilt, not committed. Returns the summary."""
+    from eval.runner import exists, read_episodes
+    from eval.tasks import get_task, names
+
+    run_dir, out_dir = Path(run_dir), Path(out_dir)
+    where = run_dir / "setup.json"
+    if not exists(run_dir / "episodes.jsonl"):
+        raise ValueError(f"{run_dir} holds no episodes.jsonl(.gz): not a run folder")
+    try:
+        setup = json.loads(where.read_text())
+        config = setup["config"]
+        task_name, spec = config["task"], config["spec"]
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{where} does not say which task and formula the run had ({type(e).__name__}): "
+                         "no report") from None
+    if task_name not in names():
+        raise ValueError(f"{where}: unknown task {task_name!r}; tasks: {', '.join(names())}")
+    episodes = read_episodes(run_dir / "episodes.jsonl")
+    if not episodes:
+        raise ValueError(f"{run_dir}: no finished episode to report")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return write_report(episodes, get_task(task_name), out_dir, spec=spec)

@@ -7,15 +7,8 @@
 # Extra arguments go to `diffsim-guide eval` (e.g. --episodes 10, --dynamics mujoco).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-if [ ! -x .venv/bin/python ]; then
-  python3 -m venv .venv
-fi
+bash scripts/install.sh test     # again only when requirements.lock or pyproject.toml changed
 source .venv/bin/activate
-python -c "import diffsim_guide, robosuite" 2>/dev/null || {
-  pip install -q --upgrade pip
-  pip install -q torch==2.13.0          # the CPU build (on this machine's disk)
-  pip install -q -c requirements.lock -e ".[test]"
-}
 out=runs/eval
 [ -e "$out/episodes.jsonl" ] && resume=--resume || resume=
 diffsim-guide eval --episodes 50 --workers 2 --lockstep 10 --out "$out" $resume "$@"

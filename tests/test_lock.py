@@ -40,6 +40,46 @@ def test_the_lock_pins_every_declared_dependency_within_its_range():
 
 def test_main_and_ci_install_through_the_lock():
     for script in ("scripts/main.sh", ".ci/run"):
-        installs = [line for line in (ROOT / script).read_text().splitlines()
-                    if re.search(r"pip install .*-e ", line)]
-        assert installs and all("-c requirements.lock" in line for line in installs), script
+        text = (ROOT / script).read_text()
+        assert "bash scripts/install.sh" in text, script  # the one installer
+        assert not re.search(r"pip install .*-e ", text), script
+    installs = [line for line in (ROOT / "scripts/install.sh").read_text().splitlines()
+                if re.search(r"pip install .*-e ", line)]
+    assert installs and all("-c requirements.lock" in line for line in installs)
+
+
+def test_a_changed_lock_is_installed_again(tmp_path):
+    """install.sh skips only when the stamp of the lock, the pyproject and the extras matches."""
+    import shutil
+    import subprocess
+
+    for name in ("requirements.lock", "pyproject.toml"):
+        shutil.copy(ROOT / name, tmp_path / name)
+    (tmp_path / "scripts").mkdir()
+    script = (ROOT / "scripts/install.sh").read_text()
+    # the same script with pip and python replaced by a recorder: what it would install, not an install
+    fake = tmp_path / "bin"
+    fake.mkdir()
+    (fake / "pip").write_text('#!/bin/sh\necho "pip $*" >> "$LOG"\n')
+    (fake / "python").write_text("#!/bin/sh\nexit 0\n")
+    for f in fake.iterdir():
+        f.chmod(0o755)
+    venv = tmp_path / ".venv" / "bin"
+    venv.mkdir(parents=True)
+    (venv / "python").symlink_to(fake / "python")
+    (venv / "activate").write_text(f'export PATH="{fake}:$PATH"\n')
+    (tmp_path / "scripts/install.sh").write_text(script)
+    log = tmp_path / "log"
+    env = {"PATH": "/usr/bin:/bin", "LOG": str(log)}
+
+    def install(extras="test"):
+        log.unlink(missing_ok=True)
+        subprocess.run(["bash", "scripts/install.sh", extras], cwd=tmp_path, env=env, check=True)
+        return log.read_text() if log.exists() else ""
+
+    assert "-c requirements.lock -e .[test]" in install()  # first install
+    assert install() == ""  # the same lock: nothing
+    assert "-e .[test,mjx]" in install("test,mjx")  # other extras: again
+    with open(tmp_path / "requirements.lock", "a") as f:
+        f.write("six==1.16.0\n")
+    assert "-c requirements.lock" in install("test,mjx")  # a changed lock: again

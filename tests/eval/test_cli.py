@@ -43,12 +43,10 @@ def test_eval_with_ray_missing_says_how_to_install_it(capsys, tmp_path, monkeypa
     assert rc == 2 and "pip install -e '.[ray]'" in err and "Traceback" not in err
 
 
-def test_train_policy_refuses_zero_steps(capsys, tmp_path):
-    from pathlib import Path
-
-    data = Path(__file__).resolve().parents[2] / "data" / "can_arrays.npz"  # the shipped arrays: a real file
+def test_train_policy_refuses_zero_steps(capsys, tmp_path, toy_run):
+    data = toy_run / "toy.npz"  # a real file
     assert data.is_file()
-    rc = main(["train-policy", "--data", str(data), "--out", str(tmp_path / "p.pt"), "--steps", "0"])
+    rc = main(["train-policy", "--task", "toy", "--data", str(data), "--out", str(tmp_path / "p.pt"), "--steps", "0"])
     assert rc == 2 and "--steps must be at least 1" in capsys.readouterr().err
 
 

@@ -364,3 +364,28 @@ def test_a_run_from_before_a_field_existed_resumes_at_its_default_only():
     with pytest.raises(ValueError, match=r"config\.guidance\.antecedents"):
         runner.check_resume(old, {"config": asdict(replace(CONFIG, guidance=replace(CONFIG.guidance, antecedents="held")))},
                             "setup.json")
+
+
+def test_report_rebuilds_a_runs_tables_and_plots_from_its_episodes(tmp_path, monkeypatch, capsys):
+    from dataclasses import replace
+
+    from eval.cli import main
+
+    monkeypatch.setattr(runner, "Runner", FakeRunner)
+    FakeRunner.crash = False
+    run = tmp_path / "run"
+    config = replace(CONFIG, spec="G(hand_y < 0.1)")
+    eps = runner.run_evaluation(TOY, config, ["base", "guided-learned"], [1, 2], run)
+    write_report(eps, TOY, run, spec=config.spec)
+    runner.pack(run / "episodes.jsonl")
+    for f in ("table.png", "robustness_per_chunk.png"):
+        (run / f).unlink()
+    kept = {p.name: p.read_bytes() for p in run.iterdir()}
+    assert main(["report", str(run), "--out", str(tmp_path / "again")]) == 0
+    again = tmp_path / "again"
+    assert (again / "table.md").read_text() == (run / "table.md").read_text()
+    assert (again / "table.png").stat().st_size > 0 and (again / "robustness_per_chunk.png").stat().st_size > 0
+    assert {p.name: p.read_bytes() for p in run.iterdir()} == kept  # the run itself is not touched
+    capsys.readouterr()
+    assert main(["report", str(tmp_path / "again"), "--out", str(tmp_path / "x")]) == 2
+    assert "holds no episodes.jsonl" in capsys.readouterr().err
