@@ -14,10 +14,13 @@ from stl.formula import (
     Eventually,
     Formula,
     Held,
+    Historically,
     Implies,
     Not,
+    Once,
     Or,
     Predicate,
+    Since,
     Until,
     conjunction,
     held_antecedents,
@@ -26,7 +29,7 @@ from stl.formula import (
 from stl.parser import parse
 
 __all__ = [
-    "Always", "And", "Comparison", "Eventually", "Formula", "Held", "HorizonError", "Implies",
-    "MissingSignalError", "Not", "Or", "Predicate", "STLSyntaxError", "Until", "conjunction",
+    "Always", "And", "Comparison", "Eventually", "Formula", "Held", "Historically", "HorizonError", "Implies",
+    "MissingSignalError", "Not", "Once", "Or", "Predicate", "STLSyntaxError", "Since", "Until", "conjunction",
     "held_antecedents", "normalize", "parse",
 ]

@@ -9,6 +9,9 @@ Discrete time, the semantics of rtamt's discrete-time offline monitor:
   -inf for ``Eventually`` and ``Until``. ``b`` may be ``math.inf``.
 - ``Until(phi, psi, a, b)`` at t is ``max_{t' in [t+a, t+b]} min(psi(t'), min_{t'' in [t, t')} phi(t''))``:
   phi must hold from t up to, not including, t'.
+- Past time: ``Once(phi, a, b)`` at t is the max of phi over ``[t-b, t-a]``, ``Historically``
+  the min, windows cut at the trace's start (empty: -inf and +inf); ``Since(phi, psi, a, b)`` at
+  t is ``max_{t' in [t-b, t-a]} min(psi(t'), min_{t'' in (t', t]} phi(t''))``.
 
 The unknown future (``known=L``): steps ``L..T-1`` of the trace are not known yet, and every
 atom there takes its most favourable value (robustness +inf under an even number of negations,
@@ -548,6 +551,100 @@ class Until(Formula):
     def __str__(self) -> str:
         iv = _fmt_interval(self.a, self.b, self.a == 0 and self.b == math.inf)
         return f"({self.phi} U{iv} {self.psi})"
+
+
+# ---------------------------------------------------------------------------------------
+# Past-time operators: windows reach back, cut at the trace's start
+# ---------------------------------------------------------------------------------------
+def _past_windows(x: torch.Tensor, a: int, b: int, pad: float, n: int) -> torch.Tensor:
+    """``[..., m] -> [..., n, b-a+1]``: entry (t, k) is ``x[t-b+k]`` (offsets ``b`` back to ``a``
+    back), ``pad`` before the trace's start."""
+    xp = torch.nn.functional.pad(x[..., :n], (b, 0), value=pad)  # xp[i] = x[i - b]
+    return _windows(xp, 0, b - a, pad, n)
+
+
+def _past_interval(a: int, b: float, n: int) -> int:
+    """``b`` clipped to how far back a trace of ``n`` steps reaches (at least ``a``)."""
+    return int(min(b, max(n - 1, a)))
+
+
+@dataclass(frozen=True)
+class _PastTemporal(_Temporal):
+    """``phi`` over ``[t-b, t-a]``: reads no future of its own, only ``phi``'s."""
+
+    @property
+    def horizon(self) -> float:
+        return self.phi.horizon
+
+    @property
+    def bounded_horizon(self) -> int:
+        return self.phi.bounded_horizon
+
+    def _past(self, sig, ctx, n, is_max: bool) -> torch.Tensor:
+        b = _past_interval(self.a, self.b, n)
+        x = self.phi._eval(sig, ctx, n)
+        pad = -ctx.inf if is_max else ctx.inf  # an empty window: Once false, Historically true
+        if not ctx.smooth:
+            return _window_extremum(torch.nn.functional.pad(x, (b, 0), value=pad), 0, b - self.a, pad, is_max, n)
+        w = _past_windows(x, self.a, b, pad, n)
+        return ctx.max(w, -1) if is_max else ctx.min(w, -1)
+
+
+@dataclass(frozen=True)
+class Once(_PastTemporal):
+    """``O[a,b] phi``: phi held at some step of ``[t-b, t-a]`` (steps before 0 do not exist)."""
+
+    def _eval(self, sig, ctx, n):
+        return self._past(sig, ctx, n, True)
+
+    def __str__(self) -> str:
+        return f"(O{_fmt_interval(self.a, self.b, self.a == 0 and self.b == math.inf)} {self.phi})"
+
+
+@dataclass(frozen=True)
+class Historically(_PastTemporal):
+    """``H[a,b] phi``: phi held at every step of ``[t-b, t-a]`` (true when none exists yet)."""
+
+    def _eval(self, sig, ctx, n):
+        return self._past(sig, ctx, n, False)
+
+    def __str__(self) -> str:
+        return f"(H{_fmt_interval(self.a, self.b, self.a == 0 and self.b == math.inf)} {self.phi})"
+
+
+@dataclass(frozen=True)
+class Since(Formula):
+    """``phi S[a,b] psi``: psi held at some t' in ``[t-b, t-a]`` and phi over ``(t', t]``."""
+
+    phi: Formula
+    psi: Formula
+    a: int = 0
+    b: float = math.inf
+
+    def __post_init__(self):
+        a, b = _check_interval(self.a, self.b)
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "b", b)
+
+    @property
+    def children(self):
+        return (self.phi, self.psi)
+
+    def _eval(self, sig, ctx, n):
+        b = _past_interval(self.a, self.b, n)
+        x = self.phi._eval(sig, ctx, n)
+        y = self.psi._eval(sig, ctx, n)
+        # offsets k = 0..b back from t: phi[t-k], psi[t-k] (the windows reversed)
+        phi_w = _past_windows(x, 0, b, ctx.inf, n).flip(-1)
+        psi_w = _past_windows(y, 0, b, -ctx.inf, n).flip(-1)  # -inf before the trace's start
+        first = torch.full_like(phi_w[..., :1], ctx.inf)
+        phi_after = ctx.cummin(torch.cat([first, phi_w[..., :-1]], -1), -1)  # min phi[t-k+1 .. t]
+        both = ctx.min2(psi_w, phi_after)[..., self.a :]
+        return ctx.max(both, -1)
+
+    def __str__(self) -> str:
+        iv = _fmt_interval(self.a, self.b, self.a == 0 and self.b == math.inf)
+        return f"({self.phi} S{iv} {self.psi})"
 
 
 def normalize(formula: Formula, scales: Mapping[str, float]) -> Formula:

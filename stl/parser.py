@@ -5,9 +5,10 @@ Grammar (loosest binding first; the precedence of rtamt's grammar, checked again
     formula     := or ( ('->' | 'implies') or )*                          left-assoc
     or          := and ( ('|' | 'or') and )*
     and         := until ( ('&' | 'and') until )*
-    until       := unary ( ('U' | 'until') interval? unary )*             left-assoc
+    until       := unary ( ('U' | 'until' | 'S' | 'since') interval? unary )*   left-assoc
     unary       := ('!' | 'not') unary
                  | ('G' | 'always' | 'F' | 'eventually') interval? unary
+                 | ('O' | 'once' | 'H' | 'historically') interval? unary      past time
                  | '(' formula ')'
                  | SIGNAL ('>' | '>=' | '<' | '<=') expr
     interval    := '[' INT (',' | ':') (INT | 'inf') ']'                   in steps
@@ -19,8 +20,12 @@ prefix operators); a chain of more than 16 ``&`` (or ``|``) operands becomes a b
 (the same robustness: min and max are associative), so long flat conjunctions parse and
 evaluate without deep recursion.
 
-So the prefix operators ``not``, ``G`` and ``F`` bind tightest (``G a & b`` is
-``(G a) & b``), then ``U``, then ``and``, ``or`` and ``->``. When in doubt, use
+Past-time operators (rtamt's): ``O[a,b] phi`` (once: phi at some step of ``[t-b, t-a]``),
+``H[a,b] phi`` (historically: at every such step), ``phi S[a,b] psi`` (since: psi at some such
+step t', and phi from after t' to t); steps before the trace's start do not exist.
+
+So the prefix operators ``not``, ``G``, ``F``, ``O`` and ``H`` bind tightest (``G a & b`` is
+``(G a) & b``), then ``U`` and ``S``, then ``and``, ``or`` and ``->``. When in doubt, use
 parentheses: ``str(formula)`` always does, and parses back to an equal formula.
 """
 
@@ -37,9 +42,12 @@ from stl.formula import (
     Comparison,
     Eventually,
     Formula,
+    Historically,
     Implies,
     Not,
+    Once,
     Or,
+    Since,
     Until,
 )
 
@@ -50,6 +58,7 @@ _TOKEN = re.compile(
 )
 _KEYWORDS = {
     "G": "G", "always": "G", "F": "F", "eventually": "F", "U": "U", "until": "U",
+    "O": "O", "once": "O", "H": "H", "historically": "H", "S": "S", "since": "S",
     "not": "!", "and": "&", "or": "|", "implies": "->",
     "cos": "cos", "sin": "sin", "pi": "pi", "deg": "deg", "inf": "inf",
 }
@@ -177,15 +186,15 @@ class _Parser:
 
     def until(self) -> Formula:
         left = self.unary()
-        while self.tok.kind == "U":
-            self.take()
+        while self.tok.kind in ("U", "S"):
+            op = Until if self.take().kind == "U" else Since
             a, b = self.interval()
-            left = Until(left, self.unary(), a, b)
+            left = op(left, self.unary(), a, b)
         return left
 
     def unary(self) -> Formula:
         t = self.tok
-        if t.kind in ("!", "G", "F", "("):
+        if t.kind in ("!", "G", "F", "O", "H", "("):
             self.deeper()
             try:
                 return self._nested(t)
@@ -197,9 +206,9 @@ class _Parser:
         self.take()
         if t.kind == "!":
             return Not(self.unary())
-        if t.kind in ("G", "F"):
+        if t.kind in ("G", "F", "O", "H"):
             a, b = self.interval()
-            op = Always if t.kind == "G" else Eventually
+            op = {"G": Always, "F": Eventually, "O": Once, "H": Historically}[t.kind]
             return op(self.unary(), a, b)
         f = self.implies()
         self.expect(")", "')'")
@@ -217,7 +226,7 @@ class _Parser:
             if not math.isfinite(value):
                 self.error("comparison needs a finite number", start)
             return Comparison(name, op, value)
-        self.error("expected a signal, '(', 'not', 'G' or 'F'")
+        self.error("expected a signal, '(', 'not' or a temporal operator (G F O H)")
 
     def interval(self) -> tuple[int, float]:
         if self.tok.kind != "[":

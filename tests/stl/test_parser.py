@@ -87,3 +87,25 @@ def test_constants_and_digits_fail_with_a_column(text, message, col):
     with pytest.raises(stl.STLSyntaxError, match=message) as e:
         stl.parse(text)
     assert e.value.column == col
+
+
+def test_past_time_operators_parse_in_both_spellings():
+    from stl import Historically, Once, Since
+
+    x, y = stl.Comparison("x", ">", 0.0), stl.Comparison("y", "<", 1.0)
+    assert stl.parse("O[2,5](x > 0)") == stl.parse("once[2:5] x > 0") == Once(x, 2, 5)
+    assert stl.parse("H(x > 0)") == stl.parse("historically (x > 0)") == Historically(x)
+    assert stl.parse("x > 0 S[0,3] y < 1") == stl.parse("(x > 0) since[0,3] (y < 1)") == Since(x, y, 0, 3)
+    assert stl.parse("H x > 0 & y < 1") == stl.And(Historically(x), y)  # prefix operators bind tightest
+    assert Once(x, 0, 10).bounded_horizon == 0  # reads no future
+    assert stl.parse("F[0,4] O[0,9] x > 0").bounded_horizon == 4
+
+
+def test_a_malformed_past_operator_is_one_line_naming_the_column():
+    cases = {"O[3,1](x > 0)": ("empty interval [3,1]", 5), "H[0,2]": ("a temporal operator (G F O H)", 7),
+             "(x > 0) S": ("a temporal operator (G F O H)", 10)}
+    for text, (what, col) in cases.items():
+        with pytest.raises(stl.STLSyntaxError) as e:
+            stl.parse(text)
+        first = str(e.value).splitlines()[0]  # the message; then the formula and a caret under the column
+        assert what in first and f"column {col}" in first, (text, first)

@@ -9,7 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import stl
-from stl import Always, And, Comparison, Eventually, Implies, Not, Or, Until
+from stl import Always, And, Comparison, Eventually, Historically, Implies, Not, Once, Or, Since, Until
 
 rtamt = pytest.importorskip("rtamt")
 
@@ -28,16 +28,16 @@ def formulas(draw, depth=3):
         name = draw(st.sampled_from(SIGNALS))
         op = draw(st.sampled_from([">", ">=", "<", "<="]))
         return Comparison(name, op, float(draw(st.integers(-2, 2))))
-    kind = draw(st.sampled_from(["not", "and", "or", "implies", "G", "F", "U"]))
+    kind = draw(st.sampled_from(["not", "and", "or", "implies", "G", "F", "U", "O", "H", "S"]))
     sub = lambda: draw(formulas(depth=depth - 1))  # noqa: E731
     if kind == "not":
         return Not(sub())
     if kind in ("and", "or", "implies"):
         return {"and": And, "or": Or, "implies": Implies}[kind](sub(), sub())
     a, b = _interval(draw, 6)
-    if kind == "U":
-        return Until(sub(), sub(), a, b)
-    return (Always if kind == "G" else Eventually)(sub(), a, b)
+    if kind in ("U", "S"):
+        return (Until if kind == "U" else Since)(sub(), sub(), a, b)
+    return {"G": Always, "F": Eventually, "O": Once, "H": Historically}[kind](sub(), a, b)
 
 
 def to_rtamt(f, T: int) -> str:
@@ -56,9 +56,10 @@ def to_rtamt(f, T: int) -> str:
     if isinstance(f, (And, Or, Implies)):
         op = {And: "and", Or: "or", Implies: "->"}[type(f)]
         return f"({to_rtamt(f.left, T)} {op} {to_rtamt(f.right, T)})"
-    if isinstance(f, Until):
-        return f"({to_rtamt(f.phi, T)} until{iv(f.a, f.b)} {to_rtamt(f.psi, T)})"
-    op = "always" if isinstance(f, Always) else "eventually"
+    if isinstance(f, (Until, Since)):
+        op = "until" if isinstance(f, Until) else "since"
+        return f"({to_rtamt(f.phi, T)} {op}{iv(f.a, f.b)} {to_rtamt(f.psi, T)})"
+    op = {Always: "always", Eventually: "eventually", Once: "once", Historically: "historically"}[type(f)]
     return f"({op}{iv(f.a, f.b)} {to_rtamt(f.phi, T)})"
 
 
@@ -75,9 +76,37 @@ def rtamt_trace(f, traces: dict[str, list[float]]) -> list[float]:
     return [float(v) for _, v in out]
 
 
+@st.composite
+def past_and_future(draw):
+    """A formula with at least one past and one future operator, either nested in the other."""
+    inner = lambda: draw(formulas(depth=2))  # noqa: E731
+
+    def wrap(kinds, f):
+        kind = draw(st.sampled_from(kinds))
+        a, b = _interval(draw, 6)
+        if kind in ("U", "S"):
+            other = inner()
+            left, right = (f, other) if draw(st.booleans()) else (other, f)
+            return (Until if kind == "U" else Since)(left, right, a, b)
+        return {"G": Always, "F": Eventually, "O": Once, "H": Historically}[kind](f, a, b)
+
+    past, future = ("O", "H", "S"), ("G", "F", "U")
+    first, second = (past, future) if draw(st.booleans()) else (future, past)
+    return wrap(second, wrap(first, inner()))
+
+
+@settings(max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(f=past_and_future(), data=st.data(), T=st.integers(2, 9))
+def test_past_and_future_operators_match_rtamt(f, data, T):
+    traces = {v: [float(x) for x in data.draw(st.lists(st.integers(-3, 3), min_size=T, max_size=T))] for v in SIGNALS}
+    got = f.robustness_trace({k: torch.tensor(v, dtype=torch.float64) for k, v in traces.items()}, bounds="weak")
+    assert got.tolist() == rtamt_trace(f, traces), (str(f), traces)
+    assert stl.parse(str(f)) == f
+
+
 @settings(max_examples=1000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
-    f=formulas(),
+    f=formulas(),  # every operator, past ones among them
     data=st.data(),
     T=st.integers(2, 9),  # rtamt needs two samples to infer its period
 )
