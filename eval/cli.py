@@ -1033,6 +1033,8 @@ def _demo_task(argv) -> str | None:
 def main(argv=None) -> int:
     import signal
 
+    from diffsim_guide.types import SetupError
+
     if threading_main():
         signal.signal(signal.SIGTERM, _interrupt)
     parser = build_parser(_demo_task(sys.argv[1:] if argv is None else argv))
@@ -1048,12 +1050,36 @@ def main(argv=None) -> int:
         if getattr(args, "out", None):
             check_out(Path(args.out), folder=args.command in FOLDER_OUTPUTS)
         return args.func(args)
-    except (ValueError, OSError, RuntimeError, KeyError) as e:  # OSError: a missing, unreadable or misplaced file
+    except (ValueError, OSError, SetupError) as e:  # OSError: a missing, unreadable or misplaced file
         print(f"diffsim-guide {args.command}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except Exception as e:  # a failure during the work, or a bug: not the user's input
+        where = _keep_traceback(args)
+        print(f"diffsim-guide {args.command}: failed: {type(e).__name__}: {e} (the traceback: {where}; what was "
+              "written is kept, and a resumable command continues with --resume)", file=sys.stderr)
+        return 1
+
+
+def _keep_traceback(args) -> Path:
+    """The current exception's traceback in the run's folder (``OUT/error.txt``) where the command
+    writes one, else in ``runs/errors/``; returns the file."""
+    import traceback
+
+    out = getattr(args, "out", None)
+    if out and args.command in FOLDER_OUTPUTS and Path(out).is_dir():
+        where = Path(out) / "error.txt"
+    else:
+        where = Path("runs/errors") / f"{args.command}-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}.txt"
+    try:
+        where.parent.mkdir(parents=True, exist_ok=True)
+        where.write_text(f"diffsim-guide {' '.join(sys.argv[1:])}\n\n{traceback.format_exc()}")
+    except OSError:
+        traceback.print_exc()
+        return Path("(stderr: it could not be written)")
+    return where
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from diffsim_guide.types import SetupError
+
 WIDTH, HEIGHT = 320, 240  # multiples of 16: the encoder's macro blocks
 FPS = 10
 LIBRARIES = {"osmesa": ("OSMesa", "libosmesa6"), "egl": ("EGL", "libegl1")}
@@ -51,7 +53,7 @@ def choose_backend() -> str:
         order = ("egl", "osmesa") if os.path.exists("/dev/nvidia0") else ("osmesa", "egl")
         found = [b for b in order if ctypes.util.find_library(LIBRARIES[b][0])]
         if not found:
-            raise RuntimeError("no offscreen GL library for --video: install OSMesa (Debian: apt-get install "
+            raise SetupError("no offscreen GL library for --video: install OSMesa (Debian: apt-get install "
                                "libosmesa6) or EGL (libegl1), or set MUJOCO_GL")
         gl = found[0]
     os.environ["MUJOCO_GL"] = gl
@@ -65,7 +67,7 @@ def _video_modules():
         import imageio.v2 as imageio
         import imageio_ffmpeg  # noqa: F401 - the encoder imageio's ffmpeg plugin runs
     except ImportError:
-        raise RuntimeError("--video needs imageio and imageio-ffmpeg: pip install -e '.[video]'") from None
+        raise SetupError("--video needs imageio and imageio-ffmpeg: pip install -e '.[video]'") from None
     return imageio
 
 
@@ -85,7 +87,7 @@ class Camera:
         except Exception as e:  # noqa: BLE001 - every backend fails in its own way; say which and what to do
             gl = os.environ.get("MUJOCO_GL", "(unset)")
             need = LIBRARIES.get(gl, ("", "libosmesa6"))[1]
-            raise RuntimeError(f"offscreen rendering with MUJOCO_GL={gl} failed ({type(e).__name__}: {e}); "
+            raise SetupError(f"offscreen rendering with MUJOCO_GL={gl} failed ({type(e).__name__}: {e}); "
                                f"install {need} (Debian) or set MUJOCO_GL to osmesa or egl") from None
         self.camera = camera
         self.option = mujoco.MjvOption()

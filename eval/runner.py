@@ -25,7 +25,7 @@ import torch
 from tqdm import tqdm
 
 from diffsim_guide import jsonio
-from diffsim_guide.types import Task
+from diffsim_guide.types import SetupError, Task
 from eval.config import CONFIG_VERSION, EvalConfig, differences, flat_fields, stored_config
 
 log = logging.getLogger(__name__)
@@ -576,7 +576,7 @@ def _import_ray():
         import ray
         from ray.util import ActorPool
     except ImportError as e:
-        raise RuntimeError("the Ray backend needs ray: pip install -e '.[ray]'") from e
+        raise SetupError("the Ray backend needs ray: pip install -e '.[ray]'") from e
     return ray, ActorPool
 
 

@@ -18,7 +18,7 @@ import pkgutil
 from dataclasses import dataclass
 from typing import Callable
 
-from diffsim_guide.types import Dynamics, Scene, SimConfig, Task
+from diffsim_guide.types import Dynamics, Scene, SetupError, SimConfig, Task
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ def check_available(name: str) -> None:
         try:
             b.check()
         except ImportError as e:
-            raise RuntimeError(f"the {name} dynamics cannot be used here ({e}): {b.requires}") from None
+            raise SetupError(f"the {name} dynamics cannot be used here ({e}): {b.requires}") from None
 
 
 def make_dynamics(name: str, task: Task, wm: str | None = None, sim: SimConfig | None = None) -> Dynamics:

@@ -45,7 +45,7 @@ import numpy as np
 
 from diffsim_guide.sim.controller import ControllerParams, gripper_commands, scale_action
 from diffsim_guide.sim.mujoco_engine import copy_data, model_hash, physics_model
-from diffsim_guide.types import DirectControl, Scene, SimState
+from diffsim_guide.types import DirectControl, Scene, SetupError, SimState
 
 try:  # optional: the engine is built only when asked for
     import jax
@@ -240,7 +240,7 @@ class MjxEngine:
     def __init__(self, scene: Scene, maxhullvert: int | None = 128, contacts: str = "objects",
                  prune_parked: bool = True, iterations: int = 8, cache_dir: str | None = None, threads=None):
         if jax is None:
-            raise RuntimeError(f"the mjx engine needs mujoco-mjx and JAX ({_IMPORT_ERROR}); "
+            raise SetupError(f"the mjx engine needs mujoco-mjx and JAX ({_IMPORT_ERROR}); "
                                "pip install -e '.[mjx]'")
         if threads not in (None, 1):
             raise ValueError(f"the mjx engine takes no host threads (got {threads}): XLA spreads a batch itself")

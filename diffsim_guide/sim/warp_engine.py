@@ -33,7 +33,7 @@ import numpy as np
 
 from diffsim_guide.sim.controller import ControllerParams, goal_deltas, gripper_commands
 from diffsim_guide.sim.mujoco_engine import copy_data, fresh_state, physics_model
-from diffsim_guide.types import Scene, SimState
+from diffsim_guide.types import Scene, SetupError, SimState
 
 try:  # optional: the engine is built only when asked for
     import mujoco_warp as mjw
@@ -344,7 +344,7 @@ class WarpEngine:
                  threads: int | None = None, iterations: int | None = None, sensors: bool = False,
                  prune_parked: bool = False, pool_granule: int = 1024, observe_on_host: bool = False):
         if wp is None:
-            raise RuntimeError(f"the warp engine needs warp-lang and mujoco-warp ({_IMPORT_ERROR}); "
+            raise SetupError(f"the warp engine needs warp-lang and mujoco-warp ({_IMPORT_ERROR}); "
                                "pip install 'diffsim-guide[warp]'")
         if threads not in (None, 1):
             raise ValueError(f"the warp engine takes no host threads (got {threads}): Warp steps its worlds on its device")

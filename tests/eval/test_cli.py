@@ -188,3 +188,22 @@ def test_no_default_output_is_a_shipped_path():
         assert Path(path).parts[0] == "runs", f"{what} defaults to {path}, outside runs/"
     ignored = subprocess.run(["git", "check-ignore", "-q", "runs/x"], cwd=root).returncode
     assert ignored in (0, 128), "runs/ must be ignored by git"  # 128: not a git checkout (an unpacked copy)
+
+
+def test_a_failure_during_the_work_exits_1_with_its_traceback_kept(tmp_path, monkeypatch, capsys):
+    """Bad input is exit 2 (nothing done); an internal error is exit 1, not reported as bad input,
+    its traceback kept in the run's folder."""
+    from pathlib import Path
+
+    import eval.cli as cli
+
+    def broken(args):
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        raise KeyError("a bug")
+
+    monkeypatch.setattr(cli, "cmd_eval", broken)
+    out = tmp_path / "run"
+    rc = cli.main(["eval", "--methods", "base", "--episodes", "1", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 1 and "failed: KeyError" in err and "error:" not in err
+    assert "KeyError: 'a bug'" in (out / "error.txt").read_text()
