@@ -305,10 +305,12 @@ class Sampler:
         return [chunks[e * N + int(best[e])] for e in range(len(requests))]
 
     def _guided(self, obs, gens, requests, recs) -> list[torch.Tensor]:
-        cfg, obj, E = self.cfg, self.objective, len(requests)
-        start, history = self._per_row(requests, "start"), self._per_row(requests, "history")
+        cfg, obj = self.cfg, self.objective
+        K = cfg.judge_samples if self.refine is not None else 1  # guided chunks an episode, judged by refine
+        E = len(requests) * K  # rows: each episode's K consecutive
+        start, history = self._per_row(requests, "start", K), self._per_row(requests, "history", K)
         spent = 0.0
-        moved = torch.zeros(E, dtype=torch.bool)  # moved: some step changed the episode's chunk
+        moved = torch.zeros(E, dtype=torch.bool)  # moved: some step changed the row's chunk
         num_steps = self.policy.num_reverse_steps()
         first = 0 if cfg.last_k is None else max(0, num_steps - cfg.last_k)
 
@@ -332,10 +334,10 @@ class Sampler:
             moved = moved | g.flatten(1).any(1)
             return torch.cat([cfg.scale * g, torch.zeros_like(x[E:])])  # the reference rows are not guided
 
-        a = self.policy.sample(obs, generator=gens, guide=guide, branch_at=first if cfg.decline else None)
+        a = self.policy.sample(obs, generator=gens, guide=guide, num_samples=K, branch_at=first if cfg.decline else None)
         t = time.perf_counter()
         if self.refine is not None:  # the last word is the refining dynamics'
-            obj, start = self.refine, self._per_row(requests, "refine_start")
+            obj, start = self.refine, self._per_row(requests, "refine_start", K)
         a_norm = self.policy.action_normalizer.normalize(a[:E])
         rho = torch.full((E,), math.nan)  # exact robustness of each row's current a_norm, once known
         known = torch.zeros(E, dtype=torch.bool)
@@ -353,16 +355,22 @@ class Sampler:
                         best[e], best_rho[e] = a_norm[e], r[n]
             if i == 0:
                 for e in live:
-                    recs[e].rho_denoised = float(rho[e])
+                    recs[e // K].rho_denoised = float(rho[e])  # (K > 1: the episode's last row's)
             still = []
             for n, e in enumerate(live):
                 if not finite[n]:
-                    recs[e].skipped_nonfinite += 1  # the same chunk would give the same gradient again
+                    recs[e // K].skipped_nonfinite += 1  # the same chunk would give the same gradient again
                 elif bool(g[n].any()):  # else above the margin (or a flat objective): nothing changes
                     a_norm[e] = (a_norm[e] + cfg.final_lr * g[n]).clamp(-1.0, 1.0)
                     known[e], moved[e] = False, True
                     still.append(e)
             live = still
+        if K > 1:  # the judge measures every row itself
+            chunks = self._judge(obj, start, history, a, a_norm, moved, recs, K)
+            spent += time.perf_counter() - t
+            for rec in recs:
+                rec.guidance_ms = 1000 * spent / len(recs)
+            return chunks
         unknown = (~known).nonzero().flatten().tolist()
         if unknown:
             rho[unknown] = obj(_rows(start, unknown), a_norm[unknown], "exact", _rows(history, unknown))
@@ -395,3 +403,43 @@ class Sampler:
         for rec in recs:
             rec.guidance_ms = 1000 * spent / E
         return chunks
+
+    def _judge(self, obj: "Objective", start, history, a, a_norm, moved, recs, K: int) -> list[torch.Tensor]:
+        """Each episode's chunk among its K guided rows and their K unguided copies (``a[E:]``, the
+        policy's own from the same noise): the one of highest exact robustness under ``obj`` (the
+        refining dynamics) whose predicted progress keeps the rule against the first copy, the
+        episode's reference (which always qualifies, and wins ties)."""
+        cfg, E = self.cfg, len(a_norm)
+        norm = self.policy.action_normalizer
+        own = norm.normalize(a[E:]) if cfg.decline else a_norm
+        rows = torch.cat([own, a_norm])  # per episode: its K copies, then (further down) its K guided rows
+        starts = start + start if isinstance(start, list) else start
+        hist = history + history if isinstance(history, list) else history
+        J, progress = obj.measure(starts, rows, hist)
+        J = torch.nan_to_num(J, nan=-math.inf)
+        raw = torch.cat([a[E:] if cfg.decline else a[:E], norm.unnormalize(a_norm)])
+        chunks = []
+        for n, rec in enumerate(recs):
+            mine = list(range(n * K, (n + 1) * K))
+            cand = mine + [E + i for i in mine]  # the reference (the first copy) first: it wins ties
+            ok = torch.ones(len(cand), dtype=torch.bool)
+            ref = mine[0]
+            if cfg.progress_tol is not None and obj.progress is not None:
+                made = float((progress[ref, -1] - progress[ref, 0]).clamp(min=0.0))
+                floor = float(progress[ref, -1]) - cfg.progress_tol - (1.0 - cfg.progress_keep) * made
+                ok = progress[cand, -1] >= floor
+                ok[0] = True
+                rec.progress_own = float(progress[ref, -1])
+            scores = torch.where(ok, J[cand], -math.inf)
+            best = int(torch.argmax(scores))
+            pick = cand[best]
+            guided_rows = [E + i for i in mine]
+            top_guided = guided_rows[int(torch.argmax(J[guided_rows]))]
+            rec.progress_guided = float(progress[top_guided, -1])  # NaN without the task's progress
+            rec.rho_first, rec.rho_final = float(J[ref]), float(J[pick])
+            any_moved = bool(moved[mine].any())
+            rec.declined = any_moved and pick < E  # an unguided copy runs
+            rec.declined_progress = rec.declined and bool((J[guided_rows] > J[pick]).any())
+            chunks.append(raw[pick])
+        return chunks
+

@@ -331,9 +331,20 @@ class GuidanceConfig:
     # implications' antecedents: 'guided' (the gradient may raise an implication by falsifying its
     # antecedent) or 'held' (read, not changed: only the consequent is guided; stl.held_antecedents)
     antecedents: str = "guided"
+    # with a refining dynamics (guided-A+B): the number of guided chunks drawn a chunk, each beside the
+    # policy's own from the same noise; B's exact rollout judges all 2 * judge_samples and the best that
+    # keeps the task's progress runs (1: the guided chunk against the policy's own). ``judge_during``:
+    # judge 'always', or only at the task's contact states (``Task.contact``: the grasp and the release)
+    # and guide by A alone elsewhere
+    judge_samples: int = 1
+    judge_during: str = "always"
 
     def __post_init__(self):
         self.frozen_dims = tuple(int(d) for d in self.frozen_dims)
+        if self.judge_samples < 1:
+            raise ValueError(f"judge_samples must be at least 1, got {self.judge_samples}")
+        if self.judge_during not in ("always", "contact"):
+            raise ValueError(f"judge_during must be 'always' or 'contact', got {self.judge_during!r}")
         if self.antecedents not in ("guided", "held"):
             raise ValueError(f"antecedents must be 'guided' or 'held', got {self.antecedents!r}")
         if self.target not in ("sample", "pred_x0"):

@@ -243,6 +243,9 @@ def _eval_config(args, task, **extra):
     if args.last_k < 0:
         raise ValueError(f"--last-k must be 0 (every step) or a positive count, got {args.last_k}")
     _at_least("--rank-samples", args.rank_samples)
+    _at_least("--judge-samples", args.judge_samples)
+    if args.judge_samples > 64:
+        raise ValueError(f"--judge-samples {args.judge_samples}: at most 64 (each is two simulator rollouts a chunk)")
     guidance = GuidanceConfig(scale=args.scale, final_steps=args.final_steps, final_lr=args.final_lr,
                               final_keep_best=args.final_keep_best, semantics=args.semantics,
                               temperature=args.temperature, rank_samples=args.rank_samples, target=args.target,
@@ -250,6 +253,7 @@ def _eval_config(args, task, **extra):
                               normalize=args.normalize, unit_step=args.unit_step, decline=args.decline,
                               progress_tol=args.progress_tol, progress_keep=args.progress_keep,
                               anchor=args.anchor, future=args.future, antecedents=args.antecedents,
+                              judge_samples=args.judge_samples, judge_during=args.judge_during,
                               frozen_dims=task.frozen_action_dims)
     sim = SimConfig(estimator=args.sim_estimator, step=args.sim_step, samples=args.sim_samples, threads=args.sim_threads,
                     device=args.sim_device, prune_parked=args.sim_prune_parked)
@@ -279,6 +283,10 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
 
     if len(set(methods)) != len(methods):
         raise ValueError(f"methods repeat: {' '.join(methods)}")
+    judging = (config.guidance.judge_samples, config.guidance.judge_during) != (1, "always")
+    if judging and not any(split_dynamics(d)[1] for m in methods for d in [parse_method(m)[1]] if d):
+        raise ValueError("--judge-samples and --judge-during act only on a guided-A+B method (B judges), "
+                         f"and none is among {' '.join(methods)}")
     dyns = sorted({d for m in methods for both in [parse_method(m)[1]] if both for d in split_dynamics(both) if d})
     for d in dyns:
         if d not in available():
@@ -750,6 +758,13 @@ def _add_run_options(v) -> None:
     v.add_argument("--no-progress", dest="progress_tol", action="store_const", const=None,
                    help="compare only the formula's robustness, not the task's progress")
     v.add_argument("--rank-samples", type=int, default=16)
+    v.add_argument("--judge-samples", type=int, default=d.judge_samples, metavar="K",
+                   help="guided-A+B: draw K guided chunks, each beside the policy's own from the same noise; B's exact "
+                   f"rollout judges all 2K, and the best that keeps the task's progress runs (default {d.judge_samples}: "
+                   "the one guided chunk against the policy's own)")
+    v.add_argument("--judge-during", choices=["always", "contact"], default=d.judge_during,
+                   help="guided-A+B: B judges every guided chunk (default), or only those that start at the task's "
+                   "contact (Can: the grasp and the release); A alone guides the rest")
     v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
     v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")
     v.add_argument("--guide-during", default="always",

@@ -17,6 +17,8 @@ import sys
 from importlib import metadata
 from pathlib import Path
 
+from eval.threads import KERNELS
+
 # every package whose version can change a number of this project's
 PACKAGES = ("torch", "numpy", "scipy", "mujoco", "robosuite", "numba", "llvmlite", "diffusers", "h5py",
             "warp-lang", "mujoco-warp", "mujoco-mjx", "jax", "jaxlib")
@@ -75,11 +77,13 @@ def versions() -> dict:
 
 
 def threads() -> dict:
-    """The thread settings in force: torch's intra- and inter-op pools and the variables."""
+    """The thread settings in force: torch's intra- and inter-op pools and the variables, and the
+    kernels' instruction set (``eval.threads.KERNELS``)."""
     import torch
 
     return {"torch": torch.get_num_threads(), "torch_interop": torch.get_num_interop_threads(),
-            **{k: os.environ.get(k) for k in THREAD_VARIABLES}}
+            **{k: os.environ.get(k) for k in THREAD_VARIABLES},
+            "kernels": {k: os.environ.get(k) for k in ("DIFFSIM_GUIDE_KERNELS", *KERNELS)}}
 
 
 def environment() -> dict:

@@ -94,19 +94,22 @@ class Runner:
         return self._dynamics[name]
 
     def sampler(self, method: str):
-        """(the method's Sampler, its dynamics, the refining dynamics or None)."""
+        """(the method's Sampler, its dynamics, the refining dynamics or None, and the Sampler of the
+        chunks the refining dynamics does not judge: guided by the first alone; None where every
+        guided chunk is judged)."""
         from diffsim_guide.guidance import Objective, Sampler
 
         kind, dyn = parse_method(method)
         if kind == "base":
-            return Sampler(self.policy, "base"), None, None
+            return Sampler(self.policy, "base"), None, None, None
         guide, refine = split_dynamics(dyn)
         g = self.config.guidance
         d = self.dynamics(guide)
         r = self.dynamics(refine) if refine else None
         objective = lambda backend: Objective(self.policy, backend, self.formula, g, self.scales,  # noqa: E731
                                               self.task.progress)
-        return Sampler(self.policy, kind, objective(d), g, refine=objective(r) if r else None), d, r
+        plain = Sampler(self.policy, kind, objective(d), g) if r is not None and g.judge_during != "always" else None
+        return Sampler(self.policy, kind, objective(d), g, refine=objective(r) if r else None), d, r, plain
 
     def slot_env(self, slot: int):
         """The environment of lockstep slot ``slot`` (slot 0 is ``self.env``)."""
@@ -129,12 +132,12 @@ class Runner:
         videos of ``eval.render``)."""
         from diffsim_guide.guidance import Sampler
 
-        sampler, dyn, refine = self.sampler(method)
-        base = Sampler(self.policy, "base")
+        sampler, dyn, refine, plain = self.sampler(method)
+        samplers = {"guided": sampler, "base": Sampler(self.policy, "base"), "plain": plain}
         episodes = {i: self._episode(method, seed, self.slot_env(i), dyn, refine,
                                      None if on_step is None else (lambda env, t, seed=seed: on_step(seed, env, t)))
                     for i, seed in enumerate(seeds)}
-        pending = {}  # slot -> (its episode's Request, whether it is guided)
+        pending = {}  # slot -> (its episode's Request, its sampler: 'guided', 'plain' or 'base')
         out: list[dict | None] = [None] * len(seeds)
 
         def end(i, record):
@@ -154,8 +157,8 @@ class Runner:
         for i in list(episodes):
             advance(i)
         while pending:
-            for s, guided in ((sampler, True), (base, False)):
-                slots = [i for i, (_, active) in pending.items() if active == guided]
+            for mode, s in samplers.items():
+                slots = [i for i, (_, m) in pending.items() if m == mode]
                 if not slots:
                     continue
                 try:
@@ -170,10 +173,12 @@ class Runner:
         return out
 
     def _episode(self, method: str, seed: int, env, dyn, refine=None, on_step=None):
-        """One episode as a coroutine: it yields ``(Request, guided)`` at every chunk boundary,
-        is sent ``(chunk, record)`` back, and returns the episode's record. ``refine``: the
-        method's second dynamics (``split_dynamics``), started beside the first; ``on_step(env, t)``:
-        ``run_many``'s, for this episode."""
+        """One episode as a coroutine: it yields ``(Request, sampler)`` at every chunk boundary
+        (the sampler: 'guided', 'plain' for a guided chunk the refining dynamics does not judge, or
+        'base'), is sent ``(chunk, record)`` back, and returns the episode's record. ``refine``: the
+        method's second dynamics (``split_dynamics``), started beside the first; with
+        ``judge_during='contact'`` it judges only the chunks that start at a contact state of the
+        task (``Task.contact``). ``on_step(env, t)``: ``run_many``'s, for this episode."""
         from diffsim_guide.guidance import Request
 
         cfg, task = self.config, self.task
@@ -202,10 +207,14 @@ class Runner:
                 if active and episode_anchor:  # the executed trace s_0 .. s_t, without gradient
                     history = {k: torch.as_tensor(v, dtype=torch.float32)
                                for k, v in task.signals(np.array(states)).items() if k in self.formula.signals}
-                refine_start = refine.start(env) if active and refine is not None else None
-                chunk, rec = yield Request(obs, gen, start, history, refine_start), active
+                judged = active and refine is not None and (
+                    cfg.guidance.judge_during == "always" or bool(task.contact(np.asarray(state)[None])[0]))
+                refine_start = refine.start(env) if judged else None
+                mode = "base" if not active else "guided" if judged or refine is None else "plain"
+                chunk, rec = yield Request(obs, gen, start, history, refine_start), mode
                 queue = list(chunk[: pol.config.n_action_steps].numpy())
-                chunks.append({"t": t, "guided": active, **rec.as_dict()})
+                chunks.append({"t": t, "guided": active, **({"judged": judged} if refine is not None else {}),
+                               **rec.as_dict()})
             action = queue.pop(0)
             if cfg.action_noise > 0:
                 action = np.array(action, copy=True)

@@ -336,6 +336,7 @@ def float64():
     ("guided", GuidanceConfig(final_steps=3, margin=0.5)),  # some episodes start above the margin
     ("guided", GuidanceConfig(decline=False, last_k=3, final_steps=2, margin=None)),
     ("guided", GuidanceConfig(anchor="episode", final_steps=2)),  # histories of different lengths
+    ("judged", GuidanceConfig(judge_samples=3, final_steps=1, margin=None)),  # a refining dynamics judges 2 x 3
 ])
 def test_a_batch_of_episodes_samples_what_each_alone_does(policy, method, cfg, float64):
     """Lockstep: five episodes (their own observations, starts, histories and generators) in
@@ -347,14 +348,17 @@ def test_a_batch_of_episodes_samples_what_each_alone_does(policy, method, cfg, f
     policy = copy.deepcopy(policy).double()
     phi = stl.parse("F[0,30](x > 0.6) & G(y < 0.5)" if cfg.anchor == "episode" else "F[0,15](x > 0.6) & G(y < 0.5)")
     obj = Objective(policy, Integrator(), phi, cfg, {"x": 0.1, "y": 0.1}) if method != "base" else None
-    s = Sampler(policy, method, obj, cfg)
+    refine = Objective(policy, Integrator(), phi, cfg, {"x": 0.1, "y": 0.1}, lambda sig: sig["x"]) if method == "judged" else None
+    s = Sampler(policy, "guided" if method == "judged" else method, obj, cfg, refine=refine)
     g = torch.Generator().manual_seed(7)
     starts = [0.0, 0.55, -0.2, 0.9, 0.3]
     hist = [{"x": torch.rand(n, generator=g) * 0.5, "y": torch.zeros(n)} if cfg.anchor == "episode" else None
             for n in (3, 8, 1, 12, 5)]
     obs = [torch.randn(2, 3, generator=g) for _ in starts]
-    alone = [s.sample(o, x, torch.Generator().manual_seed(100 + e), h) for e, (o, x, h) in enumerate(zip(obs, starts, hist))]
-    requests = [Request(o, torch.Generator().manual_seed(100 + e), x, h) for e, (o, x, h) in enumerate(zip(obs, starts, hist))]
+    requests = lambda: [Request(o, torch.Generator().manual_seed(100 + e), x, h, x)  # noqa: E731
+                        for e, (o, x, h) in enumerate(zip(obs, starts, hist))]
+    alone = [s.sample_many([r])[0] for r in requests()]
+    requests = requests()
     together = s.sample_many(requests)
     for (c1, r1), (c2, r2) in zip(alone, together):
         torch.testing.assert_close(c2, c1, atol=1e-10, rtol=0)
@@ -446,3 +450,30 @@ def test_a_refining_objective_takes_the_final_steps_and_the_do_no_harm_check(pol
     assert rec.rho_final == pytest.approx(executed, abs=1e-4)
     with pytest.raises(ValueError, match="only guidance takes a refining objective"):
         Sampler(policy, "rank", Objective(policy, guide, phi, cfg), cfg, refine=Objective(policy, refine, phi, cfg))
+
+
+@pytest.mark.parametrize("K", [2, 4])
+def test_the_refining_dynamics_judges_k_guided_chunks_and_their_own(policy, K):
+    """judge_samples K: K guided rows and their K unguided copies are measured by the refining
+    dynamics, and the chunk that runs is the best of them under it (never worse than the
+    reference copy), its record the refining dynamics' exact robustness; with the task's
+    progress, the chunk that runs keeps the rule against the reference."""
+    phi = stl.parse("F[0,15](x > 0.8)")
+    truth = lambda: Counting(gain=0.05)  # noqa: E731
+    for progress in (None, lambda sig: -sig["x"]):  # the second: progress falls as the wish is met
+        cfg = GuidanceConfig(last_k=3, final_steps=0, margin=None, judge_samples=K,
+                             progress_tol=0.0 if progress else None, progress_keep=1.0)
+        guide = Counting(gain=-0.1)  # a model whose gradient points the wrong way
+        s = Sampler(policy, "guided", Objective(policy, guide, phi, cfg), cfg,
+                    refine=Objective(policy, truth(), phi, cfg, progress=progress))
+        for seed in range(3):
+            req = Request(OBS, torch.Generator().manual_seed(seed), 0.0, None, 0.0)
+            chunk, rec = s.sample_many([req])[0]
+            J, p = Objective(policy, truth(), phi, cfg, progress=progress).measure(
+                0.0, policy.action_normalizer.normalize(chunk)[None])
+            assert rec.rho_final == pytest.approx(float(J[0]), abs=1e-4)
+            assert rec.rho_final >= rec.rho_first - 1e-9
+            if progress is not None:
+                assert float(p[0, -1]) >= rec.progress_own - 1e-6
+    with pytest.raises(ValueError, match="judge_samples must be at least 1"):
+        GuidanceConfig(judge_samples=0)

@@ -12,7 +12,7 @@ from eval.config import ADDED_FIELDS, CONFIG_VERSION, EvalConfig, _current_field
 # Every field of the configuration at CONFIG_VERSION. A field added to EvalConfig, GuidanceConfig or
 # SimConfig fails this test until it is entered here, CONFIG_VERSION is bumped and ADDED_FIELDS says
 # what a run made before it did.
-FIELDS_AT_VERSION = {2: {
+FIELDS_AT_VERSION = {3: {"config.guidance.judge_samples", "config.guidance.judge_during"}, 2: {
     "config.task", "config.policy", "config.wm", "config.spec", "config.guidance.scale", "config.guidance.last_k",
     "config.guidance.target", "config.guidance.final_steps", "config.guidance.final_lr",
     "config.guidance.final_keep_best", "config.guidance.semantics", "config.guidance.temperature",
@@ -28,11 +28,13 @@ CONFIG = EvalConfig(task="toy", policy="p", wm="w", spec="G(hand_y < 0.1)")
 
 
 def test_every_field_belongs_to_the_current_version():
-    assert set(_current_fields()) == FIELDS_AT_VERSION[CONFIG_VERSION], (
+    fields = set().union(*(f for v, f in FIELDS_AT_VERSION.items() if v <= CONFIG_VERSION))
+    assert set(_current_fields()) == fields, (
         "the configuration's fields changed: bump CONFIG_VERSION, list the fields here and enter each new one in "
         "eval.config.ADDED_FIELDS with the value that does what a run made before it did")
     for key, (version, _) in ADDED_FIELDS.items():
-        assert key in FIELDS_AT_VERSION[CONFIG_VERSION] and 1 <= version <= CONFIG_VERSION, key
+        assert key in fields and 1 <= version <= CONFIG_VERSION, key
+        assert version == 2 or key in FIELDS_AT_VERSION[version], f"{key} is listed for version {version}"
 
 
 def _stored(config=CONFIG, drop=(), **extra) -> dict:
@@ -69,6 +71,10 @@ def test_a_missing_configuration_or_an_unknown_gap_is_refused():
         runner.check_resume(_stored(drop=["config.guidance.scale"]), {"config": asdict(CONFIG)}, "setup.json")
     with pytest.raises(ValueError, match="lacks config.guidance.future, which its version"):
         stored_config(flat_fields(_stored(drop=["config.guidance.future"], config_version=2)), "setup.json")
+    # a version-2 run lacks the judge's fields legitimately: read as the one-chunk judge it had
+    old = stored_config(flat_fields(_stored(drop=["config.guidance.judge_samples", "config.guidance.judge_during"],
+                                            config_version=2)), "setup.json")
+    assert old["config.guidance.judge_samples"] == 1 and old["config.guidance.judge_during"] == "always"
     with pytest.raises(ValueError, match="newer diffsim-guide"):
         stored_config(flat_fields(_stored(config_version=CONFIG_VERSION + 1)), "setup.json")
 
