@@ -1,9 +1,12 @@
 """Whether two runs recorded the same episodes: every (method, seed) of the first run compared
 field by field with the second's, timings (``*_ms``, ``*_s``) and the commit aside.
 
-    python scripts/same_episodes.py RUN_A/episodes.jsonl RUN_B/episodes.jsonl.gz
+    python scripts/same_episodes.py RUN_A/episodes.jsonl RUN_B/episodes.jsonl.gz [--trajectory]
 
-Exits 1 when an episode of the first run differs from, or is missing in, the second."""
+``--trajectory`` compares only what the episode did (the tilt at every step, the steps, the first
+success, the first chunk's actions, success): runs recorded by code whose metrics or records have
+gained fields since. Exits 1 when an episode of the first run differs from, or is missing in, the
+second."""
 
 from __future__ import annotations
 
@@ -22,11 +25,16 @@ def _clean(x):
     return x
 
 
-def main(a: str, b: str) -> int:
-    first = {(e["method"], e["seed"]): _clean(e) for e in read_episodes(Path(a))}
-    second = {(e["method"], e["seed"]): _clean(e) for e in read_episodes(Path(b))}
+TRAJECTORY = ("tilt_deg", "steps", "success", "success_step", "first_actions")
+
+
+def main(a: str, b: str, trajectory: bool = False) -> int:
+    keep = (lambda e: {k: e.get(k) for k in TRAJECTORY}) if trajectory else _clean
+    first = {(e["method"], e["seed"]): keep(e) for e in read_episodes(Path(a))}
+    second = {(e["method"], e["seed"]): keep(e) for e in read_episodes(Path(b))}
     differ = [k for k in first if first[k] != second.get(k)]
-    print(f"{len(first) - len(differ)} of {len(first)} episodes of {a} identical in {b} (timings and commit aside)")
+    what = "trajectories" if trajectory else "timings and commit aside"
+    print(f"{len(first) - len(differ)} of {len(first)} episodes of {a} identical in {b} ({what})")
     for k in differ[:10]:
         fields = sorted(f for f in first[k] if first[k][f] != (second.get(k) or {}).get(f)) if k in second else ["missing"]
         print(f"  {k[0]} seed {k[1]}: {', '.join(fields[:6])}")
@@ -34,6 +42,7 @@ def main(a: str, b: str) -> int:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) != 3:
+    args = [x for x in sys.argv[1:] if x != "--trajectory"]
+    if len(args) != 2:
         sys.exit(__doc__)
-    sys.exit(main(sys.argv[1], sys.argv[2]))
+    sys.exit(main(args[0], args[1], trajectory="--trajectory" in sys.argv[1:]))
