@@ -194,3 +194,29 @@ def test_a_formula_suite_shares_the_base_episodes(toy_run, tmp_path, capsys):
     assert len(rows) == 1 and set(rows[0]["methods"]) == {"base", "guided-learned", "guided-mujoco"}
     assert "vs_base" in rows[0]["methods"]["guided-mujoco"]
     assert len((out / "base" / "episodes.jsonl").read_text().splitlines()) == 2  # base did not run again
+
+
+@pytest.mark.parametrize("during", ["always", "contact"])
+def test_the_simulator_judges_the_chunks_it_is_asked_to(toy_run, tmp_path, capsys, during):
+    """guided-learned+mujoco --judge-samples 2: the simulator's exact rollout judges each guided
+    chunk (always), or only those at the task's contact (the toy's point mass touches nothing:
+    none), and a judged chunk never predicts worse than the policy's own reference."""
+    out = tmp_path / during
+    rc = main(["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
+               "--methods", "guided-learned+mujoco", "--final-steps", "0", "--judge-samples", "2",
+               "--judge-during", during, "--episodes", "2", "--spec", "G(hand_y < 0)", "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    eps = [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+    chunks = [c for e in eps for c in e["chunks"] if c["guided"]]
+    assert chunks and all(c["judged"] is (during == "always") for c in chunks)
+    if during == "always":
+        assert all(c["rho_final"] >= c["rho_first"] - 1e-9 for c in chunks)
+    setup = json.loads((out / "setup.json").read_text())
+    assert setup["config_version"] == 3 and setup["config"]["guidance"]["judge_samples"] == 2
+
+
+def test_judge_options_without_a_judge_are_refused(toy_run, tmp_path, capsys):
+    rc = main(["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
+               "--methods", "guided-learned", "--judge-samples", "4", "--episodes", "1", "--out", str(tmp_path / "x")])
+    assert rc == 2 and "act only on a guided-A+B method" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
