@@ -1,5 +1,5 @@
-"""The Can task: environment, signals, demonstrator, datasets, episodes, metrics, reports.
-
-This package wires robosuite's PickPlaceCan into the task-agnostic library: it hands the
-library the signal function (state vector -> named signals), the scene and the datasets.
+"""The experiment over any task: the command line (``eval.cli``), the episode runner, scoring by
+the formula, reports and plots, on-policy rollouts, the fidelity check, the gradient comparison and
+robomimic IO. Each task is a folder under ``eval/tasks/`` (its README says what a task provides);
+the runner and the reports reach it only through the ``Task`` protocol (``diffsim_guide.types``).
 """
