@@ -228,9 +228,24 @@ def _split_arrays(path, split: str, names) -> list[list[np.ndarray]]:
         raise ValueError(f"{path} is not a training-arrays file of 'diffsim-guide arrays' or 'rollouts': {e}") from None
     if len(lengths) == 0:
         return [[] for _ in names]
+    if lengths.ndim != 1 or lengths.dtype.kind not in "iu" or (lengths < 1).any():
+        raise ValueError(f"{path}: {split}_lengths must be positive episode lengths, one per episode")
     cuts = np.cumsum(lengths)[:-1]
     keys = ["actions" if n == "expert_actions" and f"{split}_expert_actions" not in z else n for n in names]
-    return [np.split(z[f"{split}_{k}"], cuts) for k in keys]
+    out = []
+    for k in keys:
+        name = f"{split}_{k}"
+        if name not in z:
+            raise ValueError(f"{path} has no {name} array (it has {sorted(z.files)[:8]})")
+        a = z[name]
+        if a.ndim != 2 or len(a) != int(lengths.sum()):
+            raise ValueError(f"{path}: {name} has shape {list(a.shape)}, expected [{int(lengths.sum())}, D] "
+                             f"(the sum of {split}_lengths, rows by features)")
+        if a.dtype.kind != "f" or not np.isfinite(a).all():
+            bad = int((~np.isfinite(a)).any(1).sum()) if a.dtype.kind == "f" else len(a)
+            raise ValueError(f"{path}: {name} holds {bad} row(s) that are not finite numbers: nothing is trained on it")
+        out.append(np.split(a, cuts))
+    return out
 
 
 def load_arrays(path, split: str, actions: str = "executed") -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:

@@ -293,3 +293,29 @@ def test_an_empty_out_or_spec_is_refused(toy_eval, capsys):
     at = argv.index("--out")
     refused(capsys, argv[:at] + ["--out", ""], "give a path")
     refused(capsys, argv + ["--spec", ""], "--spec is empty")
+
+
+@pytest.mark.parametrize("damage, message", [
+    ("nan", "not finite numbers: nothing is trained on it"),
+    ("inf", "not finite numbers: nothing is trained on it"),
+    ("lengths", "(the sum of train_lengths, rows by features)"),
+    ("shape", "rows by features"),
+])
+def test_arrays_that_would_train_garbage_are_refused_before_training(toy_run, tmp_path, capsys, damage, message):
+    import numpy as np
+
+    z = np.load(toy_run / "toy.npz")
+    arrays = {k: z[k] for k in z.files}
+    if damage in ("nan", "inf"):
+        x = arrays["train_obs"].astype(float).copy()
+        x[3, 0] = np.nan if damage == "nan" else np.inf
+        arrays["train_obs"] = x
+    elif damage == "lengths":
+        arrays["train_lengths"] = arrays["train_lengths"][:-1]
+    else:
+        arrays["train_states"] = arrays["train_states"].reshape(-1)
+    np.savez(tmp_path / "bad.npz", **arrays)
+    for cmd in ("train-wm",) if damage == "shape" else ("train-wm", "train-policy"):  # the policy reads no states
+        out = tmp_path / f"{cmd}.pt"
+        refused(capsys, [cmd, "--task", "toy", "--data", str(tmp_path / "bad.npz"), "--out", str(out), "--steps", "1"],
+                message, out)
