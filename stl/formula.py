@@ -509,8 +509,8 @@ class Eventually(_Temporal):
 
 
 @dataclass(frozen=True)
-class Until(Formula):
-    """``phi U[a,b] psi``: psi holds at some t' in ``[t+a, t+b]`` and phi over ``[t, t')``."""
+class _BinaryTemporal(Formula):
+    """``phi OP[a,b] psi`` (until, since)."""
 
     phi: Formula
     psi: Formula
@@ -525,6 +525,11 @@ class Until(Formula):
     @property
     def children(self):
         return (self.phi, self.psi)
+
+
+@dataclass(frozen=True)
+class Until(_BinaryTemporal):
+    """``phi U[a,b] psi``: psi holds at some t' in ``[t+a, t+b]`` and phi over ``[t, t')``."""
 
     @property
     def horizon(self) -> float:
@@ -613,22 +618,8 @@ class Historically(_PastTemporal):
 
 
 @dataclass(frozen=True)
-class Since(Formula):
+class Since(_BinaryTemporal):
     """``phi S[a,b] psi``: psi held at some t' in ``[t-b, t-a]`` and phi over ``(t', t]``."""
-
-    phi: Formula
-    psi: Formula
-    a: int = 0
-    b: float = math.inf
-
-    def __post_init__(self):
-        a, b = _check_interval(self.a, self.b)
-        object.__setattr__(self, "a", a)
-        object.__setattr__(self, "b", b)
-
-    @property
-    def children(self):
-        return (self.phi, self.psi)
 
     def _eval(self, sig, ctx, n):
         b = _past_interval(self.a, self.b, n)
