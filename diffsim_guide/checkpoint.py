@@ -160,6 +160,12 @@ def load_world_model(path, expect=None, **fields):
     return load(path, "world_model", WorldModel, WorldModelConfig, expect if expect is not None else (fields or None))[0]
 
 
+def recorded_task(path, kind: str) -> str | None:
+    """The task a checkpoint was trained for (None: one written before checkpoints recorded it)."""
+    task = read(path, kind).get("task")
+    return task if isinstance(task, str) else None
+
+
 def sha256(path) -> str:
     import hashlib
 

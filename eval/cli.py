@@ -159,7 +159,8 @@ def cmd_train_policy(args) -> int:
                        down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden, mlp_layers=args.mlp_layers,
                        sampler=args.sampler, num_inference_steps=args.inference_steps,
                        horizon=task.prediction_horizon)
-    report = train_policy(o, a, ov, av, args.out, cfg, tc, resume=args.resume, train_clean=clean, valid_clean=clean_v)
+    report = train_policy(o, a, ov, av, args.out, cfg, tc, resume=args.resume, train_clean=clean, valid_clean=clean_v,
+                          task=task.name)
     print(json.dumps(report, indent=2))
     return 0
 
@@ -200,7 +201,7 @@ def cmd_train_wm(args) -> int:
     wm, report, history = train_world_model(s, a, sv, av, cfg, tc, contact=task.contact, init=init)
     report["init"] = args.init
     save_trained(args.out, "world_model", wm, report, history, f"world model ({tc.loss} loss)",
-                 extra={"train_config": report["train_config"]})
+                 extra={"train_config": report["train_config"], "task": task.name})
     print(json.dumps({k: v for k, v in report.items() if k != "train_config"}, indent=2))
     return 0
 
@@ -276,7 +277,7 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
     """Everything a run needs, checked before any episode and before anything is written:
     methods and their backends, the checkpoints, the formula against the backends' signals."""
     import stl
-    from diffsim_guide.checkpoint import load_policy, load_world_model
+    from diffsim_guide.checkpoint import load_policy, load_world_model, recorded_task
     from diffsim_guide.dynamics import available, check_available, make_dynamics
     from diffsim_guide.guidance import check_formula
     from eval.runner import parse_method, split_dynamics
@@ -300,6 +301,11 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
         raise ValueError(f"{config.policy} observes {missing}, which the {task.name} task does not give")
     if "learned" in dyns:  # its shapes against the task's, in one line naming the file
         load_world_model(config.wm, state_dim=task.state_dim, action_dim=task.action_dim)
+    for path, kind, used in ((config.policy, "diffusion_policy", True), (config.wm, "world_model", "learned" in dyns)):
+        trained_for = recorded_task(path, kind) if used else None
+        if trained_for is not None and trained_for != task.name:
+            raise ValueError(f"{path} was trained for the {trained_for} task, not {task.name}: give a {task.name} "
+                             f"checkpoint, or --task {trained_for}")
     # every formula against each backend the methods use, as the sampler will build it (base and rank
     # only: the task's signals over the policy's chunk); a malformed formula, an unknown signal or too
     # long a horizon fails here, before any episode

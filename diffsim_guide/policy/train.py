@@ -78,10 +78,11 @@ class EMA:
 
 
 def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: PolicyConfig, tc: TrainConfig, resume: bool = False,
-                 train_clean=None, valid_clean=None) -> dict:
+                 train_clean=None, valid_clean=None, task: str | None = None) -> dict:
     """Train on per-episode arrays (obs [T, Do], actions [T, A]); write ``out`` (EMA policy),
     ``<out>.last.pt`` (resume state), ``<out>.loss.png`` and ``<out>.train.json``.
-    ``*_clean``: per-episode step masks for ``chunk_windows`` (None: every window)."""
+    ``*_clean``: per-episode step masks for ``chunk_windows`` (None: every window). ``task``: the
+    task's name, recorded in the checkpoint (``checkpoint.recorded_task``)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     last = out.with_suffix(".last.pt")
@@ -149,7 +150,7 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
               "wall_s": round(time.time() - t0, 1), "device": str(dev),
               "params": sum(p.numel() for p in final.model.parameters()), "windows": len(O)}
     save_trained(out, "diffusion_policy", final, report, history, "policy: epsilon MSE",
-                 extra={"train_config": asdict(tc), "steps": step})
+                 extra={"train_config": asdict(tc), "steps": step, **({"task": task} if task else {})})
     return report
 
 

@@ -319,3 +319,19 @@ def test_arrays_that_would_train_garbage_are_refused_before_training(toy_run, tm
         out = tmp_path / f"{cmd}.pt"
         refused(capsys, [cmd, "--task", "toy", "--data", str(tmp_path / "bad.npz"), "--out", str(out), "--steps", "1"],
                 message, out)
+
+
+def test_a_checkpoint_of_another_task_is_refused_before_any_episode(toy_run, tmp_path, capsys):
+    import torch
+
+    from diffsim_guide.checkpoint import load_plain, recorded_task
+
+    assert recorded_task(toy_run / "policy.pt", "diffusion_policy") == "toy"  # train-policy records its task
+    assert recorded_task(toy_run / "wm.pt", "world_model") == "toy"
+    other = load_plain(toy_run / "policy.pt")
+    other["task"] = "lift"
+    torch.save(other, tmp_path / "lift_policy.pt")
+    out = tmp_path / "run"
+    refused(capsys, ["eval", "--task", "toy", "--policy", str(tmp_path / "lift_policy.pt"), "--wm", str(toy_run / "wm.pt"),
+                     "--methods", "base", "--episodes", "1", "--out", str(out)],
+            "was trained for the lift task, not toy", out)
