@@ -142,7 +142,11 @@ def train_world_model(train_states, train_actions, valid_states, valid_actions, 
         torch.nn.utils.clip_grad_norm_(wm.net.parameters(), 1.0)
         opt.step()
         sched.step()
-        running = loss.item() if running is None else 0.98 * running + 0.02 * loss.item()
+        value = loss.item()
+        if not math.isfinite(value):
+            raise FloatingPointError(f"the training loss is {value} at step {step}: the run is stopped and no "
+                                     "checkpoint is written (check the data, or lower --lr)")
+        running = value if running is None else 0.98 * running + 0.02 * value
         if step % 50 == 0:
             hist["step"].append(step)
             hist["loss"].append(running)

@@ -135,6 +135,7 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
             history["step"].append(step)
             history["loss"].append(float(running))
             bar.set_postfix(loss=f"{history['loss'][-1]:.4f}")
+            _check_finite(history["loss"][-1], step)
         if Ov is not None and (step % tc.eval_every == 0 or step == tc.steps):
             history["valid_step"].append(step)
             history["valid_loss"].append(_valid_loss(ema.model, Ov.to(dev), Av.to(dev), tc.seed))
@@ -142,6 +143,8 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
             _save_last(last, policy, ema, opt, sched, step, history)
         bar.update(1)
     bar.close()
+    if running is not None:
+        _check_finite(float(running), step)  # before anything is written as if it were good
     if stopped == "time_limit":
         _save_last(last, policy, ema, opt, sched, step, history)
     final = ema.model.to("cpu")
@@ -152,6 +155,12 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
     save_trained(out, "diffusion_policy", final, report, history, "policy: epsilon MSE",
                  extra={"train_config": asdict(tc), "steps": step, **({"task": task} if task else {})})
     return report
+
+
+def _check_finite(loss: float, step: int) -> None:
+    if not math.isfinite(loss):
+        raise FloatingPointError(f"the training loss is {loss} at step {step}: the run is stopped and no checkpoint "
+                                 "is written (check the data, or lower --lr)")
 
 
 def _save_last(last, policy, ema, opt, sched, step, history):

@@ -335,3 +335,22 @@ def test_a_checkpoint_of_another_task_is_refused_before_any_episode(toy_run, tmp
     refused(capsys, ["eval", "--task", "toy", "--policy", str(tmp_path / "lift_policy.pt"), "--wm", str(toy_run / "wm.pt"),
                      "--methods", "base", "--episodes", "1", "--out", str(out)],
             "was trained for the lift task, not toy", out)
+
+
+def test_a_non_finite_loss_stops_training_with_exit_1_and_no_checkpoint(toy_run, tmp_path, capsys, monkeypatch):
+    import torch
+
+    import learned_wm.train
+    from diffsim_guide.policy.diffusion import DiffusionPolicy
+
+    def nan_loss(*args, **kwargs):
+        return torch.tensor(float("nan"), requires_grad=True)
+
+    monkeypatch.setattr(learned_wm.train, "rollout_loss", nan_loss)
+    monkeypatch.setattr(DiffusionPolicy, "loss", lambda self, *a, **k: nan_loss())
+    for cmd in ("train-wm", "train-policy"):
+        out = tmp_path / f"{cmd}.pt"
+        rc = main([cmd, "--task", "toy", "--data", str(toy_run / "toy.npz"), "--out", str(out), "--steps", "3"])
+        err = capsys.readouterr().err
+        assert rc == 1 and "the training loss is nan at step" in err, err
+        assert not out.exists()
