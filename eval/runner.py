@@ -224,6 +224,7 @@ class Runner:
             ts = time.perf_counter()
             state, ok = env.step(action)
             env_s += time.perf_counter() - ts
+            _count_step()
             states.append(state)
             if on_step is not None:
                 on_step(env, t + 1)
@@ -253,15 +254,26 @@ class Runner:
 _runner: Runner | None = None
 
 
-def _init(task: Task, config: EvalConfig):
+_steps = None  # this process's share of the run's step counter (``_init``; a multiprocessing Value)
+
+
+def _init(task: Task, config: EvalConfig, steps=None):
     """A worker's setup (a process of the pool, a Ray actor, or this process): its threads
-    (``eval/threads.py``: one torch thread a process), then its Runner."""
-    global _runner
+    (``eval/threads.py``: one torch thread a process), then its Runner; ``steps``: the run's
+    counter of environment steps, which every episode adds to (the progress bar reads it)."""
+    global _runner, _steps
     from eval import threads
 
     threads.environ()
     threads.torch_threads(1)
     _runner = Runner(task, config)
+    _steps = steps
+
+
+def _count_step() -> None:
+    if _steps is not None:
+        with _steps.get_lock():
+            _steps.value += 1
 
 
 def _failed(method: str, seed: int, e: Exception) -> dict:
@@ -473,18 +485,22 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
         else:  # a resumed run keeps where it first ran, and records where each resume ran
             _record_resume(out_dir / "setup.json", old, record)
         deadline = None if time_limit is None else _clock() + time_limit
-        bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - n_todo, desc="eval", unit="ep")
-        with open(path, "a") as f:
+        bar = tqdm(total=len(methods) * len(seeds), initial=len(methods) * len(seeds) - n_todo, desc="eval", unit="ep",
+                   bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} ep [{elapsed}{postfix}]")
+        steps = mp.get_context("spawn").Value("q", 0) if ray_address is None else None
+        progress = _StepProgress(bar, steps, n_todo, [e["steps"] for e in read_episodes(path) if "steps" in e], task.horizon_steps)
+        with open(path, "a") as f, progress:
             if ray_address is not None:
                 results = _ray_results((task, config), jobs, ray_address, workers, deadline)
             elif workers > 1:
-                results = _pool_results((task, config), jobs, workers, deadline)
+                results = _pool_results((task, config, steps), jobs, workers, deadline)
             else:
-                results = _local_results((task, config), jobs, deadline)
+                results = _local_results((task, config, steps), jobs, deadline)
             written = 0
             for group in results:  # every job started yields its episodes (or their errors) once
                 for r in group:
                     _write(f, {**r, "commit": record.get("commit")}, bar)
+                    progress.finished(r)
                     written += 1
         bar.close()
         if written < n_todo:
@@ -494,6 +510,47 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
 
 
 _clock = time.monotonic  # the time limit's clock (tests replace it)
+
+
+class _StepProgress:
+    """The progress bar's honest part: the environment steps every process has taken (a lockstep
+    group reports its episodes only when the whole group ends), and the time left from their rate,
+    with the episodes' length taken as the mean of those finished (the task's horizon until one
+    has). Updated by a thread once a second while the run goes."""
+
+    def __init__(self, bar, steps, episodes: int, lengths: list, horizon: int):
+        import threading
+
+        self.bar, self.steps, self.episodes = bar, steps, episodes
+        self.lengths, self.horizon = list(lengths), horizon
+        self.t0, self.done, self.last = time.monotonic(), threading.Event(), ""
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+
+    def __enter__(self):
+        if self.steps is not None and self.episodes:
+            self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.done.set()
+        if self.thread.is_alive():
+            self.thread.join()
+        return False
+
+    def finished(self, record: dict) -> None:
+        if "steps" in record:
+            self.lengths.append(record["steps"])
+        self.last = f"last {record['method']} seed {record['seed']}"
+
+    def _loop(self):
+        while not self.done.wait(1.0):
+            n = self.steps.value
+            per_episode = float(np.mean(self.lengths)) if self.lengths else float(self.horizon)
+            left = max(0.0, self.episodes * per_episode - n)
+            rate = n / max(time.monotonic() - self.t0, 1e-9)
+            secs = left / rate if rate > 0 else None
+            eta = "?" if secs is None else f"{secs:.0f} s" if secs < 120 else f"{secs / 60:.0f} min"
+            self.bar.set_postfix_str(f"{n:,} steps, about {eta} left{', ' + self.last if self.last else ''}", refresh=True)
 
 
 def _stored_setup(out_dir: Path) -> dict:

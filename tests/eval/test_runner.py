@@ -389,3 +389,26 @@ def test_report_rebuilds_a_runs_tables_and_plots_from_its_episodes(tmp_path, mon
     capsys.readouterr()
     assert main(["report", str(tmp_path / "again"), "--out", str(tmp_path / "x")]) == 2
     assert "holds no episodes.jsonl" in capsys.readouterr().err
+
+
+def test_the_progress_counts_the_steps_of_every_episode(tmp_path):
+    """In a lockstep group episodes report only when the group ends: the bar shows the steps every
+    episode has taken (``_count_step``) and the time left from their rate."""
+    import multiprocessing as mp
+    import time
+
+    from tqdm import tqdm
+
+    steps = mp.get_context("spawn").Value("q", 0)
+    bar = tqdm(total=4, disable=True)
+    runner._steps = steps
+    try:
+        with runner._StepProgress(bar, steps, episodes=4, lengths=[100], horizon=500) as progress:
+            for _ in range(50):
+                runner._count_step()
+            time.sleep(1.3)
+            assert "50 steps" in bar.postfix and "left" in bar.postfix
+            progress.finished({"method": "base", "seed": 1, "steps": 120})
+        assert steps.value == 50 and progress.lengths == [100, 120]
+    finally:
+        runner._steps = None
