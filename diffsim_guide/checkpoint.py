@@ -79,11 +79,17 @@ def read(path, kind: str) -> dict:
     return ckpt
 
 
-def load(path, kind: str, model_cls, config_cls, expect=None, fields=None, **overrides):
+def load(path, kind: str, model_cls, config_cls, expect=None, fields=None, task: str | None = None, **overrides):
     """(model, checkpoint dict): the model of ``kind`` at ``path`` with its weights, in eval
     mode. ``overrides`` replace configuration fields that do not change the weights' meaning
-    (a sampler); ``expect`` (a config, or a dict of fields) is compared on ``fields``."""
+    (a sampler); ``expect`` (a config, or a dict of fields) is compared on ``fields``; ``task``:
+    refused when the checkpoint records another task (one written before checkpoints recorded
+    their task is not checked)."""
     ckpt = read(path, kind)
+    trained_for = ckpt.get("task")
+    if task is not None and isinstance(trained_for, str) and trained_for != task:
+        raise IncompatibleCheckpoint(f"{path} was trained for the {trained_for} task, not {task}: give a {task} "
+                                     f"checkpoint, or --task {trained_for}")
     cfg = config_cls(**{**ckpt["config"], **overrides})
     if expect is not None:
         if isinstance(expect, dict):
@@ -144,26 +150,23 @@ def convert(src, dst) -> dict:
     return {"kind": out.get("kind"), "keys": sorted(out)}
 
 
-def load_policy(path, expect=None, **overrides):
+def load_policy(path, expect=None, task: str | None = None, **overrides):
     """The diffusion policy at ``path``; ``expect`` (a PolicyConfig or a dict) is compared on
-    the fields that change the weights' meaning."""
+    the fields that change the weights' meaning, ``task`` with the task it records."""
     from diffsim_guide.policy.diffusion import DiffusionPolicy, PolicyConfig
 
-    return load(path, "diffusion_policy", DiffusionPolicy, PolicyConfig, expect, PolicyConfig.ARCH_FIELDS, **overrides)[0]
+    return load(path, "diffusion_policy", DiffusionPolicy, PolicyConfig, expect, PolicyConfig.ARCH_FIELDS, task=task,
+                **overrides)[0]
 
 
-def load_world_model(path, expect=None, **fields):
+def load_world_model(path, expect=None, task: str | None = None, **fields):
     """The world model at ``path``; ``expect`` (a WorldModelConfig) or keyword fields (for
-    example ``state_dim=..., action_dim=...``) are compared with its configuration."""
+    example ``state_dim=..., action_dim=...``) are compared with its configuration, ``task``
+    with the task it records."""
     from learned_wm import WorldModel, WorldModelConfig
 
-    return load(path, "world_model", WorldModel, WorldModelConfig, expect if expect is not None else (fields or None))[0]
-
-
-def recorded_task(path, kind: str) -> str | None:
-    """The task a checkpoint was trained for (None: one written before checkpoints recorded it)."""
-    task = read(path, kind).get("task")
-    return task if isinstance(task, str) else None
+    return load(path, "world_model", WorldModel, WorldModelConfig, expect if expect is not None else (fields or None),
+                task=task)[0]
 
 
 def sha256(path) -> str:

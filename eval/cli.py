@@ -277,7 +277,7 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
     """Everything a run needs, checked before any episode and before anything is written:
     methods and their backends, the checkpoints, the formula against the backends' signals."""
     import stl
-    from diffsim_guide.checkpoint import load_policy, load_world_model, recorded_task
+    from diffsim_guide.checkpoint import load_policy, load_world_model
     from diffsim_guide.dynamics import available, check_available, make_dynamics
     from diffsim_guide.guidance import check_formula
     from eval.runner import parse_method, split_dynamics
@@ -295,17 +295,12 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
         check_available(d)
     if config.guide_during != "always" and config.guide_during not in task.phases:
         raise ValueError(f"--guide-during must be 'always' or one of {task.phases}")
-    policy = load_policy(config.policy, expect={"action_dim": task.action_dim}, **({"sampler": config.sampler} if config.sampler else {}))
+    policy = load_policy(config.policy, expect={"action_dim": task.action_dim}, task=task.name, **({"sampler": config.sampler} if config.sampler else {}))
     missing = sorted(set(policy.config.obs_keys) - {k for k, _ in task.state_layout} - set(task.obs_keys))
     if missing:
         raise ValueError(f"{config.policy} observes {missing}, which the {task.name} task does not give")
     if "learned" in dyns:  # its shapes against the task's, in one line naming the file
-        load_world_model(config.wm, state_dim=task.state_dim, action_dim=task.action_dim)
-    for path, kind, used in ((config.policy, "diffusion_policy", True), (config.wm, "world_model", "learned" in dyns)):
-        trained_for = recorded_task(path, kind) if used else None
-        if trained_for is not None and trained_for != task.name:
-            raise ValueError(f"{path} was trained for the {trained_for} task, not {task.name}: give a {task.name} "
-                             f"checkpoint, or --task {trained_for}")
+        load_world_model(config.wm, state_dim=task.state_dim, action_dim=task.action_dim, task=task.name)
     # every formula against each backend the methods use, as the sampler will build it (base and rank
     # only: the task's signals over the policy's chunk); a malformed formula, an unknown signal or too
     # long a horizon fails here, before any episode
@@ -681,7 +676,6 @@ def _gradient_report(out: Path) -> int:
 
 def cmd_report(args) -> int:
     from eval.report import markdown_table, rebuild_report
-    from eval.tasks import get_task
 
     runs = [Path(r) for r in args.runs]
     if len({r.resolve() for r in runs}) != len(runs):
@@ -693,8 +687,7 @@ def cmd_report(args) -> int:
     if len(set(outs)) != len(outs):
         raise ValueError("two runs share a folder name: report them one at a time with --out")
     for run, out in zip(runs, outs):
-        summary = rebuild_report(run, out)
-        task = get_task(json.loads((run / "setup.json").read_text())["config"]["task"])
+        summary, task = rebuild_report(run, out)
         print(f"{run}:\n{markdown_table(summary, task)}\nwrote {out}/ (summary.json, table.md, table.csv, plots)\n")
     return 0
 

@@ -281,10 +281,10 @@ def plot_table(summary: dict, task: Task, path) -> None:
     plt.close(fig)
 
 
-def rebuild_report(run_dir, out_dir) -> dict:
+def rebuild_report(run_dir, out_dir) -> tuple[dict, Task]:
     """A finished run's tables and plots written again into ``out_dir`` from what the run keeps
     (``setup.json`` and ``episodes.jsonl``, plain or packed), with its own task and formula:
-    the figures of a committed run are rebuilt, not committed. Returns the summary."""
+    the figures of a committed run are rebuilt, not committed. Returns (the summary, the task)."""
     from eval.runner import exists, read_episodes
     from eval.tasks import get_task, names
 
@@ -305,4 +305,5 @@ def rebuild_report(run_dir, out_dir) -> dict:
     if not episodes:
         raise ValueError(f"{run_dir}: no finished episode to report")
     out_dir.mkdir(parents=True, exist_ok=True)
-    return write_report(episodes, get_task(task_name), out_dir, spec=spec)
+    task = get_task(task_name)
+    return write_report(episodes, task, out_dir, spec=spec), task

@@ -82,7 +82,7 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
     """Train on per-episode arrays (obs [T, Do], actions [T, A]); write ``out`` (EMA policy),
     ``<out>.last.pt`` (resume state), ``<out>.loss.png`` and ``<out>.train.json``.
     ``*_clean``: per-episode step masks for ``chunk_windows`` (None: every window). ``task``: the
-    task's name, recorded in the checkpoint (``checkpoint.recorded_task``)."""
+    task's name, recorded in the checkpoint (``checkpoint.load`` checks it)."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     last = out.with_suffix(".last.pt")

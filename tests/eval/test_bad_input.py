@@ -324,10 +324,10 @@ def test_arrays_that_would_train_garbage_are_refused_before_training(toy_run, tm
 def test_a_checkpoint_of_another_task_is_refused_before_any_episode(toy_run, tmp_path, capsys):
     import torch
 
-    from diffsim_guide.checkpoint import load_plain, recorded_task
+    from diffsim_guide.checkpoint import load_plain
 
-    assert recorded_task(toy_run / "policy.pt", "diffusion_policy") == "toy"  # train-policy records its task
-    assert recorded_task(toy_run / "wm.pt", "world_model") == "toy"
+    assert load_plain(toy_run / "policy.pt")["task"] == "toy"  # train-policy records its task
+    assert load_plain(toy_run / "wm.pt")["task"] == "toy"
     other = load_plain(toy_run / "policy.pt")
     other["task"] = "lift"
     torch.save(other, tmp_path / "lift_policy.pt")
