@@ -61,6 +61,9 @@ class ChunkRecord:
     progress_own: float = math.nan
     progress_guided: float = math.nan
     declined_progress: bool = False
+    # the chunk that ran fell short of the progress rule, but at its predicted pace the task ends
+    # within the budget of the steps left (``progress_budget``)
+    budgeted: bool = False
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -78,6 +81,29 @@ def check_formula(formula: stl.Formula, dynamics: Dynamics, horizon: int, trunca
         raise stl.HorizonError(
             f"formula needs {formula.bounded_horizon} steps of future but the prediction has {horizon} steps; "
             "shorten the formula or pass truncate (--truncate) to cut its windows")
+
+
+def keeps_task(cfg: GuidanceConfig, p: torch.Tensor, p_ref: torch.Tensor,
+               steps_left: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """Whether candidate predictions keep the task against a reference (the policy's own chunk):
+    ``p`` [n, H] and ``p_ref`` [n or 1, H] the task's progress over each prediction (0 at success).
+
+    The rule: the candidate ends at most ``progress_tol`` and the share ``1 - progress_keep`` of the
+    reference's own gain below the reference. The budget (``progress_budget``, with ``steps_left``
+    [n]): a candidate that falls short still keeps the task where, at the pace it predicts, the way
+    left at its end takes at most that share of the episode's steps left after the prediction
+    (a slow wish obeyed while there is time; a stall has no pace and is declined). Returns
+    (keeps [n], kept by the budget alone [n])."""
+    made = (p_ref[:, -1] - p_ref[:, 0]).clamp(min=0.0)
+    rule = p[:, -1] >= p_ref[:, -1] - cfg.progress_tol - (1.0 - cfg.progress_keep) * made
+    if cfg.progress_budget is None or steps_left is None:
+        return rule, torch.zeros_like(rule)
+    H = p.shape[1]
+    pace = (p[:, -1] - p[:, 0]) / max(H - 1, 1)  # metres a step over the prediction
+    left = (-p[:, -1]).clamp(min=0.0)
+    room = cfg.progress_budget * (steps_left.to(p.dtype) - H).clamp(min=0.0)
+    fits = (left <= 0.0) | ((pace > 0.0) & (left <= room * pace))
+    return rule | fits, fits & ~rule
 
 
 class Objective:
@@ -234,6 +260,7 @@ class Request(NamedTuple):
     start: Any = None  # the dynamics' start(env) (None for base)
     history: dict | None = None  # {signal: [T]} the executed trace, with anchor="episode"
     refine_start: Any = None  # the refining dynamics' start(env), for a Sampler with ``refine``
+    steps_left: int | None = None  # the episode's steps from this chunk on (the progress budget's)
 
 
 class Sampler:
@@ -291,18 +318,49 @@ class Sampler:
             return None
         return [getattr(r, field) for r in requests for _ in range(n)]
 
+    @staticmethod
+    def _steps_left(requests: list[Request], n: int = 1) -> torch.Tensor | None:
+        """[len(requests) * n] each row's episode's steps left (None where a request has none)."""
+        if any(r.steps_left is None for r in requests):
+            return None
+        return torch.tensor([r.steps_left for r in requests for _ in range(n)])
+
+    def _protects_task(self, obj: "Objective") -> bool:
+        return self.cfg.progress_tol is not None and obj.progress is not None
+
     def _rank(self, obs, gens, requests, recs) -> list[torch.Tensor]:
-        N = self.cfg.rank_samples
+        """The draw of highest robustness; with ``rank_keeps_task``, among the draws that keep the
+        task against the first (``keeps_task``; the first always qualifies and wins ties)."""
+        cfg, N, E = self.cfg, self.cfg.rank_samples, len(requests)
         chunks = self.policy.sample(obs, generator=gens, num_samples=N)  # [E * N, H, A], episode by episode
         tg = time.perf_counter()
-        J = self.objective(self._per_row(requests, "start", N), self.policy.action_normalizer.normalize(chunks),
-                           semantics="exact", history=self._per_row(requests, "history", N)).view(len(requests), N)
-        best = torch.argmax(torch.nan_to_num(J, nan=-math.inf), dim=1)
-        spent_ms = 1000 * (time.perf_counter() - tg) / len(requests)
+        start, history = self._per_row(requests, "start", N), self._per_row(requests, "history", N)
+        a_norm = self.policy.action_normalizer.normalize(chunks)
+        protect = cfg.rank_keeps_task and self._protects_task(self.objective)
+        if protect:
+            J, progress = self.objective.measure(start, a_norm, history)
+            p = progress.view(E, N, -1)
+            left = self._steps_left(requests, N)
+            keeps, budgeted = keeps_task(cfg, progress, p[:, 0].repeat_interleave(N, 0), left)
+            keeps, budgeted = keeps.view(E, N), budgeted.view(E, N)
+            keeps[:, 0] = True
+        else:
+            J = self.objective(start, a_norm, semantics="exact", history=history)
+        J = J.view(E, N)
+        scores = torch.nan_to_num(J, nan=-math.inf)
+        if protect:
+            scores = torch.where(keeps, scores, -math.inf)
+        best = torch.argmax(scores, dim=1)
+        spent_ms = 1000 * (time.perf_counter() - tg) / E
         for e, rec in enumerate(recs):
             rec.guidance_ms = spent_ms
             rec.rho_first, rec.rho_final = float(J[e, 0]), float(J[e, best[e]])
-        return [chunks[e * N + int(best[e])] for e in range(len(requests))]
+            if protect:
+                b = int(best[e])
+                rec.progress_own, rec.progress_guided = float(p[e, 0, -1]), float(p[e, b, -1])
+                rec.declined_progress = bool((J[e] > J[e, b]).any())  # a better draw was refused for the task
+                rec.budgeted = bool(budgeted[e, b])
+        return [chunks[e * N + int(best[e])] for e in range(E)]
 
     def _guided(self, obs, gens, requests, recs) -> list[torch.Tensor]:
         cfg, obj = self.cfg, self.objective
@@ -366,7 +424,7 @@ class Sampler:
                     still.append(e)
             live = still
         if K > 1:  # the judge measures every row itself
-            chunks = self._judge(obj, start, history, a, a_norm, moved, recs, K)
+            chunks = self._judge(obj, start, history, a, a_norm, moved, recs, K, self._steps_left(requests))
             spent += time.perf_counter() - t
             for rec in recs:
                 rec.guidance_ms = 1000 * spent / len(recs)
@@ -385,26 +443,28 @@ class Sampler:
         if cfg.decline:  # the policy's own chunk, unless the guided one predicts better
             own = a[E:]
             rho_own, p_own = obj.measure(start, self.policy.action_normalizer.normalize(own), history)
-            stalls = torch.zeros(E, dtype=torch.bool)
-            if cfg.progress_tol is not None and obj.progress is not None and bool(moved.any()):
+            stalls, budgeted = torch.zeros(E, dtype=torch.bool), torch.zeros(E, dtype=torch.bool)
+            if self._protects_task(obj) and bool(moved.any()):
                 _, p_guided = obj.measure(start, a_norm, history)
-                made = (p_own[:, -1] - p_own[:, 0]).clamp(min=0.0)  # the policy's own chunk's progress
-                p_own, p_guided = p_own[:, -1], p_guided[:, -1]
-                stalls = p_guided < p_own - cfg.progress_tol - (1.0 - cfg.progress_keep) * made
+                keeps, budgeted = keeps_task(cfg, p_guided, p_own, self._steps_left(requests))
+                stalls = ~keeps
                 for e, rec in enumerate(recs):
-                    rec.progress_own, rec.progress_guided = float(p_own[e]), float(p_guided[e])
+                    rec.progress_own, rec.progress_guided = float(p_own[e, -1]), float(p_guided[e, -1])
             for e, rec in enumerate(recs):
                 rec.rho_first = float(rho_own[e])
                 better = bool(rho[e] > rho_own[e])
                 if not moved[e] or not better or stalls[e]:
                     chunks[e], rec.declined, rec.rho_final = own[e], bool(moved[e]), rec.rho_first
                     rec.declined_progress = bool(moved[e] and better and stalls[e])
+                else:
+                    rec.budgeted = bool(budgeted[e])
         spent += time.perf_counter() - t
         for rec in recs:
             rec.guidance_ms = 1000 * spent / E
         return chunks
 
-    def _judge(self, obj: "Objective", start, history, a, a_norm, moved, recs, K: int) -> list[torch.Tensor]:
+    def _judge(self, obj: "Objective", start, history, a, a_norm, moved, recs, K: int,
+               steps_left: torch.Tensor | None) -> list[torch.Tensor]:
         """Each episode's chunk among its K guided rows and their K unguided copies (``a[E:]``, the
         policy's own from the same noise): the one of highest exact robustness under ``obj`` (the
         refining dynamics) whose predicted progress keeps the rule against the first copy, the
@@ -422,12 +482,11 @@ class Sampler:
         for n, rec in enumerate(recs):
             mine = list(range(n * K, (n + 1) * K))
             cand = mine + [E + i for i in mine]  # the reference (the first copy) first: it wins ties
-            ok = torch.ones(len(cand), dtype=torch.bool)
             ref = mine[0]
-            if cfg.progress_tol is not None and obj.progress is not None:
-                made = float((progress[ref, -1] - progress[ref, 0]).clamp(min=0.0))
-                floor = float(progress[ref, -1]) - cfg.progress_tol - (1.0 - cfg.progress_keep) * made
-                ok = progress[cand, -1] >= floor
+            ok, budgeted = torch.ones(len(cand), dtype=torch.bool), torch.zeros(len(cand), dtype=torch.bool)
+            if self._protects_task(obj):
+                left = None if steps_left is None else steps_left[n].expand(len(cand))
+                ok, budgeted = keeps_task(cfg, progress[cand], progress[ref:ref + 1], left)
                 ok[0] = True
                 rec.progress_own = float(progress[ref, -1])
             scores = torch.where(ok, J[cand], -math.inf)
@@ -440,6 +499,7 @@ class Sampler:
             any_moved = bool(moved[mine].any())
             rec.declined = any_moved and pick < E  # an unguided copy runs
             rec.declined_progress = rec.declined and bool((J[guided_rows] > J[pick]).any())
+            rec.budgeted = bool(budgeted[best])
             chunks.append(raw[pick])
         return chunks
 

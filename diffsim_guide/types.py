@@ -201,9 +201,10 @@ class Task(Protocol):
 
     def phase_of(self, env: TaskEnv) -> str: ...  # the phase of a live state (the gradient comparison's rows)
 
-    # how far an episode has come, in metres, higher further ({name: [..., T]} -> [..., T],
-    # differentiably for torch; reads the signals ``progress_signals``): guidance's do-no-harm
-    # declines a guided chunk that predicts less of it than the policy's own (``progress_tol``)
+    # minus the way left to the task's success, in metres: 0 from success on, negative before, gained
+    # only by moves that lead there ({name: [..., T]} -> [..., T], numpy or torch; reads the signals
+    # ``progress_signals``): guidance's do-no-harm declines a guided chunk that predicts less of it
+    # than the policy's own (``progress_tol``), and the budget reads its pace (``progress_budget``)
     progress_signals: tuple
     progress_definition: str
 
@@ -321,6 +322,13 @@ class GuidanceConfig:
     # prediction (1: all of it, up to the tolerance)
     progress_tol: float | None = 0.02
     progress_keep: float = 0.5
+    # ... unless, at the pace it predicts, the way left at its end takes at most this share of the
+    # episode's steps left after the prediction (None: no budget; a slow wish obeyed while there is
+    # time: ``guidance.keeps_task``)
+    progress_budget: float | None = None
+    # sample-and-rank keeps the task as guidance does: only draws that keep the rule (and budget)
+    # against the first draw are ranked (False: the paper's plain baseline)
+    rank_keeps_task: bool = False
     # time 0 of the formula: the chunk's first predicted step ('chunk'), or the episode's first
     # step ('episode': the trace is the executed states, then the prediction)
     anchor: str = "chunk"
@@ -365,6 +373,9 @@ class GuidanceConfig:
         check_finite("progress_keep", self.progress_keep, 0.0)
         if self.progress_keep > 1.0:
             raise ValueError(f"progress_keep is a share of the policy's progress, in [0, 1], got {self.progress_keep}")
+        check_finite("progress_budget", self.progress_budget, 0.0, strict=True, optional=True)
+        if self.progress_budget is not None and self.progress_budget > 1.0:
+            raise ValueError(f"progress_budget is a share of the steps left, in (0, 1], got {self.progress_budget}")
         if self.last_k is not None and self.last_k < 1:
             raise ValueError(f"last_k must be a positive count or None (every step), got {self.last_k}")
         if self.final_steps < 0:

@@ -253,6 +253,7 @@ def _eval_config(args, task, **extra):
                               last_k=args.last_k or None, truncate=args.truncate, margin=args.margin,
                               normalize=args.normalize, unit_step=args.unit_step, decline=args.decline,
                               progress_tol=args.progress_tol, progress_keep=args.progress_keep,
+                              progress_budget=args.progress_budget, rank_keeps_task=args.rank_keeps_task,
                               anchor=args.anchor, future=args.future, antecedents=args.antecedents,
                               judge_samples=args.judge_samples, judge_during=args.judge_during,
                               frozen_dims=task.frozen_action_dims)
@@ -284,6 +285,13 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
 
     if len(set(methods)) != len(methods):
         raise ValueError(f"methods repeat: {' '.join(methods)}")
+    g = config.guidance
+    if g.progress_budget is not None and g.progress_tol is None:
+        raise ValueError("--progress-budget relaxes the progress rule, which --no-progress turns off: pass one of them")
+    if g.rank_keeps_task and not any(parse_method(m)[0] == "rank" for m in methods):
+        raise ValueError(f"--rank-keeps-task acts only on a rank-* method, and none is among {' '.join(methods)}")
+    if g.rank_keeps_task and g.progress_tol is None:
+        raise ValueError("--rank-keeps-task keeps the progress rule, which --no-progress turns off: pass one of them")
     judging = (config.guidance.judge_samples, config.guidance.judge_during) != (1, "always")
     if judging and not any(split_dynamics(d)[1] for m in methods for d in [parse_method(m)[1]] if d):
         raise ValueError("--judge-samples and --judge-during act only on a guided-A+B method (B judges), "
@@ -756,7 +764,14 @@ def _add_run_options(v) -> None:
                    f"prediction (default {d.progress_keep})")
     v.add_argument("--no-progress", dest="progress_tol", action="store_const", const=None,
                    help="compare only the formula's robustness, not the task's progress")
+    v.add_argument("--progress-budget", type=float, default=d.progress_budget, metavar="SHARE",
+                   help="a guided chunk short of the progress rule still runs where, at the pace it predicts, the way "
+                   "left to success takes at most this share of the episode's steps left (a slow wish obeyed while "
+                   "there is time; a stall has no pace; default: no budget)")
     v.add_argument("--rank-samples", type=int, default=16)
+    v.add_argument("--rank-keeps-task", action="store_true",
+                   help="rank-*: rank only the draws that keep the task's progress against the first draw, as guidance "
+                   "does (default: every draw, the paper's baseline)")
     v.add_argument("--judge-samples", type=int, default=d.judge_samples, metavar="K",
                    help="guided-A+B: draw K guided chunks, each beside the policy's own from the same noise; B's exact "
                    f"rollout judges all 2K, and the best that keeps the task's progress runs (default {d.judge_samples}: "

@@ -47,7 +47,7 @@ class EvalConfig:
 # The configuration's version, recorded in every run's setup.json as ``config_version``. Bump it when
 # a field is added, and enter the field in ADDED_FIELDS with the value that does what a run made before
 # the field existed did (tests/eval/test_config.py holds the list of fields and fails until both are done).
-CONFIG_VERSION = 3
+CONFIG_VERSION = 4
 
 # field (as setup.json nests it) -> (the first version that records it, the value that reproduces a run made
 # before it). A run recorded before a field existed is read with that value, not with today's default: a run
@@ -62,11 +62,14 @@ ADDED_FIELDS: dict[str, tuple[int, object]] = {
     "config.guidance.progress_keep": (2, 1.0),  # the rule's first form: the whole of the policy's progress
     "config.guidance.judge_samples": (3, 1),  # the refining dynamics judged one guided chunk
     "config.guidance.judge_during": (3, "always"),
+    "config.guidance.progress_budget": (4, None),  # no budget: a chunk short of the progress rule was declined
+    "config.guidance.rank_keeps_task": (4, False),  # sample-and-rank ranked every draw
 }
 
 # fields that change nothing while another field has this value (compared only where they act)
 INERT_WHEN: dict[str, tuple[str, object]] = {
     "config.guidance.progress_keep": ("config.guidance.progress_tol", None),
+    "config.guidance.progress_budget": ("config.guidance.progress_tol", None),
 }
 
 

@@ -99,13 +99,16 @@ def chunk_counts(episodes: list[dict]) -> dict:
     chunks = [c for e in episodes for c in e["chunks"]]
     return {"guided_chunks": int(sum(bool(c.get("guided_steps")) for c in chunks)),
             "declined_chunks": int(sum(bool(c.get("declined")) for c in chunks)),
-            "declined_progress": int(sum(bool(c.get("declined_progress")) for c in chunks))}
+            "declined_progress": int(sum(bool(c.get("declined_progress")) for c in chunks)),
+            "budgeted_chunks": int(sum(bool(c.get("budgeted")) for c in chunks))}
 
 
 def declined_text(c: dict) -> str:
-    """'D of G' guided chunks declined, and how many of them for progress where any were."""
-    p = c.get("declined_progress", 0)
-    return f"{c['declined_chunks']} of {c['guided_chunks']}" + (f" ({p} for progress)" if p else "")
+    """'D of G' guided chunks declined, how many of them for progress, and how many ran under the
+    progress budget, where any were."""
+    p, b = c.get("declined_progress", 0), c.get("budgeted_chunks", 0)
+    notes = [f"{p} for progress"] * bool(p) + [f"{b} on the budget"] * bool(b)
+    return f"{c['declined_chunks']} of {c['guided_chunks']}" + (f" ({', '.join(notes)})" if notes else "")
 
 
 def vs_base(base: list[dict], episodes: list[dict], satisfied=None, vacuous_in=None) -> dict:
@@ -209,7 +212,7 @@ def write_report(episodes: list[dict], task: Task, out_dir, spec: str | None = N
     summary = summarize(episodes, task, spec)
     (out_dir / "summary.json").write_text(jsonio.dumps(summary, indent=1))
     (out_dir / "table.md").write_text(markdown_table(summary, task) + "\n")
-    keys = ["episodes"] + [k for _, k, _ in _columns(task, summary)] + ["guidance_share", "declined_chunks", "declined_progress"]
+    keys = ["episodes"] + [k for _, k, _ in _columns(task, summary)] + ["guidance_share", "declined_chunks", "declined_progress", "budgeted_chunks"]
     with open(out_dir / "table.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["method", *keys])

@@ -198,7 +198,8 @@ class Runner:
         success_at = None
         episode_anchor = cfg.guidance.anchor == "episode"
         t0, env_s = time.perf_counter(), 0.0
-        for t in range(cfg.horizon_steps or task.horizon_steps):
+        horizon = cfg.horizon_steps or task.horizon_steps
+        for t in range(horizon):
             if not queue:
                 obs = torch.as_tensor(np.stack(obs_hist[-pol.config.obs_horizon:]), dtype=torch.float32)
                 active = dyn is not None and (cfg.guide_during == "always" or env.in_phase(cfg.guide_during))
@@ -211,7 +212,7 @@ class Runner:
                     cfg.guidance.judge_during == "always" or bool(task.contact(np.asarray(state)[None])[0]))
                 refine_start = refine.start(env) if judged else None
                 mode = "base" if not active else "guided" if judged or refine is None else "plain"
-                chunk, rec = yield Request(obs, gen, start, history, refine_start), mode
+                chunk, rec = yield Request(obs, gen, start, history, refine_start, horizon - t), mode
                 queue = list(chunk[: pol.config.n_action_steps].numpy())
                 chunks.append({"t": t, "guided": active, **({"judged": judged} if refine is not None else {}),
                                **rec.as_dict()})
@@ -242,6 +243,7 @@ class Runner:
             "skipped_nonfinite": int(sum(c["skipped_nonfinite"] for c in chunks)),
             "declined": int(sum(c["declined"] for c in chunks)),
             "declined_progress": int(sum(c["declined_progress"] for c in chunks)),
+            "budgeted": int(sum(c["budgeted"] for c in chunks)),
             "scores": self.scores(np.array(states), success_at),
             "wall_s": round(time.perf_counter() - t0, 2),  # in lockstep: while the whole group ran
             "env_step_s": round(env_s, 3),  # the environment's own steps: the floor of the episode's cost
@@ -462,7 +464,7 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
     for m in methods:
         parse_method(m)  # refused before anything is written
     record = {"config_version": CONFIG_VERSION, "config": asdict(config), "methods": methods, "seeds": seeds,
-              **(setup or {}), "lockstep": lockstep}
+              "progress": task.progress_definition, **(setup or {}), "lockstep": lockstep}
     old = _stored_setup(out_dir) if resume and exists(path) else None
     if old is not None:
         check_resume(old, record, out_dir / "setup.json")
@@ -592,8 +594,13 @@ def check_resume(old: dict, new: dict, where) -> None:
     the fields that differ."""
     new = flat_fields(jsonio.finite(new))  # as JSON holds them: tuples as lists
     old = stored_config(flat_fields(jsonio.finite(old)), where)
-    # the lockstep group is compared where the stored run recorded one
+    # the lockstep group is compared where the stored run recorded one; the task's progress measure
+    # where the run read it (a run before version 4 read the task's earlier one)
     compared = ("sha256", "lockstep") if "lockstep" in old else ("sha256",)
+    rule = old.get("config.guidance.progress_tol") is not None or new.get("config.guidance.progress_tol") is not None
+    if "progress" in new and rule:
+        old.setdefault("progress", "the task's progress before configuration version 4")
+        compared += ("progress",)
     keys = sorted(k for k in set(old) | set(new) if k in compared or k.startswith("config."))
     diff = differences(old, new, keys)
     if diff:

@@ -56,6 +56,15 @@ def speed(pos, prev_pos=None, dt: float = DT_S):
     return norm(lib, pos - before) / dt
 
 
+def hand_way(dist, width, open_width: float, held_width: float, near: float, grasp: float):
+    """The way left to a grasp, in metres: the hand's distance to the object plus ``grasp`` for
+    closing on it, of which the hand's closing share (``width`` from ``open_width`` down to
+    ``held_width``) counts only within ``near`` of the object. Numpy or torch, [...]."""
+    lib = torch if isinstance(dist, torch.Tensor) else np
+    closing = lib.clip((width - held_width) / (open_width - held_width), 0.0, 1.0)
+    return dist + grasp * lib.where(dist < near, closing, lib.ones_like(closing))
+
+
 def angle_between(q1, q2):
     """Rotation angle (rad) of q1^-1 q2 for (x, y, z, w) quaternions [..., 4], accurate near 0."""
     q1 = q1 / np.linalg.norm(q1, axis=-1, keepdims=True)

@@ -12,7 +12,8 @@ from eval.config import ADDED_FIELDS, CONFIG_VERSION, EvalConfig, _current_field
 # Every field of the configuration at CONFIG_VERSION. A field added to EvalConfig, GuidanceConfig or
 # SimConfig fails this test until it is entered here, CONFIG_VERSION is bumped and ADDED_FIELDS says
 # what a run made before it did.
-FIELDS_AT_VERSION = {3: {"config.guidance.judge_samples", "config.guidance.judge_during"}, 2: {
+FIELDS_AT_VERSION = {4: {"config.guidance.progress_budget", "config.guidance.rank_keeps_task"},
+                     3: {"config.guidance.judge_samples", "config.guidance.judge_during"}, 2: {
     "config.task", "config.policy", "config.wm", "config.spec", "config.guidance.scale", "config.guidance.last_k",
     "config.guidance.target", "config.guidance.final_steps", "config.guidance.final_lr",
     "config.guidance.final_keep_best", "config.guidance.semantics", "config.guidance.temperature",
@@ -62,6 +63,20 @@ def test_a_run_of_the_first_progress_rule_kept_all_the_progress():
         runner.check_resume(old, {"config": asdict(CONFIG)}, "setup.json")
     keep_all = replace(CONFIG, guidance=replace(CONFIG.guidance, progress_keep=1.0))
     runner.check_resume(old, {"config": asdict(keep_all)}, "setup.json")
+
+
+def test_a_run_that_read_another_progress_measure_is_not_resumed():
+    now = {"config": asdict(CONFIG), "progress": "-(metres left)"}
+    old = _stored(drop=["config.guidance.progress_budget", "config.guidance.rank_keeps_task"], config_version=3)
+    with pytest.raises(ValueError, match="progress: \"the task's progress before configuration version 4\" there"):
+        runner.check_resume(old, now, "setup.json")
+    runner.check_resume({**old, "progress": "-(metres left)"}, now, "setup.json")
+    without = replace(CONFIG, guidance=replace(CONFIG.guidance, progress_tol=None))  # no rule: the measure is never read
+    old_without = _stored(without, drop=["config.guidance.progress_budget", "config.guidance.rank_keeps_task"],
+                          config_version=3)
+    runner.check_resume(old_without, {**now, "config": asdict(without)}, "setup.json")
+    with pytest.raises(ValueError, match="progress: '-goal_dist' there"):
+        runner.check_resume({**_stored(), "progress": "-goal_dist"}, now, "setup.json")
 
 
 def test_a_missing_configuration_or_an_unknown_gap_is_refused():

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from eval.tasks.can import metrics
 from eval.tasks.can.env import LIFT_M
@@ -15,21 +16,34 @@ from eval.tasks.can.signals import (
     SLICES,
     STATE_DIM,
     STATE_LAYOUT,
+    TABLE_Z,
     WM_MODELED,
     can_signals,
 )
 from eval.tasks.demo_tools import parse_weights
-from eval.tasks.signal_ops import angle_between
+from eval.tasks.signal_ops import angle_between, hand_way
 
 
 CONTACT_M = 0.05  # the grasp: the hand within this distance of the can's centre (the world model's weighting)
 REST_HEIGHT_M = 0.04  # can_height of the can standing on the floor of a bin
 APPROACH_M = 0.10  # phase_of's approach: the hand within this distance of the can, not grasping
+# The task's progress (``CanTask.progress``): the way left to robosuite's success, in metres.
+GRASP_M = 0.05  # closing the hand on the can counts as this much of the way
+OPEN_WIDTH_M, HELD_WIDTH_M = 0.08, 0.05  # gripper_width open, and closed on the can (the demonstrations)
+CLEAR_M = 0.14  # can_height that carries the can over the bins' walls (0.08 high) with its base
+WALL_INSET_M = 0.04  # the can's radius and a margin: lowered inside the target region by this much
+IN_BIN_M = BIN_HIGH[2] - TABLE_Z  # can_height below which the can over the region is in the bin (robosuite)
+RELEASE_M = 0.0424  # robosuite counts success once the hand is this far from the can (r_reach < 0.6)
 
 
 def over_target_bin(xy: np.ndarray) -> np.ndarray:
     """xy [..., 2] -> whether it lies over robosuite's target region for the can (release)."""
-    return np.all((xy > BIN_LOW[:2]) & (xy < BIN_HIGH[:2]), -1)
+    return over_target_bin_xy(xy[..., 0], xy[..., 1])
+
+
+def over_target_bin_xy(x, y):
+    """can_x, can_y [...] (numpy or torch) -> whether they lie over robosuite's target region."""
+    return (x > BIN_LOW[0]) & (x < BIN_HIGH[0]) & (y > BIN_LOW[1]) & (y < BIN_HIGH[1])
 
 
 def parse_mixture(text: str) -> dict:
@@ -65,8 +79,10 @@ class CanTask:
     fidelity_keys = ("can_pos_m", "can_rot_rad", "eef_pos_m", "eef_rot_rad")
     comparison_phases = ("free", "approach", "grasp", "transport", "release")  # phase_of's answers
     camera = "agentview"  # robosuite's front view of both bins (the videos)
-    progress_signals = ("can_eef_dist", "can_bin_xy_dist")
-    progress_definition = "-(can_eef_dist + can_bin_xy_dist): the hand reaches the can, then the can the target bin"
+    progress_signals = ("can_eef_dist", "gripper_width", "can_x", "can_y", "can_height")
+    progress_definition = ("-(metres left to success): reach and close on the can (the grasp counts "
+                           f"{GRASP_M} m), lift it to {CLEAR_M} m, carry it over the target region, lower it into "
+                           f"the bin, move the hand {RELEASE_M} m away; 0 from success on")
 
     def make_env(self):
         from eval.tasks.can.env import CanEnv
@@ -77,7 +93,26 @@ class CanTask:
         return can_signals(states, prev)
 
     def progress(self, signals: dict):
-        return -(signals["can_eef_dist"] + signals["can_bin_xy_dist"])
+        """Minus the way left to success, in metres: 0 where robosuite counts success (the can in
+        the target bin, the hand away from it), lower before; moves that do not lead there (a hand
+        that hovers, a can held high over the bin) gain nothing. Numpy or torch, [..., T]."""
+        lib = torch if isinstance(signals["can_height"], torch.Tensor) else np
+        dist, height = signals["can_eef_dist"], signals["can_height"]
+        x, y = signals["can_x"], signals["can_y"]
+        # horizontal way to the target region, inset from its walls (0 over its inner part)
+        dx = lib.clip(BIN_LOW[0] + WALL_INSET_M - x, 0.0, None) + lib.clip(x - BIN_HIGH[0] + WALL_INSET_M, 0.0, None)
+        dy = lib.clip(BIN_LOW[1] + WALL_INSET_M - y, 0.0, None) + lib.clip(y - BIN_HIGH[1] + WALL_INSET_M, 0.0, None)
+        over = (dx <= 0.0) & (dy <= 0.0)
+        across = lib.where(over, 0.0 * dx, lib.sqrt(dx**2 + dy**2 + 1e-12))
+        # vertical: over the region, down into the bin; elsewhere up to the clearance, then down
+        down = lib.clip(height - IN_BIN_M, 0.0, None)
+        up_down = lib.clip(CLEAR_M - height, 0.0, None) + lib.maximum(height, lib.full_like(height, CLEAR_M)) - IN_BIN_M
+        vertical = lib.where(over, down, up_down)
+        hand = hand_way(dist, signals["gripper_width"], OPEN_WIDTH_M, HELD_WIDTH_M, CONTACT_M, GRASP_M)
+        in_bin = over_target_bin_xy(x, y) & (height < IN_BIN_M)
+        left = lib.where(in_bin, lib.clip(RELEASE_M - dist, 0.0, None),
+                         hand + across + vertical + RELEASE_M)
+        return -left
 
     def contact(self, states):
         """Where contact begins and ends: the grasp (the hand within ``CONTACT_M`` of the can's

@@ -5,15 +5,20 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from eval.tasks.lift import metrics
 from eval.tasks.lift.env import LIFT_M
 from eval.tasks.lift.signals import SIGNAL_TABLE, SLICES, STATE_DIM, STATE_LAYOUT, WM_MODELED, lift_signals
 from eval.tasks.demo_tools import parse_weights
-from eval.tasks.signal_ops import angle_between
+from eval.tasks.signal_ops import angle_between, hand_way
 
 CONTACT_M = 0.05  # the grasp: the hand within this distance of the cube's centre (the world model's weighting)
 REST_HEIGHT_M = 0.021  # cube_height of the cube resting on the table
+# The task's progress (``LiftTask.progress``): the way left to robosuite's success, in metres.
+SUCCESS_HEIGHT_M = 0.04  # robosuite's success: the cube's centre this far above the table top
+GRASP_M = 0.05  # closing the hand on the cube counts as this much of the way
+OPEN_WIDTH_M, HELD_WIDTH_M = 0.08, 0.042  # gripper_width open, and closed on the cube (the demonstrations)
 
 
 def parse_mixture(text: str) -> dict:
@@ -47,8 +52,9 @@ class LiftTask:
     fidelity_keys = ("cube_pos_m", "cube_rot_rad", "eef_pos_m", "eef_rot_rad")
     comparison_phases = ("free", "grasped", "lifted")
     camera = "agentview"  # robosuite's front view of the table (the videos)
-    progress_signals = ("cube_eef_dist", "cube_height")
-    progress_definition = "cube_height - cube_eef_dist: the hand reaches the cube, then lifts it"
+    progress_signals = ("cube_eef_dist", "gripper_width", "cube_height")
+    progress_definition = ("-(metres left to success): reach and close on the cube (the grasp counts "
+                           f"{GRASP_M} m), lift it to cube_height {SUCCESS_HEIGHT_M}; 0 from success on")
 
     def make_env(self):
         from eval.tasks.lift.env import LiftEnv
@@ -59,7 +65,14 @@ class LiftTask:
         return lift_signals(states, prev)
 
     def progress(self, signals: dict):
-        return signals["cube_height"] - signals["cube_eef_dist"]
+        """Minus the way left to success, in metres: 0 where robosuite counts success (the cube's
+        centre ``SUCCESS_HEIGHT_M`` above the table), lower before; lifting higher gains nothing.
+        Numpy or torch, [..., T]."""
+        lib = torch if isinstance(signals["cube_height"], torch.Tensor) else np
+        height = signals["cube_height"]
+        hand = hand_way(signals["cube_eef_dist"], signals["gripper_width"], OPEN_WIDTH_M, HELD_WIDTH_M, CONTACT_M,
+                        GRASP_M)
+        return -lib.where(height > SUCCESS_HEIGHT_M, 0.0 * height, hand + SUCCESS_HEIGHT_M - height)
 
     def contact(self, states):
         """Where contact begins: the grasp (the hand within ``CONTACT_M`` of the cube's centre,

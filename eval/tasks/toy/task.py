@@ -171,7 +171,7 @@ class ToyTask:
     comparison_phases = ("free",)  # phase_of's one answer
     camera = "top"  # the videos' view from above: the goal (green) and the line y = 0.1 (red)
     progress_signals = ("goal_dist",)
-    progress_definition = "-goal_dist: the point mass nears the goal"
+    progress_definition = f"-(goal_dist - {GOAL_RADIUS_M}): the point mass nears the goal; 0 from success on"
 
     def make_env(self) -> ToyEnv:
         return ToyEnv()
@@ -180,7 +180,9 @@ class ToyTask:
         return toy_signals(states, prev)
 
     def progress(self, signals: dict):
-        return -signals["goal_dist"]
+        """Minus the way left to the goal's disc (success), in metres; 0 inside it."""
+        d = signals["goal_dist"] - GOAL_RADIUS_M
+        return -(d.clamp(min=0.0) if isinstance(d, torch.Tensor) else np.clip(d, 0.0, None))
 
     def contact(self, states):
         """The point mass touches nothing."""

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from eval.cli import main
+from eval.config import CONFIG_VERSION
 
 
 def test_eval_runs_base_and_both_guided_methods(toy_run, tmp_path, capsys):
@@ -212,7 +213,7 @@ def test_the_simulator_judges_the_chunks_it_is_asked_to(toy_run, tmp_path, capsy
     if during == "always":
         assert all(c["rho_final"] >= c["rho_first"] - 1e-9 for c in chunks)
     setup = json.loads((out / "setup.json").read_text())
-    assert setup["config_version"] == 3 and setup["config"]["guidance"]["judge_samples"] == 2
+    assert setup["config_version"] == CONFIG_VERSION and setup["config"]["guidance"]["judge_samples"] == 2
 
 
 def test_judge_options_without_a_judge_are_refused(toy_run, tmp_path, capsys):
