@@ -69,7 +69,8 @@ def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, e
     """One episode's formula scores from its signals ``{name: [T]}`` over every state.
 
     Returns ``{"span": n, "receding": {"satisfied", "chunks", "chunks_satisfied", "robustness"
-    (the lowest chunk start's)}, "episode": {"satisfied", "robustness"}}``, and ``"vacuity"``
+    (the lowest chunk start's), "first_violation" (where any chunk start is violated: its "step"
+    and the "clause" of ``stl.clauses`` lowest there)}, "episode": {"satisfied", "robustness"}}``, and ``"vacuity"``
     (``vacuity``) for a formula with an implication or an until; ``per_chunk``: also
     ``receding["per_chunk"]``, every chunk start's robustness in order; ``after_success``: the
     task's ``span_after_success``."""
@@ -90,11 +91,20 @@ def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, e
         chunk_rho = np.zeros(0)
     whole = float(phi.robustness({k: v[None] for k, v in sig.items()}, bounds="weak")[0])
     vac = vacuity(phi, sig)
+    first = None
+    if np.any(chunk_rho < 0):  # the evidence: which clause the first violated chunk breaks, from which step
+        i = int(np.argmax(chunk_rho < 0))
+        c, length = starts[i], cut[i]
+        window = {k: v[idx[i : i + 1, :length]] for k, v in sig.items()}
+        parts = stl.clauses(formula)
+        rho_parts = [float(stl.normalize(p, scales or {}).robustness(window, bounds="weak")[0]) for p in parts]
+        first = {"step": c, "clause": str(parts[int(np.argmin(rho_parts))])}
     return {
         "span": n,
         "receding": {"satisfied": bool(np.all(chunk_rho >= 0)), "chunks": len(chunk_rho),
                      "chunks_satisfied": int(np.sum(chunk_rho >= 0)),
                      "robustness": float(chunk_rho.min()) if len(chunk_rho) else math.inf,
+                     **({"first_violation": first} if first else {}),
                      **({"per_chunk": chunk_rho.tolist()} if per_chunk else {})},
         "episode": {"satisfied": whole >= 0, "robustness": whole},
         **({"vacuity": vac} if vac is not None else {}),

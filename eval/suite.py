@@ -167,12 +167,27 @@ def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds, horizon
                 c["vacuous"] = rate(vac)
             if m != "base" and base:
                 c["vs_base"] = vs_base(base, es, ok, lambda e: vacuous(e["scores"][s.formula], s.reading))
+            evidence = _evidence([e["scores"][s.formula]["receding"] for e in es])
+            if evidence:
+                c["evidence"] = evidence
             cells[m] = c
         rows.append({"name": s.name, "formula": s.formula, "anchor": s.anchor, "guide_during": s.guide_during,
                      "reading": s.reading,
                      "conflict_expected": s.conflict, "why": s.why, "methods": cells,
                      "flags": _flags(cells)})
     return {"rows": rows, "seeds": sorted(seeds), "task_rates": task_rates, "horizon": horizon}
+
+
+def _evidence(receding: list[dict]) -> dict | None:
+    """What the violated episodes break (``score_episode``'s first violations): the clause most of
+    them break first, in how many, and the median step it is first broken at."""
+    firsts = [r["first_violation"] for r in receding if "first_violation" in r]
+    if not firsts:
+        return None
+    clauses = [f["clause"] for f in firsts]
+    top = max(set(clauses), key=lambda c: (clauses.count(c), c))
+    steps = sorted(f["step"] for f in firsts if f["clause"] == top)
+    return {"clause": top, "episodes": len(steps), "violated": len(firsts), "median_step": steps[len(steps) // 2]}
 
 
 def _flags(cells: dict) -> dict:
@@ -221,6 +236,10 @@ def suite_table(summary: dict) -> str:
             v = c.get("vs_base", {}).get("formula")
             paired = f"+{v['fixed']}/-{v['broke']}, p={v['p']:.2g}" if v else "-"
             flags = ", ".join(r["flags"].get(m, [])) or "-"
+            ev = c.get("evidence")
+            if ev and m != "base" and (r["flags"].get(m) or r["conflict_expected"]):
+                flags += (f"; broken first by `{ev['clause']}` from step {ev['median_step']} (median; "
+                          f"{ev['episodes']} of {ev['violated']} violated episodes)")
             lines.append(f"| `{r['formula']}` | {r['reading']} | {label(m)} | {_pct(c['reading'])} | {_pct(c.get('vacuous'))} "
                          f"| {_pct(c['success'])} |"
                          + "".join(f" {_pct(c.get(k))} |" for _, k in rates)

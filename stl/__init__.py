@@ -22,6 +22,7 @@ from stl.formula import (
     Predicate,
     Since,
     Until,
+    clauses,
     conjunction,
     held_antecedents,
     normalize,
@@ -30,6 +31,6 @@ from stl.parser import parse
 
 __all__ = [
     "Always", "And", "Comparison", "Eventually", "Formula", "Held", "Historically", "HorizonError", "Implies",
-    "MissingSignalError", "Not", "Once", "Or", "Predicate", "STLSyntaxError", "Since", "Until", "conjunction",
+    "MissingSignalError", "Not", "Once", "Or", "Predicate", "STLSyntaxError", "Since", "Until", "clauses", "conjunction",
     "held_antecedents", "normalize", "parse",
 ]

@@ -223,7 +223,7 @@ class _WindowExtremum(torch.autograd.Function):
         x, out, first = ctx.saved_tensors
         a, b, pad, ties = ctx.args
         m, n = x.shape[-1], out.shape[-1]
-        gx = g.new_zeros(*out.shape[:-1], n + b + 1)
+        gx = g.new_zeros(*out.shape[:-1], max(m, n + b + 1))  # x may hold more steps than the windows read
         if not ties:
             gx[..., a:].scatter_add_(-1, first, g)
             return gx[..., :m], None, None, None, None, None
@@ -448,6 +448,17 @@ def held_antecedents(formula: Formula) -> Formula:
         if isinstance(v, Formula):
             fields[k] = held_antecedents(v)
     return type(formula)(**fields)
+
+
+def clauses(formula: Formula) -> list[Formula]:
+    """The conjuncts of a formula whose robustness is their minimum: an ``And`` split into its
+    sides, and ``G[a,b](x & y)`` into ``G[a,b] x`` and ``G[a,b] y`` (always distributes over and),
+    recursively. A formula of one clause gives ``[formula]``."""
+    if isinstance(formula, And):
+        return clauses(formula.left) + clauses(formula.right)
+    if isinstance(formula, Always) and isinstance(formula.phi, And):
+        return [Always(c, formula.a, formula.b) for c in clauses(formula.phi)]
+    return [formula]
 
 
 # ---------------------------------------------------------------------------------------

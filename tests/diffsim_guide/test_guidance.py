@@ -8,7 +8,7 @@ import torch
 import stl
 from diffsim_guide.dynamics import available, make_dynamics
 from diffsim_guide.dynamics.learned import LearnedDynamics
-from diffsim_guide.guidance import Objective, Request, Sampler
+from diffsim_guide.guidance import Objective, Request, Sampler, keeps_task
 from diffsim_guide.policy import DiffusionPolicy, PolicyConfig
 from diffsim_guide.types import Dynamics, GuidanceConfig
 from eval.tasks.toy import TASK as TOY
@@ -320,6 +320,76 @@ def test_progress_keep_lets_a_wish_slow_the_task_by_that_share(policy):
             decisions[keep, seed] = rec.declined_progress
     assert any(decisions[1.0, s] for s in range(6))
     assert all(decisions[1.0, s] >= decisions[0.5, s] >= decisions[0.0, s] for s in range(6))  # a lower share declines less
+
+
+def test_keeps_task_the_rule_and_the_budget():
+    """keeps_task by hand: progress is minus the way left (0 at success). The rule compares the
+    ends; the budget keeps a candidate that falls short where its pace over the prediction
+    (metres a step) covers the way left within the share of the steps left after it."""
+    H = 5
+    ref = torch.tensor([[-1.0, -0.9, -0.8, -0.7, -0.6]])  # 0.1 a step
+    slow = torch.tensor([[-1.0, -0.99, -0.98, -0.97, -0.96]])  # 0.01 a step: 0.96 m left, 96 steps at that pace
+    stall = torch.full((1, H), -1.0)
+    done = torch.tensor([[-0.1, -0.05, 0.0, 0.0, 0.0]])
+    cfg = GuidanceConfig(progress_tol=0.02, progress_keep=0.5)
+    assert keeps_task(cfg, torch.cat([ref, slow, stall, done]), ref)[0].tolist() == [True, False, False, True]
+    budget = GuidanceConfig(progress_tol=0.02, progress_keep=0.5, progress_budget=0.5)
+    for steps_left, slow_kept in ((5 + 2 * 96, True), (5 + 2 * 96 - 2, False)):
+        left = torch.full((4,), steps_left)
+        keeps, budgeted = keeps_task(budget, torch.cat([ref, slow, stall, done]), ref, left)
+        assert keeps.tolist() == [True, slow_kept, False, True]  # a stall has no pace: never kept by the budget
+        assert budgeted.tolist() == [False, slow_kept, False, False]  # kept by the budget alone
+    assert keeps_task(budget, slow, ref)[0].tolist() == [False]  # no steps left known: the rule alone
+
+
+def test_the_budget_lets_a_slow_wish_run_while_there_is_time(policy):
+    """A wish that slows the task is declined by the rule; with a budget it runs while, at its
+    predicted pace, the way left fits the steps left, and the record says it ran on the budget;
+    with no room after the prediction the rule decides again. (The progress here gains 1 cm a
+    step whatever the chunk, and x a tenth of that: every chunk has a pace, the wish lowers x.)"""
+    phi = stl.parse("G(x < 0.1)")
+    progress = lambda sig: 0.01 * torch.arange(sig["x"].shape[-1]) + 0.1 * sig["x"] - 2.0  # noqa: E731
+    out = {}
+    for budget, steps_left in ((None, 10_000), (1.0, 10_000), (1.0, 17)):
+        cfg = GuidanceConfig(margin=None, progress_tol=0.0, progress_keep=1.0, progress_budget=budget)
+        s = Sampler(policy, "guided", Objective(policy, Integrator(), phi, cfg, {"x": 0.1}, progress), cfg)
+        out[budget, steps_left] = [
+            s.sample_many([Request(OBS, torch.Generator().manual_seed(seed), 0.0, steps_left=steps_left)])[0][1]
+            for seed in range(6)]
+    short = [r.declined_progress for r in out[None, 10_000]]
+    assert any(short)  # the rule alone declines some
+    budgeted = [r.budgeted for r in out[1.0, 10_000]]
+    assert budgeted == short  # the budget keeps exactly those (each has a pace, and the time)
+    assert not any(r.declined_progress for r in out[1.0, 10_000])
+    assert all(r.progress_guided < r.progress_own for r, b in zip(out[1.0, 10_000], budgeted) if b)
+    # one step left after the prediction: no room, the rule's decisions again
+    assert [r.declined_progress for r in out[1.0, 17]] == short and not any(r.budgeted for r in out[1.0, 17])
+
+
+def test_rank_keeps_task_ranks_only_draws_that_keep_the_rule(policy):
+    """rank_keeps_task: the best draw among those whose predicted progress keeps the rule against
+    the first draw; without it, the best of all (the paper's baseline)."""
+    phi = stl.parse("G(x < -0.3)")  # the wish: x low; progress: x high
+    progress = lambda sig: sig["x"]  # noqa: E731
+    N = 10
+    seen_refusal = False
+    for seed in range(4):
+        draws = policy.sample(OBS, generator=torch.Generator().manual_seed(seed), num_samples=N)
+        x = torch.stack([Integrator().rollout(0.0, d[None])["x"][0] for d in draws])
+        rhos = torch.tensor([_rho(phi, 0.0, d) for d in draws])
+        made = (x[0, -1] - x[0, 0]).clamp(min=0.0)
+        ok = x[:, -1] >= x[0, -1] - 0.01 - 0.5 * made
+        ok[0] = True
+        for protect in (False, True):
+            cfg = GuidanceConfig(rank_samples=N, progress_tol=0.01, progress_keep=0.5, rank_keeps_task=protect)
+            s = Sampler(policy, "rank", Objective(policy, Integrator(), phi, cfg, progress=progress), cfg)
+            chunk, rec = s.sample(OBS, 0.0, torch.Generator().manual_seed(seed))
+            want = torch.where(ok, rhos, -math.inf).max() if protect else rhos.max()
+            assert _rho(phi, 0.0, chunk) == pytest.approx(float(want), abs=1e-5)
+            if protect:
+                assert rec.declined_progress == bool(rhos.max() > want + 1e-6)
+                seen_refusal |= rec.declined_progress
+    assert seen_refusal
 
 
 @pytest.fixture

@@ -21,10 +21,23 @@ def test_receding_and_episode_readings_by_hand():
     s = score_episode(stl.parse("G(x < 5)"), _trace(), success_at=24, every=8, horizon=16)
     assert s["span"] == 26 == task_span(30, 24)
     # chunk starts 0, 8, 16, 24 see states 1-16, 9-24, 17-25 (cut at the span), 25: robustness 5, -2, -2, 5
-    assert s["receding"] == {"satisfied": False, "chunks": 4, "chunks_satisfied": 2, "robustness": -2.0}
+    assert s["receding"] == {"satisfied": False, "chunks": 4, "chunks_satisfied": 2, "robustness": -2.0,
+                             "first_violation": {"step": 8, "clause": "(G (x < 5.0))"}}
     assert s["episode"] == {"satisfied": False, "robustness": -2.0}
     never = score_episode(stl.parse("G(x < 5)"), _trace(), success_at=None, every=8, horizon=16)
     assert never["span"] == 30 and never["receding"]["robustness"] == -4.0 and never["episode"]["robustness"] == -4.0
+
+
+def test_the_first_violation_names_the_clause_that_breaks():
+    """G(x < 5 & y > 0) & F[0,3](y > 10): the first violated chunk start and the clause lowest there
+    (stl.clauses splits the conjunction, and the always over it)."""
+    x = _trace()
+    sig = {"x": x["x"], "y": np.where(np.arange(30) >= 20, -1.0, 20.0)}
+    s = score_episode(stl.parse("G(x < 5 & y > 0) & F[0,3](y > 10)"), sig, success_at=None, every=8, horizon=16)
+    assert s["receding"]["first_violation"] == {"step": 8, "clause": "(G (x < 5.0))"}
+    late = score_episode(stl.parse("G(y > -5) & F[0,3](y > 10)"), sig, success_at=None, every=8, horizon=16)
+    assert late["receding"]["first_violation"] == {"step": 24, "clause": "(F[0,3] (y > 10.0))"}  # 24 sees 25-28
+    assert "first_violation" not in score_episode(stl.parse("G(x < 100)"), sig, None, 8, 16)["receding"]
 
 
 def test_a_wish_that_holds_and_a_deadline():

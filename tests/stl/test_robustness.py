@@ -257,3 +257,12 @@ def test_held_antecedents_keep_the_robustness_and_guide_only_the_consequent():
         if semantics == "smooth":  # guided: the max shares its gradient with the antecedent too
             assert g_free[0].abs().sum() > 0
     assert str(held) == str(phi) and held.horizon == phi.horizon
+
+
+def test_an_always_over_a_past_window_has_a_gradient_at_time_zero():
+    """G(H[2,inf](x > 0)) on 10 steps, exact: the inner window reads a trace longer than its own
+    windows (a backward that returned a gradient of the windows' length failed here)."""
+    x = torch.zeros(1, 10, requires_grad=True)
+    rho = stl.parse("G(H[2,inf](x > 0))").robustness({"x": x}, semantics="exact")
+    (g,) = torch.autograd.grad(rho.sum(), x)
+    assert g.shape == x.shape and torch.isfinite(g).all() and float(g.sum()) == pytest.approx(1.0)
