@@ -16,8 +16,8 @@ from diffsim_guide.checkpoint import load_policy
 from diffsim_guide.dynamics import make_dynamics
 from diffsim_guide.guidance import Objective, Sampler
 from diffsim_guide.types import GuidanceConfig
-from eval.tasks.robomimic import episode_arrays, load_arrays, read_dataset
 from eval.tasks.can import TASK
+from eval.tasks.robomimic import episode_arrays, load_arrays, read_dataset
 
 
 def main():

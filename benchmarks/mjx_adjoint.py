@@ -27,8 +27,8 @@ def _cases(args):
     if args.cases:
         return load_cases(args.cases)[: args.states]
     from eval.fidelity import demo_starts, record_cases
-    from eval.tasks.robomimic import read_dataset
     from eval.tasks.can import TASK
+    from eval.tasks.robomimic import read_dataset
 
     eps, _ = read_dataset(TASK.default_valid_data, TASK.state_layout, split="valid")
     return record_cases(TASK, demo_starts(eps, args.states, TASK.prediction_horizon), TASK.prediction_horizon)

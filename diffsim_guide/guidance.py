@@ -94,6 +94,7 @@ def keeps_task(cfg: GuidanceConfig, p: torch.Tensor, p_ref: torch.Tensor,
     left at its end takes at most that share of the episode's steps left after the prediction
     (a slow wish obeyed while there is time; a stall has no pace and is declined). Returns
     (keeps [n], kept by the budget alone [n])."""
+    assert cfg.progress_tol is not None, "keeps_task needs the progress rule (progress_tol)"
     made = (p_ref[:, -1] - p_ref[:, 0]).clamp(min=0.0)
     rule = p[:, -1] >= p_ref[:, -1] - cfg.progress_tol - (1.0 - cfg.progress_keep) * made
     if cfg.progress_budget is None or steps_left is None:
@@ -328,24 +329,28 @@ class Sampler:
     def _protects_task(self, obj: "Objective") -> bool:
         return self.cfg.progress_tol is not None and obj.progress is not None
 
+    def _objective(self) -> "Objective":
+        assert self.objective is not None, "rank and guided sample with an objective (__init__ checks it)"
+        return self.objective
+
     def _rank(self, obs, gens, requests, recs) -> list[torch.Tensor]:
         """The draw of highest robustness; with ``rank_keeps_task``, among the draws that keep the
         task against the first (``keeps_task``; the first always qualifies and wins ties)."""
-        cfg, N, E = self.cfg, self.cfg.rank_samples, len(requests)
+        cfg, N, E, objective = self.cfg, self.cfg.rank_samples, len(requests), self._objective()
         chunks = self.policy.sample(obs, generator=gens, num_samples=N)  # [E * N, H, A], episode by episode
         tg = time.perf_counter()
         start, history = self._per_row(requests, "start", N), self._per_row(requests, "history", N)
         a_norm = self.policy.action_normalizer.normalize(chunks)
-        protect = cfg.rank_keeps_task and self._protects_task(self.objective)
+        protect = cfg.rank_keeps_task and self._protects_task(objective)
         if protect:
-            J, progress = self.objective.measure(start, a_norm, history)
+            J, progress = objective.measure(start, a_norm, history)
             p = progress.view(E, N, -1)
             left = self._steps_left(requests, N)
             keeps, budgeted = keeps_task(cfg, progress, p[:, 0].repeat_interleave(N, 0), left)
             keeps, budgeted = keeps.view(E, N), budgeted.view(E, N)
             keeps[:, 0] = True
         else:
-            J = self.objective(start, a_norm, semantics="exact", history=history)
+            J = objective(start, a_norm, semantics="exact", history=history)
         J = J.view(E, N)
         scores = torch.nan_to_num(J, nan=-math.inf)
         if protect:
@@ -363,7 +368,7 @@ class Sampler:
         return [chunks[e * N + int(best[e])] for e in range(E)]
 
     def _guided(self, obs, gens, requests, recs) -> list[torch.Tensor]:
-        cfg, obj = self.cfg, self.objective
+        cfg, obj = self.cfg, self._objective()
         K = cfg.judge_samples if self.refine is not None else 1  # guided chunks an episode, judged by refine
         E = len(requests) * K  # rows: each episode's K consecutive
         start, history = self._per_row(requests, "start", K), self._per_row(requests, "history", K)
@@ -416,7 +421,7 @@ class Sampler:
                     recs[e // K].rho_denoised = float(rho[e])  # (K > 1: the episode's last row's)
             still = []
             for n, e in enumerate(live):
-                if not finite[n]:
+                if g is None or not finite[n]:
                     recs[e // K].skipped_nonfinite += 1  # the same chunk would give the same gradient again
                 elif bool(g[n].any()):  # else above the margin (or a flat objective): nothing changes
                     a_norm[e] = (a_norm[e] + cfg.final_lr * g[n]).clamp(-1.0, 1.0)

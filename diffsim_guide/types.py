@@ -24,6 +24,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 import torch
 
+
 class SetupError(RuntimeError):
     """This machine lacks what a command needs (a package, a system library): refused before any
     work, as bad input is (the command line's exit 2), unlike a failure during the work."""

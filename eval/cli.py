@@ -19,13 +19,13 @@ from eval import threads
 threads.environ()  # before numpy loads (eval/threads.py)
 
 import argparse  # noqa: E402
-import os  # noqa: E402
 import json  # noqa: E402
 import logging  # noqa: E402
+import os  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 from dataclasses import dataclass  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 from diffsim_guide import jsonio  # noqa: E402
 
@@ -608,8 +608,8 @@ def cmd_compare_gradients(args) -> int:
 
     from diffsim_guide.checkpoint import load_policy
     from diffsim_guide.types import SimConfig
-    from eval.config import EvalConfig
     from eval.compare_gradients import compare, write_report
+    from eval.config import EvalConfig
 
     task = _task(args)
     _at_least("--states", args.states)

@@ -14,8 +14,8 @@ import json
 import logging
 import multiprocessing as mp
 import os
-import sys
 import queue
+import sys
 import time
 from dataclasses import asdict
 from pathlib import Path

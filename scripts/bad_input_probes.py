@@ -15,10 +15,18 @@ import torch
 
 W = tempfile.mkdtemp(prefix="probes-")
 MARK = f"{W}/MARKER"
+
+
 class P:
-    def __reduce__(self): return os.system, (f"touch {MARK}",)
-ck = torch.load("checkpoints/policy.pt", weights_only=True); ck["x"] = P(); torch.save(ck, f"{W}/evil.pt")
-with lzma.open(f"{W}/evil.pkl.xz", "wb") as f: pickle.dump([P()], f)
+    def __reduce__(self):
+        return os.system, (f"touch {MARK}",)
+
+
+ck = torch.load("checkpoints/policy.pt", weights_only=True)
+ck["x"] = P()
+torch.save(ck, f"{W}/evil.pt")
+with lzma.open(f"{W}/evil.pkl.xz", "wb") as f:
+    pickle.dump([P()], f)
 open(f"{W}/notlzma.npz", "wb").write(b"junk")
 os.makedirs(f"{W}/dir", exist_ok=True)
 open(f"{W}/c.last.pt", "wb").write(b"corrupt")

@@ -35,7 +35,7 @@ import dataclasses
 import functools
 import math
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import torch
 
@@ -435,6 +435,12 @@ class Held(Formula):
         return str(self.child)
 
 
+def _node(formula: Formula) -> Any:
+    """A formula as the dataclass every concrete node is (``dataclasses.fields`` reads it)."""
+    assert dataclasses.is_dataclass(formula), type(formula)
+    return formula
+
+
 def held_antecedents(formula: Formula) -> Formula:
     """The same formula, the same robustness, with every implication's antecedent ``Held``: a
     gradient ascent on it can raise an implication only through its consequent, never by
@@ -443,7 +449,7 @@ def held_antecedents(formula: Formula) -> Formula:
         return Implies(Held(held_antecedents(formula.left)), held_antecedents(formula.right))
     if not formula.children or isinstance(formula, Held):
         return formula
-    fields = {f.name: getattr(formula, f.name) for f in dataclasses.fields(formula)}
+    fields = {f.name: getattr(formula, f.name) for f in dataclasses.fields(_node(formula))}
     for k, v in fields.items():
         if isinstance(v, Formula):
             fields[k] = held_antecedents(v)
@@ -485,7 +491,7 @@ class _Temporal(Formula):
 
     @property
     def bounded_horizon(self) -> int:
-        own = self.a if self.b == math.inf else self.b
+        own = self.a if self.b == math.inf else int(self.b)
         return own + self.phi.bounded_horizon
 
 
@@ -548,7 +554,7 @@ class Until(_BinaryTemporal):
 
     @property
     def bounded_horizon(self) -> int:
-        own = self.a if self.b == math.inf else self.b
+        own = self.a if self.b == math.inf else int(self.b)
         return own + max(self.phi.bounded_horizon, self.psi.bounded_horizon)
 
     def _eval(self, sig, ctx, n):
@@ -658,7 +664,7 @@ def normalize(formula: Formula, scales: Mapping[str, float]) -> Formula:
         return dataclasses.replace(formula, scale=float(scales.get(formula.name, 1.0)))
     if not formula.children:
         return formula
-    fields = {f.name: getattr(formula, f.name) for f in dataclasses.fields(formula)}
+    fields = {f.name: getattr(formula, f.name) for f in dataclasses.fields(_node(formula))}
     for k, v in fields.items():
         if isinstance(v, Formula):
             fields[k] = normalize(v, scales)

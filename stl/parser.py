@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 import re
 from dataclasses import dataclass
+from typing import NoReturn
 
 from stl.errors import STLSyntaxError
 from stl.formula import (
@@ -98,6 +99,7 @@ def _tokenize(text: str) -> list[_Tok]:
             col = pos + 1 + (len(text[pos:]) - len(text[pos:].lstrip()))
             raise STLSyntaxError(f"unexpected character {text[col - 1]!r}", text, col)
         kind = m.lastgroup
+        assert kind is not None  # every alternative of _TOKEN is a named group
         val = m.group(kind)
         col = m.start(kind) + 1
         if kind == "id" and val in _KEYWORDS:
@@ -137,7 +139,7 @@ class _Parser:
         self.i += 1
         return t
 
-    def error(self, msg: str, tok: _Tok | None = None):
+    def error(self, msg: str, tok: _Tok | None = None) -> NoReturn:
         tok = tok or self.tok
         found = "end of formula" if tok.kind == "end" else repr(tok.text)
         raise STLSyntaxError(f"{msg}, found {found}", self.text, tok.col)

@@ -21,6 +21,7 @@ from torch import nn
 from diffsim_guide.policy.networks import ConditionalUnet1D, MLPDenoiser
 from diffsim_guide.policy.normalizer import MinMaxNormalizer
 
+
 @dataclass
 class PolicyConfig:
     obs_keys: tuple = ()  # the task's observation keys, concatenated in this order
@@ -104,7 +105,7 @@ class DiffusionPolicy(nn.Module):
         self,
         obs: torch.Tensor,
         *,
-        generator: torch.Generator | list[torch.Generator] | None = None,
+        generator: torch.Generator | list[torch.Generator | None] | None = None,
         num_samples: int = 1,
         guide: Callable[[StepInfo], torch.Tensor | None] | None = None,
         sampler: str | None = None,

@@ -17,9 +17,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from diffsim_guide.policy.diffusion import DiffusionPolicy, PolicyConfig
 from diffsim_guide.checkpoint import load_plain, save_trained
 from diffsim_guide.device import pick_device
+from diffsim_guide.policy.diffusion import DiffusionPolicy, PolicyConfig
 from learned_wm.train import TrainingRun
 
 log = logging.getLogger(__name__)

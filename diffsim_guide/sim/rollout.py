@@ -12,7 +12,6 @@ from functools import partial
 from typing import Callable, NamedTuple
 
 import numpy as np
-
 import torch
 
 from diffsim_guide.sim.controller import ControllerParams

@@ -20,8 +20,8 @@ import numpy as np
 
 from diffsim_guide.sim.mujoco_engine import MujocoEngine, physics_model
 from eval.fidelity import demo_starts
-from eval.tasks.robomimic import read_dataset
 from eval.tasks import get_task
+from eval.tasks.robomimic import read_dataset
 
 
 def main():

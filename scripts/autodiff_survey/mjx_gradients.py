@@ -23,9 +23,8 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-
-from mjx_case import mjx_rollout, prepared_model, scene_options
 from common import attempt, c_rollout, case_start
+from mjx_case import mjx_rollout, prepared_model, scene_options
 
 STEPS = (1e-6, 1e-4, 1e-2)
 CHECK = 1e-3

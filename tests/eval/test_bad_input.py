@@ -167,8 +167,9 @@ def test_a_formula_of_2000_conjuncts_runs_from_the_command_line(toy_eval, capsys
     monkeypatch.setattr("eval.runner.run_evaluation", lambda task, cfg, *a, **k: ran.append(cfg) or [])
     flat = " & ".join(["G(hand_y < 0.5)"] * 2000)
     assert main(argv + ["--methods", "base", "--spec", flat]) == 0, capsys.readouterr().err
-    import stl
     import torch
+
+    import stl
 
     (cfg,) = ran  # the run got the whole formula, and it scores a trace
     assert cfg.spec == flat

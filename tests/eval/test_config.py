@@ -95,8 +95,8 @@ def test_a_missing_configuration_or_an_unknown_gap_is_refused():
 
 
 def test_a_changed_lockstep_group_is_refused(tmp_path, monkeypatch):
-    from tests.eval.test_runner import FakeRunner
     from eval.tasks.toy import TASK as TOY
+    from tests.eval.test_runner import FakeRunner
 
     monkeypatch.setattr(runner, "Runner", FakeRunner)
     FakeRunner.crash = False

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 
 from diffsim_guide import jsonio
-from eval.tasks.demo_tools import collect
 from eval.tasks.can.demonstrator import (
     DEFAULT_MIXTURE,
     ScriptedExpert,
@@ -21,6 +20,7 @@ from eval.tasks.can.env import HORIZON, CanEnv
 from eval.tasks.can.metrics import LIMIT_DEG, episode_tilt_stats
 from eval.tasks.can.signals import STATE_LAYOUT
 from eval.tasks.can.task import TASK
+from eval.tasks.demo_tools import collect
 from eval.tasks.robomimic import Episode, write_dataset
 
 log = logging.getLogger(__name__)

@@ -23,7 +23,6 @@ from eval.tasks.can.signals import (
 from eval.tasks.demo_tools import parse_weights
 from eval.tasks.signal_ops import angle_between, hand_way
 
-
 CONTACT_M = 0.05  # the grasp: the hand within this distance of the can's centre (the world model's weighting)
 REST_HEIGHT_M = 0.04  # can_height of the can standing on the floor of a bin
 APPROACH_M = 0.10  # phase_of's approach: the hand within this distance of the can, not grasping

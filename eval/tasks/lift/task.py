@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from eval.tasks.demo_tools import parse_weights
 from eval.tasks.lift import metrics
 from eval.tasks.lift.env import LIFT_M
 from eval.tasks.lift.signals import SIGNAL_TABLE, SLICES, STATE_DIM, STATE_LAYOUT, WM_MODELED, lift_signals
-from eval.tasks.demo_tools import parse_weights
 from eval.tasks.signal_ops import angle_between, hand_way
 
 CONTACT_M = 0.05  # the grasp: the hand within this distance of the cube's centre (the world model's weighting)

@@ -6,10 +6,10 @@ import h5py
 import numpy as np
 import pytest
 
-from eval.tasks.can.env import CanEnv
-from eval.tasks.robomimic import export_arrays, load_arrays, read_dataset, write_dataset
 from eval.tasks.can.demos import DemoNoise, record_demo
+from eval.tasks.can.env import CanEnv
 from eval.tasks.can.signals import STATE_LAYOUT
+from eval.tasks.robomimic import export_arrays, load_arrays, read_dataset, write_dataset
 
 
 @pytest.fixture(scope="module")

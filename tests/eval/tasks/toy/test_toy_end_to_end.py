@@ -68,8 +68,8 @@ def test_fidelity_check_of_the_toy_scene_matches_to_rounding(toy_run):
 
 def test_gradient_comparison_over_the_toy_task(toy_run, tmp_path):
     from diffsim_guide.checkpoint import load_policy
-    from eval.config import EvalConfig
     from eval.compare_gradients import compare, write_report
+    from eval.config import EvalConfig
     from eval.tasks.robomimic import read_dataset
     from eval.tasks.toy import TASK
 
@@ -88,8 +88,8 @@ def test_gradient_comparison_with_the_autodiff_column_resumes(toy_run, tmp_path)
     it is the gradient that small-step central differences estimate; a second run keeps the rows."""
     pytest.importorskip("mujoco.mjx")
     from diffsim_guide.checkpoint import load_policy
-    from eval.config import EvalConfig
     from eval.compare_gradients import compare, write_report
+    from eval.config import EvalConfig
     from eval.tasks.robomimic import read_dataset
     from eval.tasks.toy import TASK
 
