@@ -12,14 +12,13 @@ def training_curves(history: dict, path, title: str) -> None:
 
     ``history``: ``step``, ``loss`` and optionally ``valid_step``, ``valid_loss`` (lists)."""
     try:
-        import matplotlib
+        from matplotlib.figure import Figure
     except ImportError:  # e.g. on a bare GPU machine: the history is in the .train.json
         log.warning("matplotlib missing: no plot %s", path)
         return
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
     ax.plot(history["step"], history["loss"], label="train (smoothed)")
     if history.get("valid_loss"):
         ax.plot(history["valid_step"], history["valid_loss"], "o-", label="valid")
@@ -30,4 +29,3 @@ def training_curves(history: dict, path, title: str) -> None:
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)

@@ -262,10 +262,7 @@ def summarize(report: dict) -> dict:
 
 
 def write_report(report: dict, out_dir) -> dict:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -273,7 +270,8 @@ def write_report(report: dict, out_dir) -> dict:
     (out_dir / "gradients.json").write_text(jsonio.dumps({**report, "summary": summ}, indent=1))
     rows = report["rows"]
     fd_keys = _estimators(rows)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    fig = Figure(figsize=(10, 3.6))
+    axes = fig.subplots(1, 2)
     phases = _phases(rows)
     signal = sorted(rows[0]["errors"])[0] if rows else ""
     for ph in phases:
@@ -292,7 +290,6 @@ def write_report(report: dict, out_dir) -> dict:
     axes[1].legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(out_dir / "gradients.png", dpi=120)
-    plt.close(fig)
     lines = [f"# Learned vs simulated gradients: `{report['spec']}`", "",
              f"{len(report['rows'])} states ({sum(any(k in r for k in fd_keys) for r in report['rows'])} with full "
              f"simulator gradients; {report['states']} drawn at most)"

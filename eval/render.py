@@ -191,15 +191,13 @@ def strip(clips: list[Clip], path: Path, columns: int = 6, phase: str = "transpo
     """A PNG of frames at ``columns`` fixed steps, one row a method (the first clip on top):
     the steps spread over the span in which any clip is in ``phase`` (the whole episode where
     none is). Returns the steps."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     inside = [s for c in clips for s, p in zip(c.steps, c.phases) if p == phase]
     lo, hi = (min(inside), max(inside)) if inside else (0, max(c.steps[-1] for c in clips))
     steps = sorted({int(round(x)) for x in np.linspace(lo, hi, columns)})
-    fig, axes = plt.subplots(len(clips), len(steps), figsize=(1.9 * len(steps), 1.75 * len(clips) + 0.3), squeeze=False)
+    fig = Figure(figsize=(1.9 * len(steps), 1.75 * len(clips) + 0.3))
+    axes = fig.subplots(len(clips), len(steps), squeeze=False)
     for r, c in enumerate(clips):
         for j, step in enumerate(steps):
             ax = axes[r, j]
@@ -217,7 +215,6 @@ def strip(clips: list[Clip], path: Path, columns: int = 6, phase: str = "transpo
     fig.suptitle(f"seed {clips[0].seed}: {phase}" if inside else f"seed {clips[0].seed}", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
-    plt.close(fig)
     return steps
 
 

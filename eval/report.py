@@ -224,20 +224,13 @@ def write_report(episodes: list[dict], task: Task, out_dir, spec: str | None = N
     return summary
 
 
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_robustness(episodes: list[dict], summary: dict, path) -> None:
     """Predicted robustness per chunk (guided and ranked methods): the policy's own chunk and
     the executed one, in signal scales (the formula's own units with --no-normalize)."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 3.8))
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7, 3.8))
+    ax = fig.subplots()
     methods = [m for m in summary if m != "base"]
     for m in methods:
         chunks = [c for e in episodes if e["method"] == m for c in e["chunks"] if c.get("guided", True)]
@@ -259,15 +252,16 @@ def plot_robustness(episodes: list[dict], summary: dict, path) -> None:
         ax.text(0.5, 0.5, "no guided or ranked method in this run", ha="center", va="center", transform=ax.transAxes)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def plot_table(summary: dict, task: Task, path) -> None:
     """The table's columns as bars, one panel each."""
-    plt = _pyplot()
+    from matplotlib.figure import Figure
+
     cols = _columns(task, summary)[:-1]
     methods = list(summary)
-    fig, axes = plt.subplots(1, len(cols), figsize=(3.3 * len(cols), 3.2), squeeze=False)
+    fig = Figure(figsize=(3.3 * len(cols), 3.2))
+    axes = fig.subplots(1, len(cols), squeeze=False)
     for ax, (title, key, fmt) in zip(axes[0], cols):
         scale = 100 if fmt == "pct" else 1
         vals = [_get(summary[m], key) for m in methods]
@@ -281,7 +275,6 @@ def plot_table(summary: dict, task: Task, path) -> None:
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def rebuild_report(run_dir, out_dir) -> tuple[dict, Task]:

@@ -54,12 +54,10 @@ def prediction_errors(wm: WorldModel, states, actions, signal_fn: Callable, sign
 def plot_errors(reports: dict, path, panels: tuple) -> None:
     """reports: label -> prediction_errors(...) output; panels: ((key, unit, scale), ...), one
     panel each (a signal's or a group's error, times ``scale`` in ``unit``)."""
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.5 * len(panels), 3.5), squeeze=False)
+    fig = Figure(figsize=(4.5 * len(panels), 3.5))
+    axes = fig.subplots(1, len(panels), squeeze=False)
     for ax, (key, unit, scale) in zip(axes[0], panels):
         for label, r in reports.items():
             steps = np.arange(1, r["horizon"] + 1)
@@ -71,4 +69,3 @@ def plot_errors(reports: dict, path, panels: tuple) -> None:
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)

@@ -10,12 +10,10 @@ def band_plot(episodes: list[dict], methods: list[str], key: str, limit: float, 
     """Per method, the median and 10-90% band of ``episode[key][start:end]`` over the episodes'
     ``window`` (aligned at its start), where at least a quarter of them remain; a dashed line at
     ``limit``."""
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 3.8))
+    fig = Figure(figsize=(7, 3.8))
+    ax = fig.subplots()
     for m in methods:
         traces = [np.array(e[key][e["window"][0]:e["window"][1]]) for e in episodes
                   if e["method"] == m and e["window"][1] > e["window"][0]]
@@ -37,4 +35,3 @@ def band_plot(episodes: list[dict], methods: list[str], key: str, limit: float, 
         ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)

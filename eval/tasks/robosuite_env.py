@@ -15,12 +15,13 @@ from __future__ import annotations
 import copy
 import logging
 import os
+import sys
 from contextlib import contextmanager
 
 import numpy as np
 
 from diffsim_guide.sim.controller import ControllerParams
-from diffsim_guide.types import Scene, SimState
+from diffsim_guide.types import Scene, SetupError, SimState
 from eval.tasks.robomimic import state_from_obs
 
 # robosuite's notes at every import, about optional parts this project does not use
@@ -34,8 +35,16 @@ class _StartupNotes(logging.Filter):
 
 def quiet_robosuite():
     """Before robosuite's first import: its startup notes dropped (a filter on its logger, which
-    keeps every other message), its INFO lines off, and an offscreen GL default."""
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    keeps every other message), its INFO lines off, and the offscreen GL backend the videos would
+    choose (``eval.render.choose_backend``: OSMesa on a machine without an NVIDIA device), where
+    the user set none; EGL where neither library is found (robosuite imports MuJoCo's GL)."""
+    if "MUJOCO_GL" not in os.environ and "mujoco" not in sys.modules:
+        from eval.render import choose_backend
+
+        try:
+            choose_backend()
+        except SetupError:
+            os.environ["MUJOCO_GL"] = "egl"
     logger = logging.getLogger("robosuite_logs")  # the logger robosuite's log_utils configures at import
     if not any(isinstance(f, _StartupNotes) for f in logger.filters):
         logger.addFilter(_StartupNotes())

@@ -179,12 +179,10 @@ def generate(num: int, out, seed: int = 0, mixture: dict | None = None, workers:
 
 
 def _tilt_histogram(tilts, modes, path):
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig = Figure(figsize=(6, 3.5))
+    ax = fig.subplots()
     bins = np.linspace(0, max(35.0, float(np.max(tilts)) + 1), 36)
     for m in sorted(set(modes)):
         ax.hist([t for t, mm in zip(tilts, modes) if mm == m], bins=bins, alpha=0.7, label=m)
@@ -194,4 +192,3 @@ def _tilt_histogram(tilts, modes, path):
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)

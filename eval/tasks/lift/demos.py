@@ -99,12 +99,10 @@ def generate(num: int, out, seed: int = 0, mixture: dict | None = None, workers:
 
 def _modes_plot(kept: list[dict], path) -> None:
     """The demonstrations' maximum tilt against maximum height, one colour a mode."""
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    fig = Figure(figsize=(5.5, 3.8))
+    ax = fig.subplots()
     for m in sorted({k["mode"] for k in kept}):
         ks = [k for k in kept if k["mode"] == m]
         ax.scatter([k["max_height_m"] for k in ks], [k["max_tilt_deg"] for k in ks], s=12, label=f"{m} ({len(ks)})")
@@ -114,4 +112,3 @@ def _modes_plot(kept: list[dict], path) -> None:
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
-    plt.close(fig)
