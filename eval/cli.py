@@ -48,7 +48,8 @@ def _task(args):
 
 # what one command can do on one machine: a count beyond these is a typo, refused before any work
 LIMITS = {"--episodes": 100_000, "--states": 10_000, "--full": 10_000, "--first-state": 10_000,
-          "--workers": 256, "--lockstep": 1024, "--rank-samples": 4096, "--num": 100_000}
+          "--workers": 256, "--lockstep": 1024, "--rank-samples": 4096, "--num": 100_000,
+          "--final-steps": 1000, "--sim-samples": 4096}
 
 
 def _at_least(name: str, value: int, low: int = 1) -> None:
@@ -243,6 +244,11 @@ def _eval_config(args, task, **extra):
 
     if args.last_k < 0:
         raise ValueError(f"--last-k must be 0 (every step) or a positive count, got {args.last_k}")
+    _at_least("--final-steps", args.final_steps, 0)
+    _at_least("--sim-samples", args.sim_samples)
+    if args.no_progress and args.progress_tol is not None:
+        raise ValueError("--no-progress turns off the progress rule that --progress-tol sets: pass one of them")
+    progress_tol = None if args.no_progress else GuidanceConfig.progress_tol if args.progress_tol is None else args.progress_tol
     _at_least("--rank-samples", args.rank_samples)
     _at_least("--judge-samples", args.judge_samples)
     if args.judge_samples > 64:
@@ -252,7 +258,7 @@ def _eval_config(args, task, **extra):
                               temperature=args.temperature, rank_samples=args.rank_samples, target=args.target,
                               last_k=args.last_k or None, truncate=args.truncate, margin=args.margin,
                               normalize=args.normalize, unit_step=args.unit_step, decline=args.decline,
-                              progress_tol=args.progress_tol, progress_keep=args.progress_keep,
+                              progress_tol=progress_tol, progress_keep=args.progress_keep,
                               progress_budget=args.progress_budget, rank_keeps_task=args.rank_keeps_task,
                               anchor=args.anchor, future=args.future, antecedents=args.antecedents,
                               judge_samples=args.judge_samples, judge_during=args.judge_during,
@@ -755,14 +761,14 @@ def _add_run_options(v) -> None:
                    help="step along the gradient clipped to norm 1 instead of its direction at norm 1")
     v.add_argument("--no-decline", dest="decline", action="store_false",
                    help="execute the guided chunk even where it predicts no better than the policy's own")
-    v.add_argument("--progress-tol", type=float, default=d.progress_tol,
+    v.add_argument("--progress-tol", type=float, default=None,
                    help="decline a guided chunk that predicts more than this less of the task's progress (metres at "
                    "the prediction's end; 'diffsim-guide signals' defines it) than the policy's own chunk"
                    + (f" (default {d.progress_tol})" if d.progress_tol is not None else " (default: not compared)"))
     v.add_argument("--progress-keep", type=float, default=d.progress_keep, metavar="SHARE",
                    help="... and keeps at least this share of the progress the policy's own chunk makes over its "
                    f"prediction (default {d.progress_keep})")
-    v.add_argument("--no-progress", dest="progress_tol", action="store_const", const=None,
+    v.add_argument("--no-progress", action="store_true",
                    help="compare only the formula's robustness, not the task's progress")
     v.add_argument("--progress-budget", type=float, default=d.progress_budget, metavar="SHARE",
                    help="a guided chunk short of the progress rule still runs where, at the pace it predicts, the way "

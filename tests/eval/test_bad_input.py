@@ -355,3 +355,18 @@ def test_a_non_finite_loss_stops_training_with_exit_1_and_no_checkpoint(toy_run,
         err = capsys.readouterr().err
         assert rc == 1 and "the training loss is nan at step" in err, err
         assert not out.exists()
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--final-steps", str(10**9)], "--final-steps must be at most 1,000"),
+    (["--sim-samples", str(10**9)], "--sim-samples must be at most 4,096"),
+    (["--no-progress", "--progress-tol", "0.05"], "--no-progress turns off the progress rule"),
+    (["--progress-budget", "0.5", "--no-progress"], "--progress-budget relaxes the progress rule"),
+    (["--progress-budget", "1.5"], "progress_budget is a share of the steps left"),
+    (["--rank-keeps-task", "--methods", "base", "guided-learned"], "--rank-keeps-task acts only on a rank-"),
+])
+def test_guidance_options_out_of_their_range_are_refused_before_any_work(tmp_path, capsys, extra, message):
+    out = tmp_path / "out"
+    rc = main(["eval", "--task", "toy", "--episodes", "1", "--out", str(out), *extra])
+    assert rc == 2 and message in capsys.readouterr().err
+    assert not out.exists()
