@@ -29,7 +29,8 @@ APPROACH_M = 0.10  # phase_of's approach: the hand within this distance of the c
 # The task's progress (``CanTask.progress``): the way left to robosuite's success, in metres.
 GRASP_M = 0.05  # closing the hand on the can counts as this much of the way
 OPEN_WIDTH_M, HELD_WIDTH_M = 0.08, 0.05  # gripper_width open, and closed on the can (the demonstrations)
-CLEAR_M = 0.14  # can_height that carries the can over the bins' walls (0.08 high) with its base
+CLEAR_M = 0.13  # can_height that carries the can over the bins' walls (0.08 high; the can's base 4 cm below)
+CARRY_M = 1.0  # the carry ahead of a can below the clearance (more than any start's way to the target region)
 WALL_INSET_M = 0.04  # the can's radius and a margin: lowered inside the target region by this much
 IN_BIN_M = BIN_HIGH[2] - TABLE_Z  # can_height below which the can over the region is in the bin (robosuite)
 RELEASE_M = 0.0424  # robosuite counts success once the hand is this far from the can (r_reach < 0.6)
@@ -79,9 +80,10 @@ class CanTask:
     comparison_phases = ("free", "approach", "grasp", "transport", "release")  # phase_of's answers
     camera = "agentview"  # robosuite's front view of both bins (the videos)
     progress_signals = ("can_eef_dist", "gripper_width", "can_x", "can_y", "can_height")
-    progress_definition = ("-(metres left to success): reach and close on the can (the grasp counts "
-                           f"{GRASP_M} m), lift it to {CLEAR_M} m, carry it over the target region, lower it into "
-                           f"the bin, move the hand {RELEASE_M} m away; 0 from success on")
+    progress_definition = ("-(metres left to success), phase by phase: reach and close on the can (the grasp "
+                           f"counts {GRASP_M} m), lift it to can_height {CLEAR_M} (the carry counts {CARRY_M} m until "
+                           "then), carry it over the target region, lower it into the bin, move the hand "
+                           f"{RELEASE_M} m away; 0 from success on")
 
     def make_env(self):
         from eval.tasks.can.env import CanEnv
@@ -93,8 +95,10 @@ class CanTask:
 
     def progress(self, signals: dict):
         """Minus the way left to success, in metres: 0 where robosuite counts success (the can in
-        the target bin, the hand away from it), lower before; moves that do not lead there (a hand
-        that hovers, a can held high over the bin) gain nothing. Numpy or torch, [..., T]."""
+        the target bin, the hand away from it), lower before. The phases come in order (reach and
+        grasp, lift over the walls, carry, lower, release), and a move gains only within the phase
+        reached: a can carried across below the walls' clearance (into a wall) gains nothing, nor
+        does a can held high over the bin or a hand that hovers. Numpy or torch, [..., T]."""
         lib = torch if isinstance(signals["can_height"], torch.Tensor) else np
         dist, height = signals["can_eef_dist"], signals["can_height"]
         x, y = signals["can_x"], signals["can_y"]
@@ -103,14 +107,15 @@ class CanTask:
         dy = lib.clip(BIN_LOW[1] + WALL_INSET_M - y, 0.0, None) + lib.clip(y - BIN_HIGH[1] + WALL_INSET_M, 0.0, None)
         over = (dx <= 0.0) & (dy <= 0.0)
         across = lib.where(over, 0.0 * dx, lib.sqrt(dx**2 + dy**2 + 1e-12))
-        # vertical: over the region, down into the bin; elsewhere up to the clearance, then down
-        down = lib.clip(height - IN_BIN_M, 0.0, None)
-        up_down = lib.clip(CLEAR_M - height, 0.0, None) + lib.maximum(height, lib.full_like(height, CLEAR_M)) - IN_BIN_M
-        vertical = lib.where(over, down, up_down)
         hand = hand_way(dist, signals["gripper_width"], OPEN_WIDTH_M, HELD_WIDTH_M, CONTACT_M, GRASP_M)
+        # over the region: down into the bin; lifted clear of the walls: across, then down; below
+        # the clearance elsewhere: up to it, with the whole carry (CARRY_M) still ahead
+        down = lib.clip(height - IN_BIN_M, 0.0, None)
+        lifted = height >= CLEAR_M
+        way = lib.where(over, down, lib.where(lifted, across + down,
+                                              CLEAR_M - height + CARRY_M + (CLEAR_M - IN_BIN_M)))
         in_bin = over_target_bin_xy(x, y) & (height < IN_BIN_M)
-        left = lib.where(in_bin, lib.clip(RELEASE_M - dist, 0.0, None),
-                         hand + across + vertical + RELEASE_M)
+        left = lib.where(in_bin, lib.clip(RELEASE_M - dist, 0.0, None), hand + way + RELEASE_M)
         return -left
 
     def contact(self, states):
