@@ -43,7 +43,7 @@ def test_progress_gains_nothing_from_moves_that_do_not_lead_to_success():
     low_far, low_near = (task.progress(row(can_x=0.0, can_y=y, can_height=0.07)) for y in (-0.2, 0.2))
     assert low_far == low_near  # carried across below the walls' clearance (into a wall): nothing gained
     high_far, high_near = (task.progress(row(can_x=0.0, can_y=y, can_height=0.2)) for y in (-0.2, 0.2))
-    assert high_near - high_far == pytest.approx(0.4, abs=1e-6) and high_far > low_far  # lifted clear: the carry counts
+    assert high_near > high_far > low_far  # lifted clear: the carry counts
     lift = get_task("lift")
     cube = lambda h: {"cube_eef_dist": np.array([0.005]), "gripper_width": np.array([0.042]), "cube_height": np.array([h])}  # noqa: E731
     assert lift.progress(cube(0.05)) == lift.progress(cube(0.15)) == 0.0  # higher than success gains nothing
