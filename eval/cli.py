@@ -49,7 +49,7 @@ def _task(args):
 # what one command can do on one machine: a count beyond these is a typo, refused before any work
 LIMITS = {"--episodes": 100_000, "--states": 10_000, "--full": 10_000, "--first-state": 10_000,
           "--workers": 256, "--lockstep": 1024, "--rank-samples": 4096, "--num": 100_000,
-          "--final-steps": 1000, "--sim-samples": 4096}
+          "--final-steps": 1000, "--sim-samples": 4096, "--threads": 256}
 
 
 def _at_least(name: str, value: int, low: int = 1) -> None:
@@ -59,6 +59,21 @@ def _at_least(name: str, value: int, low: int = 1) -> None:
     high = LIMITS.get(name)
     if high is not None and value > high:
         raise ValueError(f"{name} must be at most {high:,}, got {value:,}")
+
+
+def _output_file(option: str, path) -> None:
+    """Refuse, before any work, an output file that cannot be written where it is asked for: a
+    folder, or a path under an existing file."""
+    if not path:
+        return
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{option} {path} is a folder: give the file to write")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{option} {path}: {parent} is a file, not a folder")
+            break
 
 
 def _seed_range(name: str, first: int, count: int, low: int, high: int, what: str, given: int | None = None) -> None:
@@ -213,8 +228,7 @@ def cmd_eval_wm(args) -> int:
 
     task = _task(args)
     for option, where in (("--json", args.json), ("--plot", args.plot)):
-        if where and Path(where).is_dir():
-            raise ValueError(f"{option} {where} is a folder: give the file to write")
+        _output_file(option, where)
     a, s = _joined_arrays(args.data or [task.default_data], task, args.split)
     signals = tuple(args.signals or [sig.name for sig in task.signal_table])
     units = {sig.name: sig.unit for sig in task.signal_table}
@@ -586,6 +600,9 @@ def cmd_check_sim(args) -> int:
 
     task = _task(args)
     _at_least("--states", args.states)
+    _at_least("--threads", args.threads)
+    _output_file("--json", args.json)
+    _output_file("--save-cases", args.save_cases)
     if not args.no_engine:
         check_available(args.engine)  # before minutes of recording
     if args.cases:  # recorded elsewhere: no robosuite needed here
@@ -621,6 +638,7 @@ def cmd_compare_gradients(args) -> int:
     _at_least("--states", args.states)
     _at_least("--full", args.full, 0)
     _at_least("--first-state", args.first_state, 0)
+    _at_least("--threads", args.threads)
     if not all(math.isfinite(h) and h > 0 for h in args.steps):
         raise ValueError(f"--steps must be finite numbers > 0 (finite-difference steps), got {args.steps}")
     if args.full > args.states or args.first_state >= args.states:

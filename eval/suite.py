@@ -52,7 +52,7 @@ def load_suite(path, signals: set[str], phases: tuple = ()) -> list[SuiteSpec]:
     any episode)."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8-sig"))  # a byte-order mark is not TOML's, but harmless
     except FileNotFoundError:
         raise FileNotFoundError(f"--spec-file {path}: no such file") from None
     except IsADirectoryError:

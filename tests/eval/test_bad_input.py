@@ -370,3 +370,33 @@ def test_guidance_options_out_of_their_range_are_refused_before_any_work(tmp_pat
     rc = main(["eval", "--task", "toy", "--episodes", "1", "--out", str(out), *extra])
     assert rc == 2 and message in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["check-sim", "--task", "toy", "--threads", "-1"], "--threads must be at least 1"),
+    (["check-sim", "--task", "toy", "--threads", "100000"], "--threads must be at most 256"),
+    (["compare-gradients", "--task", "toy", "--threads", "0", "--out", "{out}"], "--threads must be at least 1"),
+    (["demos", "--num", "1", "--noise-pos", "nan", "--out", "{out}/d.hdf5"], "--noise-pos must be a finite number"),
+])
+def test_counts_and_noise_out_of_range_are_refused(tmp_path, capsys, argv, message):
+    out = tmp_path / "out"
+    assert main([a.format(out=out) for a in argv]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_an_output_file_under_a_file_or_at_a_folder_is_refused_before_any_work(tmp_path, capsys):
+    a_file = tmp_path / "f.txt"
+    a_file.write_text("x")
+    for option, path, message in (("--json", a_file / "r.json", "is a file, not a folder"),
+                                  ("--save-cases", tmp_path, "is a folder")):
+        assert main(["check-sim", "--task", "toy", option, str(path)]) == 2
+        assert message in capsys.readouterr().err
+
+
+def test_a_suite_file_with_a_byte_order_mark_loads(tmp_path):
+    from eval.suite import load_suite
+
+    f = tmp_path / "s.toml"
+    f.write_text('[[spec]]\nname = "a"\nformula = "G(hand_y < 0.1)"\n', encoding="utf-8-sig")
+    assert [s.name for s in load_suite(f, {"hand_y"})] == ["a"]

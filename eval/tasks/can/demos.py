@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from diffsim_guide import jsonio
+from diffsim_guide.types import check_finite
 from eval.tasks.can.demonstrator import (
     DEFAULT_MIXTURE,
     ScriptedExpert,
@@ -51,6 +52,8 @@ class DemoNoise:
     phases: tuple = (("approach", (1.0,) * 6), ("descend", (0.25, 0.25, 0.0, 0.25, 0.25, 0.25)))
 
     def __post_init__(self):
+        check_finite("--noise-pos", self.pos)
+        check_finite("--noise-rot", self.rot)
         if self.pos < 0 or self.rot < 0:
             raise ValueError(f"noise standard deviations must be non-negative, got pos={self.pos}, rot={self.rot}")
         if self.hold < 1 or self.gap < 0:
