@@ -281,7 +281,7 @@ def rebuild_report(run_dir, out_dir) -> tuple[dict, Task]:
     """A finished run's tables and plots written again into ``out_dir`` from what the run keeps
     (``setup.json`` and ``episodes.jsonl``, plain or packed), with its own task and formula:
     the figures of a committed run are rebuilt, not committed. Returns (the summary, the task)."""
-    from eval.runner import exists, read_episodes
+    from eval.store import exists, read_episodes
     from eval.tasks import get_task, names
 
     run_dir, out_dir = Path(run_dir), Path(out_dir)

@@ -9,7 +9,6 @@ the ``Task`` protocol (``diffsim_guide.types``), and backends only through the r
 
 from __future__ import annotations
 
-import gzip
 import json
 import logging
 import multiprocessing as mp
@@ -27,6 +26,7 @@ from tqdm import tqdm
 from diffsim_guide import jsonio
 from diffsim_guide.types import SetupError, Task
 from eval.config import CONFIG_VERSION, EvalConfig, differences, flat_fields, stored_config
+from eval.store import OutLock, done_jobs, drop_torn_line, exists, packed, read_episodes, unpack
 
 log = logging.getLogger(__name__)
 
@@ -293,153 +293,6 @@ def _run(job) -> list[dict]:
         return [_failed(method, s, e) for s in seeds]
 
 
-def packed(path: Path) -> Path:
-    """Where ``episodes.jsonl`` is kept packed (``episodes.jsonl.gz``, ``pack``): the form in which
-    finished runs are committed. Every reader here reads either."""
-    path = Path(path)
-    return path.with_name(path.name + ".gz")
-
-
-def exists(path: Path) -> bool:
-    """Whether ``episodes.jsonl`` is there, plain or packed."""
-    return Path(path).exists() or packed(path).exists()
-
-
-def pack(path: Path) -> Path:
-    """Replace a finished run's ``episodes.jsonl`` by its gzip (byte-reproducible: no time stamp);
-    ``--resume`` unpacks it again. Returns the packed file."""
-    path = Path(path)
-    target, tmp = packed(path), packed(path).with_suffix(".gz.tmp")
-    with open(path, "rb") as src, open(tmp, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", compresslevel=9, mtime=0,
-                                                                           filename="") as z:
-        z.write(src.read())
-    tmp.replace(target)
-    path.unlink()
-    return target
-
-
-def _unpack(path: Path) -> None:
-    """A packed run being resumed with episodes to run: its lines back in ``episodes.jsonl``, which
-    then holds all of them (every reader prefers it); the packed file stays as it was, so that a
-    resume never removes a log (``pack`` replaces it with the longer one)."""
-    tmp = path.with_suffix(".jsonl.tmp")
-    tmp.write_bytes(gzip.decompress(packed(path).read_bytes()))
-    tmp.replace(path)
-
-
-def _unpacked_text(gz: Path) -> str:
-    """A packed log's text; a torn or corrupt one is refused in one line (nothing is changed)."""
-    import zlib
-
-    try:
-        return gzip.decompress(gz.read_bytes()).decode()
-    except (EOFError, OSError, zlib.error, UnicodeDecodeError) as e:
-        raise ValueError(f"{gz} is not a whole gzip log ({type(e).__name__}: {e}); restore it (git checkout, "
-                         "or its copy) before reading or resuming the run") from None
-
-
-def pending(out_dir, methods: list[str], seeds: list[int]) -> int:
-    """How many of the (method, seed) episodes are not yet finished in ``out_dir``."""
-    done = done_jobs(Path(out_dir) / "episodes.jsonl")
-    return sum((m, s) not in done for m in methods for s in seeds)
-
-
-def _records(path: Path):
-    """Every complete line of ``episodes.jsonl`` (or its packed form) as a dict, in order; a torn
-    line is skipped."""
-    path = Path(path)
-    if path.suffix == ".gz" and path.exists():  # the packed file named itself
-        text = _unpacked_text(path)
-    elif not path.exists() and packed(path).exists():
-        text = _unpacked_text(packed(path))
-    elif path.exists():
-        text = path.read_text()
-    else:
-        return
-    for line in text.splitlines():
-        try:
-            yield json.loads(line)
-        except json.JSONDecodeError:
-            continue
-
-
-def done_jobs(path: Path) -> set:
-    """(method, seed) of every finished episode in ``episodes.jsonl``."""
-    return {(r["method"], r["seed"]) for r in _records(path) if "error" not in r}
-
-
-def failed_jobs(path: Path) -> dict:
-    """(method, seed) -> error of every episode in ``episodes.jsonl`` that failed and has not
-    been run again since."""
-    failed = {}
-    for r in _records(path):
-        if "error" in r:
-            failed[(r["method"], r["seed"])] = r["error"]
-        else:
-            failed.pop((r["method"], r["seed"]), None)
-    return failed
-
-
-def _drop_torn_line(path: Path) -> None:
-    """A run killed mid-write leaves a last line without its newline: cut it off."""
-    if not path.exists():
-        return
-    data = path.read_bytes()
-    if data and not data.endswith(b"\n"):
-        path.write_bytes(data[: data.rfind(b"\n") + 1])
-
-
-def read_episodes(path: Path) -> list[dict]:
-    """The finished episodes of ``episodes.jsonl``, each (method, seed) once: a line repeated (a
-    file joined by hand, a copy appended twice) is dropped with a warning, the first kept."""
-    out, seen, repeated = [], set(), 0
-    for r in _records(Path(path)):
-        if "error" in r:
-            continue
-        key = (r["method"], r["seed"])
-        if key in seen:
-            repeated += 1
-            continue
-        seen.add(key)
-        out.append(r)
-    if repeated:
-        print(f"warning: {path}: {repeated} repeated episode line(s) dropped (each method and seed counts once)",
-              file=sys.stderr)
-    return out
-
-
-class OutLock:
-    """An exclusive lock on a run folder (``.lock``, with the holder's pid) for as long as a run
-    writes there: a second run on the same ``--out`` is refused, naming the first."""
-
-    def __init__(self, out_dir: Path):
-        self.path = Path(out_dir) / ".lock"
-        self.f = None
-
-    def __enter__(self):
-        import fcntl
-
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.f = open(self.path, "a+")
-        try:
-            fcntl.flock(self.f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            self.f.seek(0)
-            holder = self.f.read().strip() or "unknown"
-            self.f.close()
-            raise ValueError(f"{self.path.parent} is in use by another run (pid {holder}): wait for it to end, "
-                             "or choose another --out") from None
-        self.f.seek(0)
-        self.f.truncate()
-        self.f.write(str(os.getpid()))
-        self.f.flush()
-        return self
-
-    def __exit__(self, *exc):
-        self.f.close()  # closing releases the lock
-        return False
-
-
 def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: list[int], out_dir, workers: int = 1,
                    resume: bool = False, ray_address: str | None = None, time_limit: float | None = None,
                    setup: dict | None = None, lockstep: int = 1) -> list[dict]:
@@ -472,14 +325,14 @@ def run_evaluation(task: Task, config: EvalConfig, methods: list[str], seeds: li
         _import_ray()  # before anything is written: a failed start leaves nothing behind
     out_dir.mkdir(parents=True, exist_ok=True)
     with OutLock(out_dir):  # one run a folder at a time
-        _drop_torn_line(path)
+        drop_torn_line(path)
         done = done_jobs(path)
         todo = [(m, [s for s in seeds if (m, s) not in done]) for m in methods]
         jobs = [(m, tuple(left[i:i + lockstep])) for m, left in todo for i in range(0, len(left), lockstep)]
         if not jobs:  # every episode is there: nothing is run, nothing written
             return read_episodes(path)
         if not path.exists() and packed(path).exists():
-            _unpack(path)
+            unpack(path)
         n_todo = sum(len(group) for _, group in jobs)
         workers = max(1, min(workers, len(jobs)))  # no more processes than jobs
         if old is None:

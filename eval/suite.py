@@ -119,7 +119,7 @@ def run_suite(task, config, suite: list[SuiteSpec], methods: list[str], seeds: l
     folder, so that a method added later to the same OUT (``--resume``) joins the table. Base
     episodes already in ``OUT/base`` are used when base is not asked for. Writes
     ``OUT/<name>.md`` and ``OUT/<name>.json``; returns the summary."""
-    from eval.runner import exists, read_episodes
+    from eval.store import exists, read_episodes
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from diffsim_guide import jsonio
 from eval.report import markdown_table, summarize
-from eval.runner import read_episodes
+from eval.store import read_episodes
 from eval.tasks import get_task
 
 

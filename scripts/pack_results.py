@@ -1,5 +1,5 @@
 """Pack the finished runs under ``results/`` for committing: every ``episodes.jsonl`` becomes an
-``episodes.jsonl.gz`` (``eval.runner.pack``: byte-reproducible), which every reader of the
+``episodes.jsonl.gz`` (``eval.store.pack``: byte-reproducible), which every reader of the
 project reads as it is and ``--resume`` unpacks. A folder whose run is in progress (its
 ``.lock`` held) is left alone.
 
@@ -12,7 +12,7 @@ import fcntl
 import sys
 from pathlib import Path
 
-from eval.runner import pack
+from eval.store import pack
 
 
 def in_progress(folder: Path) -> bool:

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from eval.runner import read_episodes  # noqa: E402
+from eval.store import read_episodes  # noqa: E402
 
 
 def _clean(x):

@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from eval.report import declined_text  # noqa: E402
-from eval.runner import exists, read_episodes  # noqa: E402
+from eval.store import exists, read_episodes  # noqa: E402
 from eval.suite import _pct, load_suite, summarize_suite  # noqa: E402
 from eval.tasks import get_task  # noqa: E402
 

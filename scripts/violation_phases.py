@@ -98,7 +98,7 @@ def main(rows):
 
 
 if __name__ == "__main__":
-    from eval.runner import read_episodes  # episodes.jsonl or its packed episodes.jsonl.gz
+    from eval.store import read_episodes  # episodes.jsonl or its packed episodes.jsonl.gz
 
     rows = [r for p in sys.argv[1:] if p != "--explain" for r in read_episodes(p)]
     main(rows)

@@ -261,15 +261,15 @@ def test_training_refuses_a_learning_rate_that_cannot_train(toy_run, tmp_path, c
 def test_results_cannot_be_silently_wrong(toy_eval, tmp_path, capsys, monkeypatch):
     """A repeated line counts once; a second run on a locked folder is refused naming the
     holder; a time limit that leaves episodes unrun exits 1 and says how many."""
-    from eval import runner
+    from eval import runner, store
 
     argv, out = toy_eval
     assert main(argv + ["--methods", "base", "--episodes", "2"]) == 0
     lines = (out / "episodes.jsonl").read_text().splitlines()
     (out / "episodes.jsonl").write_text("\n".join(lines + lines[:1]) + "\n")
-    eps = runner.read_episodes(out / "episodes.jsonl")
+    eps = store.read_episodes(out / "episodes.jsonl")
     assert len(eps) == 2 and "1 repeated episode line(s) dropped" in capsys.readouterr().err
-    with runner.OutLock(out):
+    with store.OutLock(out):
         refused(capsys, argv + ["--methods", "base", "--episodes", "3", "--resume"], "is in use by another run (pid")
     monkeypatch.setattr(runner, "_clock", iter([0.0] + [1e9] * 100).__next__)
     rc = main(argv + ["--methods", "base", "--episodes", "4", "--resume", "--time-limit", "1"])

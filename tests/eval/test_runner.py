@@ -5,6 +5,7 @@ import json
 import pytest
 
 import eval.runner as runner
+from eval import store
 from eval.config import EvalConfig
 from eval.report import markdown_table, summarize, write_report
 from eval.tasks.toy import TASK as TOY
@@ -295,7 +296,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(toy_run, tmp_path, sig
     done = subprocess.run(argv(cut, "--resume"), capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     key = lambda e: (e["method"], e["seed"])  # noqa: E731
-    a = {key(e): e for e in runner.read_episodes(whole / "episodes.jsonl")}
+    a = {key(e): e for e in store.read_episodes(whole / "episodes.jsonl")}
     b = [json.loads(line) for line in jsonl.read_text().splitlines()]
     assert sorted(map(key, b)) == sorted(a) and len(b) == 8  # each episode once
     timing = {"chunk_ms", "guidance_ms", "wall_s", "chunks"}
@@ -304,7 +305,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(toy_run, tmp_path, sig
 
 
 def test_a_packed_run_is_read_as_it_is_and_resumed_unpacked(tmp_path):
-    from eval.runner import exists, pack, packed, read_episodes
+    from eval.store import exists, pack, packed, read_episodes
 
     path = tmp_path / "episodes.jsonl"
     lines = [{"method": "base", "seed": s, "success": True} for s in range(3)] + [{"method": "base", "seed": 9, "error": "x"}]
@@ -322,26 +323,26 @@ def test_a_packed_run_is_refused_without_resume_and_continued_with_it(tmp_path, 
     monkeypatch.setattr(runner, "Runner", FakeRunner)
     FakeRunner.crash = False
     runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, setup={"commit": "a"})
-    runner.pack(tmp_path / "episodes.jsonl")
+    store.pack(tmp_path / "episodes.jsonl")
     with pytest.raises(FileExistsError, match="--resume"):
         runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path)
     eps = runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2, 3], tmp_path, resume=True, setup={"commit": "b"})
     assert sorted(e["seed"] for e in eps) == [1, 2, 3]  # seeds 1 and 2 kept, only 3 ran
     assert (tmp_path / "episodes.jsonl").exists()  # every line, the new one too
-    assert runner.packed(tmp_path / "episodes.jsonl").exists()  # the packed log is never removed by a resume
+    assert store.packed(tmp_path / "episodes.jsonl").exists()  # the packed log is never removed by a resume
     assert [json.loads(x)["commit"] for x in (tmp_path / "episodes.jsonl").read_text().splitlines()] == ["a", "a", "b"]
-    assert len(runner.read_episodes(tmp_path / "episodes.jsonl")) == 3  # the plain file is read, not the stale packed one
-    runner.pack(tmp_path / "episodes.jsonl")
-    assert len(runner.read_episodes(tmp_path / "episodes.jsonl")) == 3 and not (tmp_path / "episodes.jsonl").exists()
+    assert len(store.read_episodes(tmp_path / "episodes.jsonl")) == 3  # the plain file is read, not the stale packed one
+    store.pack(tmp_path / "episodes.jsonl")
+    assert len(store.read_episodes(tmp_path / "episodes.jsonl")) == 3 and not (tmp_path / "episodes.jsonl").exists()
 
 
 def test_a_resume_with_nothing_to_run_changes_no_file(tmp_path, monkeypatch):
     monkeypatch.setattr(runner, "Runner", FakeRunner)
     FakeRunner.crash = False
     runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, setup={"commit": "a"})
-    runner.pack(tmp_path / "episodes.jsonl")
+    store.pack(tmp_path / "episodes.jsonl")
     before = {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.name != ".lock"}
-    assert runner.pending(tmp_path, ["base"], [1, 2]) == 0
+    assert store.pending(tmp_path, ["base"], [1, 2]) == 0
     eps = runner.run_evaluation(TOY, CONFIG, ["base"], [1, 2], tmp_path, resume=True, setup={"commit": "b"})
     assert len(eps) == 2
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.name != ".lock"} == before
@@ -349,10 +350,10 @@ def test_a_resume_with_nothing_to_run_changes_no_file(tmp_path, monkeypatch):
 
 def test_a_torn_packed_log_is_refused_in_one_line(tmp_path):
     (tmp_path / "episodes.jsonl").write_text('{"method": "base", "seed": 1}\n')
-    gz = runner.pack(tmp_path / "episodes.jsonl")
+    gz = store.pack(tmp_path / "episodes.jsonl")
     gz.write_bytes(gz.read_bytes()[:-9])
     with pytest.raises(ValueError, match="is not a whole gzip log"):
-        runner.read_episodes(tmp_path / "episodes.jsonl")
+        store.read_episodes(tmp_path / "episodes.jsonl")
 
 
 def test_a_run_from_before_a_field_existed_resumes_at_its_default_only():
@@ -377,7 +378,7 @@ def test_report_rebuilds_a_runs_tables_and_plots_from_its_episodes(tmp_path, mon
     config = replace(CONFIG, spec="G(hand_y < 0.1)")
     eps = runner.run_evaluation(TOY, config, ["base", "guided-learned"], [1, 2], run)
     write_report(eps, TOY, run, spec=config.spec)
-    runner.pack(run / "episodes.jsonl")
+    store.pack(run / "episodes.jsonl")
     for f in ("table.png", "robustness_per_chunk.png"):
         (run / f).unlink()
     kept = {p.name: p.read_bytes() for p in run.iterdir()}

@@ -171,7 +171,7 @@ def test_the_shipped_validation_demonstrations_start_check_sim_on_a_clean_clone(
     validation demonstrations: 20 episodes with seeds, actions and every observation key."""
     from types import SimpleNamespace
 
-    from eval.cli import _valid_demos
+    from eval.commands.common import valid_demos
     from eval.tasks.can import TASK
 
     monkeypatch.chdir(tmp_path)  # no data/ here ...
@@ -180,6 +180,6 @@ def test_the_shipped_validation_demonstrations_start_check_sim_on_a_clean_clone(
     from pathlib import Path
 
     shutil.copy(Path(__file__).resolve().parents[4] / TASK.default_valid_data, tmp_path / TASK.default_valid_data)
-    eps = _valid_demos(SimpleNamespace(data=None), TASK)  # ... but the shipped file
+    eps = valid_demos(SimpleNamespace(data=None), TASK)  # ... but the shipped file
     assert len(eps) == 20 and all(int(e.attrs["seed"]) >= 0 and len(e.actions) == e.num_samples for e in eps)
     assert set(TASK.obs_keys) <= set(eps[0].obs)

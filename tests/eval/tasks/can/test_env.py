@@ -55,11 +55,11 @@ def test_a_demonstration_passes_through_every_phase_in_order_and_contact_marks_g
     from pathlib import Path
     from types import SimpleNamespace
 
-    from eval.cli import _valid_demos
+    from eval.commands.common import valid_demos
     from eval.tasks.can import TASK
 
     root = Path(__file__).resolve().parents[4]
-    ep = _valid_demos(SimpleNamespace(data=str(root / TASK.default_valid_data)), TASK)[0]
+    ep = valid_demos(SimpleNamespace(data=str(root / TASK.default_valid_data)), TASK)[0]
     env.reset(int(ep.attrs["seed"]))
     phases, states = [TASK.phase_of(env)], [env.state()]
     for a in ep.actions:
