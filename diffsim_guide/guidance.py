@@ -89,21 +89,27 @@ def keeps_task(cfg: GuidanceConfig, p: torch.Tensor, p_ref: torch.Tensor,
     ``p`` [n, H] and ``p_ref`` [n or 1, H] the task's progress over each prediction (0 at success).
 
     The rule: the candidate ends at most ``progress_tol`` and the share ``1 - progress_keep`` of the
-    reference's own gain below the reference. The budget (``progress_budget``, with ``steps_left``
-    [n]): a candidate that falls short still keeps the task where, at the pace it predicts, the way
-    left at its end takes at most that share of the episode's steps left after the prediction
-    (a slow wish obeyed while there is time; a stall has no pace and is declined). Returns
-    (keeps [n], kept by the budget alone [n])."""
+    reference's own gain below the reference, and is no stall (``progress_stall``: it gains at most
+    that much over its prediction where the reference gains more and success is not reached; the
+    tolerance alone would let a hand that waits at the last few centimetres wait for ever). The
+    budget (``progress_budget``, with ``steps_left`` [n]): a candidate that falls short, but no
+    stall, still keeps the task where, at the pace it predicts, the way left at its end takes at
+    most that share of the episode's steps left after the prediction (a slow wish obeyed while
+    there is time). Returns (keeps [n], kept by the budget alone [n])."""
     assert cfg.progress_tol is not None, "keeps_task needs the progress rule (progress_tol)"
     made = (p_ref[:, -1] - p_ref[:, 0]).clamp(min=0.0)
+    gain = p[:, -1] - p[:, 0]
     rule = p[:, -1] >= p_ref[:, -1] - cfg.progress_tol - (1.0 - cfg.progress_keep) * made
+    floor = 0.0 if cfg.progress_stall is None else cfg.progress_stall
+    if cfg.progress_stall is not None:
+        rule = rule & ~((gain <= floor) & (made > floor) & (p[:, -1] < 0.0))
     if cfg.progress_budget is None or steps_left is None:
         return rule, torch.zeros_like(rule)
     H = p.shape[1]
-    pace = (p[:, -1] - p[:, 0]) / max(H - 1, 1)  # metres a step over the prediction
+    pace = gain / max(H - 1, 1)  # metres a step over the prediction
     left = (-p[:, -1]).clamp(min=0.0)
     room = cfg.progress_budget * (steps_left.to(p.dtype) - H).clamp(min=0.0)
-    fits = (left <= 0.0) | ((pace > 0.0) & (left <= room * pace))
+    fits = (left <= 0.0) | ((gain > floor) & (left <= room * pace))
     return rule | fits, fits & ~rule
 
 

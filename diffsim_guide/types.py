@@ -323,6 +323,9 @@ class GuidanceConfig:
     # prediction (1: all of it, up to the tolerance)
     progress_tol: float | None = 0.02
     progress_keep: float = 0.5
+    # ... and gains more than this over its prediction wherever the policy's own gains more (None:
+    # no stall test; ``guidance.keeps_task``)
+    progress_stall: float | None = 0.005
     # ... unless, at the pace it predicts, the way left at its end takes at most this share of the
     # episode's steps left after the prediction (None: no budget; a slow wish obeyed while there is
     # time: ``guidance.keeps_task``)
@@ -375,6 +378,7 @@ class GuidanceConfig:
         if self.progress_keep > 1.0:
             raise ValueError(f"progress_keep is a share of the policy's progress, in [0, 1], got {self.progress_keep}")
         check_finite("progress_budget", self.progress_budget, 0.0, strict=True, optional=True)
+        check_finite("progress_stall", self.progress_stall, 0.0, optional=True)
         if self.progress_budget is not None and self.progress_budget > 1.0:
             raise ValueError(f"progress_budget is a share of the steps left, in (0, 1], got {self.progress_budget}")
         if self.last_k is not None and self.last_k < 1:

@@ -62,6 +62,7 @@ ADDED_FIELDS: dict[str, tuple[int, object]] = {
     "config.guidance.progress_keep": (2, 1.0),  # the rule's first form: the whole of the policy's progress
     "config.guidance.judge_samples": (3, 1),  # the refining dynamics judged one guided chunk
     "config.guidance.judge_during": (3, "always"),
+    "config.guidance.progress_stall": (4, None),  # no stall test: the tolerance alone
     "config.guidance.progress_budget": (4, None),  # no budget: a chunk short of the progress rule was declined
     "config.guidance.rank_keeps_task": (4, False),  # sample-and-rank ranked every draw
 }
@@ -70,6 +71,7 @@ ADDED_FIELDS: dict[str, tuple[int, object]] = {
 INERT_WHEN: dict[str, tuple[str, object]] = {
     "config.guidance.progress_keep": ("config.guidance.progress_tol", None),
     "config.guidance.progress_budget": ("config.guidance.progress_tol", None),
+    "config.guidance.progress_stall": ("config.guidance.progress_tol", None),
 }
 
 

@@ -108,6 +108,7 @@ def config_from_args(args, task, **extra):
                               normalize=args.normalize, unit_step=args.unit_step, decline=args.decline,
                               progress_tol=progress_tol, progress_keep=args.progress_keep,
                               progress_budget=args.progress_budget, rank_keeps_task=args.rank_keeps_task,
+                              progress_stall=args.progress_stall,
                               anchor=args.anchor, future=args.future, antecedents=args.antecedents,
                               judge_samples=args.judge_samples, judge_during=args.judge_during,
                               frozen_dims=task.frozen_action_dims)
@@ -227,6 +228,9 @@ def add_run_options(v) -> None:
                    f"prediction (default {d.progress_keep})")
     v.add_argument("--no-progress", action="store_true",
                    help="compare only the formula's robustness, not the task's progress")
+    v.add_argument("--progress-stall", type=float, default=d.progress_stall, metavar="M",
+                   help="... and a guided chunk that gains at most this (metres over its prediction) where the "
+                   f"policy's own gains more is a stall, declined (default {d.progress_stall})")
     v.add_argument("--progress-budget", type=float, default=d.progress_budget, metavar="SHARE",
                    help="a guided chunk short of the progress rule still runs where, at the pace it predicts, the way "
                    "left to success takes at most this share of the episode's steps left (a slow wish obeyed while "

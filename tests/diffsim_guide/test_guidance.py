@@ -342,6 +342,22 @@ def test_keeps_task_the_rule_and_the_budget():
     assert keeps_task(budget, slow, ref)[0].tolist() == [False]  # no steps left known: the rule alone
 
 
+def test_a_chunk_that_waits_where_the_policy_would_finish_is_a_stall():
+    """Near the end the policy's own chunk gains less than the tolerance: a candidate that gains
+    nothing is within it, but it is a stall (it would wait there for ever) and is declined; one
+    that gains a little is not; without the stall test (None) the tolerance alone keeps both."""
+    ref = torch.tensor([[-0.02, -0.015, -0.01, -0.005, 0.0]])  # the policy's own finishes
+    wait = torch.full((1, 5), -0.02)
+    creep = torch.tensor([[-0.02, -0.018, -0.016, -0.014, -0.012]])  # gains 8 mm
+    at_goal = torch.zeros(1, 5)
+    cfg = GuidanceConfig(progress_tol=0.02, progress_keep=0.5)
+    assert keeps_task(cfg, torch.cat([wait, creep, at_goal]), ref)[0].tolist() == [False, True, True]
+    old = GuidanceConfig(progress_tol=0.02, progress_keep=0.5, progress_stall=None)
+    assert keeps_task(old, torch.cat([wait, creep, at_goal]), ref)[0].tolist() == [True, True, True]
+    idle_ref = torch.full((1, 5), -0.5)  # the policy's own waits too (gains nothing): waiting is no stall
+    assert keeps_task(cfg, wait - 0.48, idle_ref)[0].tolist() == [True]
+
+
 def test_the_budget_lets_a_slow_wish_run_while_there_is_time(policy):
     """A wish that slows the task is declined by the rule; with a budget it runs while, at its
     predicted pace, the way left fits the steps left, and the record says it ran on the budget;

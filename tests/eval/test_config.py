@@ -12,7 +12,8 @@ from eval.config import ADDED_FIELDS, CONFIG_VERSION, EvalConfig, _current_field
 # Every field of the configuration at CONFIG_VERSION. A field added to EvalConfig, GuidanceConfig or
 # SimConfig fails this test until it is entered here, CONFIG_VERSION is bumped and ADDED_FIELDS says
 # what a run made before it did.
-FIELDS_AT_VERSION = {4: {"config.guidance.progress_budget", "config.guidance.rank_keeps_task"},
+FIELDS_AT_VERSION = {4: {"config.guidance.progress_budget", "config.guidance.rank_keeps_task",
+                         "config.guidance.progress_stall"},
                      3: {"config.guidance.judge_samples", "config.guidance.judge_during"}, 2: {
     "config.task", "config.policy", "config.wm", "config.spec", "config.guidance.scale", "config.guidance.last_k",
     "config.guidance.target", "config.guidance.final_steps", "config.guidance.final_lr",
@@ -67,12 +68,15 @@ def test_a_run_of_the_first_progress_rule_kept_all_the_progress():
 
 def test_a_run_that_read_another_progress_measure_is_not_resumed():
     now = {"config": asdict(CONFIG), "progress": "-(metres left)"}
-    old = _stored(drop=["config.guidance.progress_budget", "config.guidance.rank_keeps_task"], config_version=3)
+    old = _stored(drop=["config.guidance.progress_budget", "config.guidance.rank_keeps_task", "config.guidance.progress_stall"], config_version=3)
     with pytest.raises(ValueError, match="progress: \"the task's progress before configuration version 4\" there"):
         runner.check_resume(old, now, "setup.json")
-    runner.check_resume({**old, "progress": "-(metres left)"}, now, "setup.json")
+    with pytest.raises(ValueError, match=r"progress_stall: None there, 0\.005 now"):  # the rule's stall test, new
+        runner.check_resume({**old, "progress": "-(metres left)"}, now, "setup.json")
+    no_stall = replace(CONFIG, guidance=replace(CONFIG.guidance, progress_stall=None))
+    runner.check_resume({**old, "progress": "-(metres left)"}, {**now, "config": asdict(no_stall)}, "setup.json")
     without = replace(CONFIG, guidance=replace(CONFIG.guidance, progress_tol=None))  # no rule: the measure is never read
-    old_without = _stored(without, drop=["config.guidance.progress_budget", "config.guidance.rank_keeps_task"],
+    old_without = _stored(without, drop=["config.guidance.progress_budget", "config.guidance.rank_keeps_task", "config.guidance.progress_stall"],
                           config_version=3)
     runner.check_resume(old_without, {**now, "config": asdict(without)}, "setup.json")
     with pytest.raises(ValueError, match="progress: '-goal_dist' there"):
