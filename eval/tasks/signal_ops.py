@@ -56,6 +56,35 @@ def speed(pos, prev_pos=None, dt: float = DT_S):
     return norm(lib, pos - before) / dt
 
 
+def object_and_hand(state, prev, slices: dict, name: str, table_z: float) -> dict:
+    """The signals every robosuite task here shares, from robomimic's low-dim layout (``slices``:
+    the state layout's; the object's position and quaternion first in its ``object`` entry):
+    the object's position, height above ``table_z``, R_zz, tilt and speed, named ``<name>_...``;
+    the end effector's position, height and speed; the gripper's width; the object-to-hand
+    distance. ``state`` [..., T, D] (numpy or torch), ``prev`` [..., D] or None (the speeds)."""
+    lib = torch if isinstance(state, torch.Tensor) else np
+    obj = state[..., slices["object"]]
+    pos, q = obj[..., 0:3], obj[..., 3:7]
+    eef = state[..., slices["robot0_eef_pos"]]
+    grip = state[..., slices["robot0_gripper_qpos"]]
+    return {
+        f"{name}_x": pos[..., 0],
+        f"{name}_y": pos[..., 1],
+        f"{name}_z": pos[..., 2],
+        f"{name}_height": pos[..., 2] - table_z,
+        f"{name}_rzz": 1.0 - 2.0 * (q[..., 0] ** 2 + q[..., 1] ** 2) / lib.sum(q**2, -1),
+        f"{name}_tilt_deg": tilt_deg_from_quat(q),
+        "eef_x": eef[..., 0],
+        "eef_y": eef[..., 1],
+        "eef_z": eef[..., 2],
+        "eef_height": eef[..., 2] - table_z,
+        "gripper_width": grip[..., 0] - grip[..., 1],
+        f"{name}_eef_dist": norm(lib, pos - eef),
+        "eef_speed": speed(eef, None if prev is None else prev[..., slices["robot0_eef_pos"]]),
+        f"{name}_speed": speed(pos, None if prev is None else prev[..., slices["object"]][..., 0:3]),
+    }
+
+
 def hand_way(dist, width, open_width: float, held_width: float, near: float, grasp: float):
     """The way left to a grasp, in metres: the hand's distance to the object plus ``grasp`` for
     closing on it, of which the hand's closing share (``width`` from ``open_width`` down to

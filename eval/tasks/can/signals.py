@@ -17,13 +17,7 @@ import torch
 from diffsim_guide.types import SignalSpec
 from eval.tasks.robomimic import layout_entries, layout_slices
 from eval.tasks.robomimic import state_from_obs as layout_vector
-from eval.tasks.signal_ops import (
-    DT_S,
-    box_signed_distance,
-    norm,
-    speed,
-    tilt_deg_from_quat,
-)
+from eval.tasks.signal_ops import DT_S, box_signed_distance, norm, object_and_hand
 
 # (key, size) in the order they are concatenated into the state vector. The first four are
 # robomimic's low-dim Can observation; quaternions are (x, y, z, w) as robosuite gives them.
@@ -82,32 +76,12 @@ def can_signals(state, prev=None) -> dict:
         raise ValueError(f"state has {state.shape[-1]} entries, the Can layout has {STATE_DIM}")
     if state.ndim == 1:
         return {k: v[0] for k, v in can_signals(state[None], prev).items()}
-    lib = torch if isinstance(state, torch.Tensor) else np
-    obj = state[..., SLICES["object"]]
-    can_pos, can_q = obj[..., 0:3], obj[..., 3:7]
-    eef = state[..., SLICES["robot0_eef_pos"]]
-    grip = state[..., SLICES["robot0_gripper_qpos"]]
-    qn2 = lib.sum(can_q**2, -1)
-    d = can_pos - eef
-    centre = can_pos.new_tensor(BIN_CENTRE_XY) if lib is torch else np.asarray(BIN_CENTRE_XY)
-    return {
-        "can_x": can_pos[..., 0],
-        "can_y": can_pos[..., 1],
-        "can_z": can_pos[..., 2],
-        "can_rzz": 1.0 - 2.0 * (can_q[..., 0] ** 2 + can_q[..., 1] ** 2) / qn2,
-        "can_tilt_deg": tilt_deg_from_quat(can_q),
-        "eef_x": eef[..., 0],
-        "eef_y": eef[..., 1],
-        "eef_z": eef[..., 2],
-        "gripper_width": grip[..., 0] - grip[..., 1],
-        "can_eef_dist": norm(lib, d),
-        "can_height": can_pos[..., 2] - TABLE_Z,
-        "eef_height": eef[..., 2] - TABLE_Z,
-        "can_bin_dist": box_signed_distance(can_pos, BIN_LOW, BIN_HIGH),
-        "can_bin_xy_dist": norm(lib, can_pos[..., 0:2] - centre),
-        "eef_speed": speed(eef, None if prev is None else prev[..., SLICES["robot0_eef_pos"]]),
-        "can_speed": speed(can_pos, None if prev is None else prev[..., SLICES["object"]][..., 0:3]),
-    }
+    sig = object_and_hand(state, prev, SLICES, "can", TABLE_Z)
+    xy = state[..., SLICES["object"]][..., 0:2]
+    centre = xy.new_tensor(BIN_CENTRE_XY) if isinstance(xy, torch.Tensor) else np.asarray(BIN_CENTRE_XY)
+    sig["can_bin_dist"] = box_signed_distance(state[..., SLICES["object"]][..., 0:3], BIN_LOW, BIN_HIGH)
+    sig["can_bin_xy_dist"] = norm(torch if isinstance(xy, torch.Tensor) else np, xy - centre)
+    return {k: sig[k] for k in SIGNALS}  # the signal table's order
 
 
 def state_from_obs(obs: dict) -> np.ndarray:

@@ -11,12 +11,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import torch
 
 from diffsim_guide.types import SignalSpec
 from eval.tasks.robomimic import layout_entries, layout_slices
 from eval.tasks.robomimic import state_from_obs as layout_vector
-from eval.tasks.signal_ops import DT_S, norm, speed, tilt_deg_from_quat
+from eval.tasks.signal_ops import DT_S, object_and_hand
 
 STATE_LAYOUT: tuple[tuple[str, int], ...] = (
     ("object", 10),  # cube pos (3), cube quat (4, x y z w), cube - eef pos (3)
@@ -63,27 +62,7 @@ def lift_signals(state, prev=None) -> dict:
         raise ValueError(f"state has {state.shape[-1]} entries, the Lift layout has {STATE_DIM}")
     if state.ndim == 1:
         return {k: v[0] for k, v in lift_signals(state[None], prev).items()}
-    lib = torch if isinstance(state, torch.Tensor) else np
-    obj = state[..., SLICES["object"]]
-    cube, q = obj[..., 0:3], obj[..., 3:7]
-    eef = state[..., SLICES["robot0_eef_pos"]]
-    grip = state[..., SLICES["robot0_gripper_qpos"]]
-    return {
-        "cube_x": cube[..., 0],
-        "cube_y": cube[..., 1],
-        "cube_z": cube[..., 2],
-        "cube_height": cube[..., 2] - TABLE_Z,
-        "cube_rzz": 1.0 - 2.0 * (q[..., 0] ** 2 + q[..., 1] ** 2) / lib.sum(q**2, -1),
-        "cube_tilt_deg": tilt_deg_from_quat(q),
-        "eef_x": eef[..., 0],
-        "eef_y": eef[..., 1],
-        "eef_z": eef[..., 2],
-        "eef_height": eef[..., 2] - TABLE_Z,
-        "gripper_width": grip[..., 0] - grip[..., 1],
-        "cube_eef_dist": norm(lib, cube - eef),
-        "eef_speed": speed(eef, None if prev is None else prev[..., SLICES["robot0_eef_pos"]]),
-        "cube_speed": speed(cube, None if prev is None else prev[..., SLICES["object"]][..., 0:3]),
-    }
+    return object_and_hand(state, prev, SLICES, "cube", TABLE_Z)
 
 
 def state_from_obs(obs: dict) -> np.ndarray:

@@ -8,7 +8,8 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from eval.tasks.can.metrics import episode_tilt_stats, transport_window
-from eval.tasks.can.signals import SIGNALS, SLICES, STATE_DIM, WM_MODELED, can_signals, tilt_deg_from_quat
+from eval.tasks.can.signals import SIGNALS, SLICES, STATE_DIM, WM_MODELED, can_signals
+from eval.tasks.signal_ops import tilt_deg_from_quat
 
 
 def _state_with_can(quat_xyzw, pos=(0.1, 0.2, 0.9), eef=(0.1, 0.2, 1.0), grip=(0.02, -0.02)):
@@ -104,7 +105,8 @@ def test_the_target_region_is_robosuites():
 
 
 def test_region_heights_and_speeds_by_hand():
-    from eval.tasks.can.signals import DT_S, TABLE_Z, box_signed_distance, speed
+    from eval.tasks.can.signals import DT_S, TABLE_Z
+    from eval.tasks.signal_ops import box_signed_distance, speed
 
     assert box_signed_distance(np.array([0.0, 0.0, 0.0]), (-1, -1, -1), (1, 1, 1)) == pytest.approx(-1.0)
     assert box_signed_distance(np.array([4.0, 5.0, 0.0]), (-1, -1, -1), (1, 1, 1)) == pytest.approx(5.0)  # (3, 4, 0)
