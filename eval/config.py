@@ -23,6 +23,9 @@ class EvalConfig:
     # guide (and rank) from the first step ('always'), or only while the task is in a phase of
     # its own (Can: 'transport', once the can is lifted)
     guide_during: str = "always"
+    # a conflict with the task: after this many consecutive chunks declined for the task's progress the
+    # episode stops guiding (the policy's own chunks from then on) and records the step (None: never)
+    conflict_after: int | None = 3
     horizon_steps: int | None = None  # None: the task's
     # world-model data collection (eval/rollouts.py): keep each episode's state vectors and
     # executed actions, and add Gaussian noise of this std to the executed actions that
@@ -40,6 +43,8 @@ class EvalConfig:
         if self.sampler not in (None, "ddpm", "ddim"):
             raise ValueError(f"sampler must be 'ddpm' or 'ddim', got {self.sampler!r}")
         check_finite("action_noise", self.action_noise, 0.0)
+        if self.conflict_after is not None and self.conflict_after < 1:
+            raise ValueError(f"conflict_after must be at least 1 (or None: never), got {self.conflict_after}")
         if self.horizon_steps is not None and self.horizon_steps < 1:
             raise ValueError(f"horizon_steps must be at least 1, got {self.horizon_steps}")
 
@@ -62,7 +67,8 @@ ADDED_FIELDS: dict[str, tuple[int, object]] = {
     "config.guidance.progress_keep": (2, 1.0),  # the rule's first form: the whole of the policy's progress
     "config.guidance.judge_samples": (3, 1),  # the refining dynamics judged one guided chunk
     "config.guidance.judge_during": (3, "always"),
-    "config.guidance.progress_stall": (4, None),  # no stall test: the tolerance alone
+    "config.guidance.progress_stall": (4, None),
+    "config.conflict_after": (4, None),  # guidance went on whatever the declines  # no stall test: the tolerance alone
     "config.guidance.progress_budget": (4, None),  # no budget: a chunk short of the progress rule was declined
     "config.guidance.rank_keeps_task": (4, False),  # sample-and-rank ranked every draw
 }

@@ -97,18 +97,22 @@ def chunk_counts(episodes: list[dict]) -> dict:
     """The guided chunks of some episodes, those of them declined for the policy's own, and
     those declined for the task's progress alone (``progress_tol``)."""
     chunks = [c for e in episodes for c in e["chunks"]]
+    stopped = sorted(e["conflict_step"] for e in episodes if e.get("conflict_step") is not None)
     return {"guided_chunks": int(sum(bool(c.get("guided_steps")) for c in chunks)),
             "declined_chunks": int(sum(bool(c.get("declined")) for c in chunks)),
             "declined_progress": int(sum(bool(c.get("declined_progress")) for c in chunks)),
-            "budgeted_chunks": int(sum(bool(c.get("budgeted")) for c in chunks))}
+            "budgeted_chunks": int(sum(bool(c.get("budgeted")) for c in chunks)),
+            "conflict_episodes": len(stopped), "conflict_median_step": stopped[len(stopped) // 2] if stopped else None}
 
 
 def declined_text(c: dict) -> str:
-    """'D of G' guided chunks declined, how many of them for progress, and how many ran under the
-    progress budget, where any were."""
-    p, b = c.get("declined_progress", 0), c.get("budgeted_chunks", 0)
+    """'D of G' guided chunks declined, how many of them for progress, how many ran under the
+    progress budget, and the episodes whose guidance a conflict stopped (``conflict_after``),
+    where any were."""
+    p, b, n = c.get("declined_progress", 0), c.get("budgeted_chunks", 0), c.get("conflict_episodes", 0)
     notes = [f"{p} for progress"] * bool(p) + [f"{b} on the budget"] * bool(b)
-    return f"{c['declined_chunks']} of {c['guided_chunks']}" + (f" ({', '.join(notes)})" if notes else "")
+    text = f"{c['declined_chunks']} of {c['guided_chunks']}" + (f" ({', '.join(notes)})" if notes else "")
+    return text + (f"; a conflict stopped guidance in {n} episodes (median step {c['conflict_median_step']})" if n else "")
 
 
 def vs_base(base: list[dict], episodes: list[dict], satisfied=None, vacuous_in=None) -> dict:
@@ -212,7 +216,7 @@ def write_report(episodes: list[dict], task: Task, out_dir, spec: str | None = N
     summary = summarize(episodes, task, spec)
     (out_dir / "summary.json").write_text(jsonio.dumps(summary, indent=1))
     (out_dir / "table.md").write_text(markdown_table(summary, task) + "\n")
-    keys = ["episodes"] + [k for _, k, _ in _columns(task, summary)] + ["guidance_share", "declined_chunks", "declined_progress", "budgeted_chunks"]
+    keys = ["episodes"] + [k for _, k, _ in _columns(task, summary)] + ["guidance_share", "declined_chunks", "declined_progress", "budgeted_chunks", "conflict_episodes"]
     with open(out_dir / "table.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["method", *keys])

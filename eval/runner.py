@@ -196,13 +196,15 @@ class Runner:
         states, chunks, queue, executed = [state], [], [], []
         noisy = [j for j in range(task.action_dim) if j not in task.frozen_action_dims]
         success_at = None
+        conflict_at, declined_in_a_row = None, 0  # cfg.conflict_after: the episode stops guiding
         episode_anchor = cfg.guidance.anchor == "episode"
         t0, env_s = time.perf_counter(), 0.0
         horizon = cfg.horizon_steps or task.horizon_steps
         for t in range(horizon):
             if not queue:
                 obs = torch.as_tensor(np.stack(obs_hist[-pol.config.obs_horizon:]), dtype=torch.float32)
-                active = dyn is not None and (cfg.guide_during == "always" or env.in_phase(cfg.guide_during))
+                active = dyn is not None and conflict_at is None and (
+                    cfg.guide_during == "always" or env.in_phase(cfg.guide_during))
                 start = dyn.start(env) if active else None
                 history = None
                 if active and episode_anchor:  # the executed trace s_0 .. s_t, without gradient
@@ -214,6 +216,9 @@ class Runner:
                 mode = "base" if not active else "guided" if judged or refine is None else "plain"
                 chunk, rec = yield Request(obs, gen, start, history, refine_start, horizon - t), mode
                 queue = list(chunk[: pol.config.n_action_steps].numpy())
+                declined_in_a_row = declined_in_a_row + 1 if rec.declined_progress else 0
+                if cfg.conflict_after is not None and declined_in_a_row >= cfg.conflict_after:
+                    conflict_at = t  # the wish keeps asking what the task cannot give: the policy's own from here
                 chunks.append({"t": t, "guided": active, **({"judged": judged} if refine is not None else {}),
                                **rec.as_dict()})
             action = queue.pop(0)
@@ -243,6 +248,7 @@ class Runner:
             "skipped_nonfinite": int(sum(c["skipped_nonfinite"] for c in chunks)),
             "declined": int(sum(c["declined"] for c in chunks)),
             "declined_progress": int(sum(c["declined_progress"] for c in chunks)),
+            "conflict_step": conflict_at,
             "budgeted": int(sum(c["budgeted"] for c in chunks)),
             "scores": self.scores(np.array(states), success_at),
             "wall_s": round(time.perf_counter() - t0, 2),  # in lockstep: while the whole group ran

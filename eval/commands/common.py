@@ -32,7 +32,7 @@ def task_of(args):
 # what one command can do on one machine: a count beyond these is a typo, refused before any work
 LIMITS = {"--episodes": 100_000, "--states": 10_000, "--full": 10_000, "--first-state": 10_000,
           "--workers": 256, "--lockstep": 1024, "--rank-samples": 4096, "--num": 100_000,
-          "--final-steps": 1000, "--sim-samples": 4096, "--threads": 256}
+          "--final-steps": 1000, "--sim-samples": 4096, "--threads": 256, "--conflict-after": 10_000}
 
 
 
@@ -93,6 +93,7 @@ def config_from_args(args, task, **extra):
     if args.last_k < 0:
         raise ValueError(f"--last-k must be 0 (every step) or a positive count, got {args.last_k}")
     at_least("--final-steps", args.final_steps, 0)
+    at_least("--conflict-after", args.conflict_after, 0)
     at_least("--sim-samples", args.sim_samples)
     if args.no_progress and args.progress_tol is not None:
         raise ValueError("--no-progress turns off the progress rule that --progress-tol sets: pass one of them")
@@ -118,7 +119,7 @@ def config_from_args(args, task, **extra):
     norm = lambda p: str(Path(p)) if p else p  # noqa: E731
     return EvalConfig(task=task.name, policy=norm(args.policy or task.default_policy), wm=norm(args.wm or task.default_wm),
                       spec=args.spec or task.default_spec, guidance=guidance, sim=sim, sampler=args.sampler,
-                      guide_during=args.guide_during, **extra)
+                      guide_during=args.guide_during, conflict_after=args.conflict_after or None, **extra)
 
 
 
@@ -178,6 +179,7 @@ def add_run_options(v) -> None:
     """Checkpoints, formula, guidance and simulator options of ``eval`` and ``rollouts``; the
     defaults are ``GuidanceConfig``'s and ``SimConfig``'s."""
     from diffsim_guide.types import GuidanceConfig
+    from eval.config import EvalConfig
 
     d = GuidanceConfig()
     v.add_argument("--policy", help="policy checkpoint (default: the task's shipped one)")
@@ -248,6 +250,10 @@ def add_run_options(v) -> None:
                    "contact (Can: the grasp and the release); A alone guides the rest")
     v.add_argument("--truncate", action="store_true", help="accept formulas longer than the prediction, truncating windows")
     v.add_argument("--sampler", choices=["ddpm", "ddim"], default=None, help="override the checkpoint's sampler")
+    v.add_argument("--conflict-after", type=int, default=EvalConfig.conflict_after, metavar="N",
+                   help="after N consecutive guided chunks declined for the task's progress the episode stops guiding "
+                   "(the policy's own chunks from then on; the table counts those episodes and the step: the "
+                   f"conflict shown, the task kept; 0: never; default {EvalConfig.conflict_after})")
     v.add_argument("--guide-during", default="always",
                    help="guide from the first step (default), or only in a phase of the task's (can: 'transport', "
                    "once the can is lifted)")

@@ -13,7 +13,7 @@ from eval.config import ADDED_FIELDS, CONFIG_VERSION, EvalConfig, _current_field
 # SimConfig fails this test until it is entered here, CONFIG_VERSION is bumped and ADDED_FIELDS says
 # what a run made before it did.
 FIELDS_AT_VERSION = {4: {"config.guidance.progress_budget", "config.guidance.rank_keeps_task",
-                         "config.guidance.progress_stall"},
+                         "config.guidance.progress_stall", "config.conflict_after"},
                      3: {"config.guidance.judge_samples", "config.guidance.judge_during"}, 2: {
     "config.task", "config.policy", "config.wm", "config.spec", "config.guidance.scale", "config.guidance.last_k",
     "config.guidance.target", "config.guidance.final_steps", "config.guidance.final_lr",
@@ -66,21 +66,27 @@ def test_a_run_of_the_first_progress_rule_kept_all_the_progress():
     runner.check_resume(old, {"config": asdict(keep_all)}, "setup.json")
 
 
+V4 = sorted(FIELDS_AT_VERSION[4])  # what a version-3 run lacks
+
+
+def _legacy(config: EvalConfig) -> EvalConfig:
+    """``config`` with version 4's fields at the values a version-3 run had (ADDED_FIELDS)."""
+    g = replace(config.guidance, progress_stall=None, progress_budget=None, rank_keeps_task=False)
+    return replace(config, guidance=g, conflict_after=None)
+
+
 def test_a_run_that_read_another_progress_measure_is_not_resumed():
-    now = {"config": asdict(CONFIG), "progress": "-(metres left)"}
-    old = _stored(drop=["config.guidance.progress_budget", "config.guidance.rank_keeps_task", "config.guidance.progress_stall"], config_version=3)
+    now = {"config": asdict(_legacy(CONFIG)), "progress": "-(metres left)"}
+    old = _stored(drop=V4, config_version=3)
     with pytest.raises(ValueError, match="progress: \"the task's progress before configuration version 4\" there"):
         runner.check_resume(old, now, "setup.json")
-    with pytest.raises(ValueError, match=r"progress_stall: None there, 0\.005 now"):  # the rule's stall test, new
-        runner.check_resume({**old, "progress": "-(metres left)"}, now, "setup.json")
-    no_stall = replace(CONFIG, guidance=replace(CONFIG.guidance, progress_stall=None))
-    runner.check_resume({**old, "progress": "-(metres left)"}, {**now, "config": asdict(no_stall)}, "setup.json")
-    without = replace(CONFIG, guidance=replace(CONFIG.guidance, progress_tol=None))  # no rule: the measure is never read
-    old_without = _stored(without, drop=["config.guidance.progress_budget", "config.guidance.rank_keeps_task", "config.guidance.progress_stall"],
-                          config_version=3)
-    runner.check_resume(old_without, {**now, "config": asdict(without)}, "setup.json")
+    runner.check_resume({**old, "progress": "-(metres left)"}, now, "setup.json")  # the same measure: resumed
+    with pytest.raises(ValueError, match=r"progress_stall: None there, 0\.005 now"):  # today's stall test: refused
+        runner.check_resume({**old, "progress": "-(metres left)"}, {**now, "config": asdict(CONFIG)}, "setup.json")
+    without = _legacy(replace(CONFIG, guidance=replace(CONFIG.guidance, progress_tol=None)))  # no rule: never read
+    runner.check_resume(_stored(without, drop=V4, config_version=3), {**now, "config": asdict(without)}, "setup.json")
     with pytest.raises(ValueError, match="progress: '-goal_dist' there"):
-        runner.check_resume({**_stored(), "progress": "-goal_dist"}, now, "setup.json")
+        runner.check_resume({**_stored(), "progress": "-goal_dist"}, {**now, "config": asdict(CONFIG)}, "setup.json")
 
 
 def test_a_missing_configuration_or_an_unknown_gap_is_refused():

@@ -90,7 +90,7 @@ def test_summary_and_report(tmp_path):
         assert (tmp_path / f).stat().st_size > 0, f
     assert json.loads((tmp_path / "summary.json").read_text()) == s
     rows = (tmp_path / "table.csv").read_text().splitlines()
-    assert rows[0] == "method,episodes,max_y_m_mean,success,violation,chunk_ms,guidance_share,declined_chunks,declined_progress,budgeted_chunks"
+    assert rows[0] == "method,episodes,max_y_m_mean,success,violation,chunk_ms,guidance_share,declined_chunks,declined_progress,budgeted_chunks,conflict_episodes"
     assert rows[1].startswith("base,4,0.2,0.75,1.0")
 
 

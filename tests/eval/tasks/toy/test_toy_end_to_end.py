@@ -221,3 +221,25 @@ def test_judge_options_without_a_judge_are_refused(toy_run, tmp_path, capsys):
                "--methods", "guided-learned", "--judge-samples", "4", "--episodes", "1", "--out", str(tmp_path / "x")])
     assert rc == 2 and "act only on a guided-A+B method" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_conflict_stops_guidance_and_keeps_the_task(toy_run, tmp_path, capsys):
+    """A wish against the task (the hand held back from the goal, every lag declined: --progress-tol 0
+    --progress-keep 1): after --conflict-after declines in a row the episode stops guiding, records
+    the step, and the table says so; with the latch off (0) guidance goes on."""
+    def run(out, after):
+        rc = main(["eval", "--task", "toy", "--policy", str(toy_run / "policy.pt"), "--wm", str(toy_run / "wm.pt"),
+                   "--methods", "guided-learned", "--episodes", "3", "--spec", "G(hand_x < 0.02)", "--final-steps",
+                   "0", "--progress-tol", "0", "--progress-keep", "1", "--conflict-after", str(after), "--out", str(out)])
+        assert rc == 0, capsys.readouterr().err
+        return [json.loads(line) for line in (out / "episodes.jsonl").read_text().splitlines()]
+
+    stopped = [e for e in run(tmp_path / "latch", 2) if e["conflict_step"] is not None]
+    assert stopped, "the wish conflicts with the task: some episode's guidance stops"
+    for e in stopped:
+        after = [c for c in e["chunks"] if c["t"] > e["conflict_step"]]
+        assert after and not any(c["guided"] for c in after)  # the policy's own from then on
+        before = [c for c in e["chunks"] if c["t"] <= e["conflict_step"]]
+        assert [c["declined_progress"] for c in before[-2:]] == [True, True]
+    assert "a conflict stopped guidance in" in (tmp_path / "latch" / "table.md").read_text()
+    assert all(e["conflict_step"] is None for e in run(tmp_path / "never", 0))
