@@ -2,7 +2,7 @@
 satisfaction, then each run's guided satisfaction, vacuity, success, the task's first
 violation rate (Can: the tilt's) and declined chunks (for progress among them), and its flags.
 
-    python scripts/suite_before_after.py eval/tasks/can/specs.toml results/suite results/suite_progress \
+    python scripts/suite_before_after.py eval/tasks/can/specs.toml runs/suite_no_rule runs/suite_rule \
         --labels "no progress" "progress 0.02"
 
 Each run folder is a ``diffsim-guide eval --spec-file`` OUT (``base/`` and one folder per formula);
