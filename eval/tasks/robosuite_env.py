@@ -36,10 +36,10 @@ class _StartupNotes(logging.Filter):
 def quiet_robosuite():
     """Before robosuite's first import: its startup notes dropped (a filter on its logger, which
     keeps every other message), its INFO lines off, and the offscreen GL backend the videos would
-    choose (``eval.render.choose_backend``: OSMesa on a machine without an NVIDIA device), where
+    choose (``eval.tasks.gl.choose_backend``: OSMesa on a machine without an NVIDIA device), where
     the user set none; EGL where neither library is found (robosuite imports MuJoCo's GL)."""
     if "MUJOCO_GL" not in os.environ and "mujoco" not in sys.modules:
-        from eval.render import choose_backend
+        from eval.tasks.gl import choose_backend
 
         try:
             choose_backend()

@@ -63,7 +63,7 @@ print(f.shape, f.dtype, float(f.std()), float(np.abs(f[0].astype(int) - f[2]).me
 
 
 def test_no_gl_library_is_one_line_naming_the_package(monkeypatch):
-    monkeypatch.setattr(render.ctypes.util, "find_library", lambda name: None)
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
     monkeypatch.delenv("MUJOCO_GL", raising=False)
     monkeypatch.setitem(sys.modules, "mujoco", None)  # as if not yet imported
     monkeypatch.delitem(sys.modules, "mujoco")
