@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from diffsim_guide import jsonio
 from diffsim_guide.checkpoint import load_plain, save_trained
 from diffsim_guide.device import pick_device
 from diffsim_guide.policy.diffusion import DiffusionPolicy, PolicyConfig
@@ -100,8 +101,10 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
     ema = EMA(policy, tc.ema_power, tc.ema_max_decay)
     history = {"step": [], "loss": [], "valid_step": [], "valid_loss": []}
     step = 0
+    run = _run_record(config, tc)
     if resume and last.exists():
         st = load_plain(last, map_location=dev, what="training state")
+        _check_resume(st, config, tc, last)
         policy.load_state_dict(st["policy"])
         ema.model.load_state_dict(st["ema"])
         ema.step = st["ema_step"]
@@ -140,13 +143,13 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
             history["valid_step"].append(step)
             history["valid_loss"].append(_valid_loss(ema.model, Ov.to(dev), Av.to(dev), tc.seed))
         if step % tc.eval_every == 0 or step == tc.steps:
-            _save_last(last, policy, ema, opt, sched, step, history)
+            _save_last(last, policy, ema, opt, sched, step, history, run)
         bar.update(1)
     bar.close()
     if running is not None:
         _check_finite(float(running), step)  # before anything is written as if it were good
     if stopped == "time_limit":
-        _save_last(last, policy, ema, opt, sched, step, history)
+        _save_last(last, policy, ema, opt, sched, step, history, run)
     final = ema.model.to("cpu")
     report = {"steps": step, "stopped": stopped, "final_loss": history["loss"][-1] if history["loss"] else None,
               "valid_loss": history["valid_loss"][-1] if history["valid_loss"] else None,
@@ -163,10 +166,34 @@ def _check_finite(loss: float, step: int) -> None:
                                  "is written (check the data, or lower --lr)")
 
 
-def _save_last(last, policy, ema, opt, sched, step, history):
+# TrainConfig fields a resumed run may change: where it runs, for how long this time, and to which step
+RESUME_FREE = ("device", "time_limit_s", "steps")
+
+
+def _run_record(config: PolicyConfig, tc: TrainConfig) -> dict:
+    """What the resume state records of the run: the policy's and the training's configuration."""
+    return jsonio.finite({"policy": asdict(config),
+                          "train": {k: v for k, v in asdict(tc).items() if k not in RESUME_FREE}})
+
+
+def _check_resume(st: dict, config: PolicyConfig, tc: TrainConfig, last) -> None:
+    """Refuse to continue a run with other settings than it started with (every field of the policy's
+    and the training's configuration but ``RESUME_FREE``), or one whose state records none."""
+    old, new = st.get("run"), _run_record(config, tc)
+    if old is None:
+        raise ValueError(f"{last} records no configuration (written before resumes were checked): its steps' "
+                         "settings are unknown, so it is not resumed; start again without --resume")
+    diff = [f"{part}.{k}: {old[part].get(k)!r} there, {v!r} now" for part in ("policy", "train")
+            for k, v in new[part].items() if old[part].get(k) != v]
+    if diff:
+        raise ValueError(f"--resume with other settings than {last} ({'; '.join(diff[:4])}"
+                         f"{' ...' if len(diff) > 4 else ''}): continue it with the same options, or start again")
+
+
+def _save_last(last, policy, ema, opt, sched, step, history, run: dict):
     torch.save({"policy": policy.state_dict(), "ema": ema.model.state_dict(), "ema_step": ema.step,
                 "opt": opt.state_dict(), "sched": sched.state_dict(), "step": step, "history": history,
-                "rng": torch.get_rng_state()}, last)
+                "rng": torch.get_rng_state(), "run": run}, last)
 
 
 @torch.no_grad()

@@ -103,3 +103,30 @@ def test_resume_continues(tmp_path):
     assert float(state1["step"]) == float(state0["step"]) + 20  # AdamW continued, not restarted at 1
     changed = [k for k in before["policy"] if not torch.equal(before["policy"][k], after["policy"][k])]
     assert changed  # the weights went on from the restored ones
+
+
+def test_resume_with_other_settings_is_refused(tmp_path):
+    """--resume continues only the run it started: a new learning rate, batch size or model is
+    refused before any step, naming the field; more steps are allowed; a state that records no
+    configuration is refused."""
+    import dataclasses
+
+    import torch
+
+    obs, act = _toy_episodes()
+    tc = TrainConfig(steps=40, batch_size=32, warmup_steps=10, eval_every=50, device="cpu")
+    train_policy(obs, act, [], [], tmp_path / "p.pt", small(), tc)
+    for changed, field in ((dataclasses.replace(tc, lr=1e-3), "train.lr"),
+                           (dataclasses.replace(tc, batch_size=16), "train.batch_size")):
+        with pytest.raises(ValueError, match=f"{field}: .* there, .* now"):
+            train_policy(obs, act, [], [], tmp_path / "p.pt", small(), changed, resume=True)
+    bigger = dataclasses.replace(small(), down_dims=(16, 64))
+    with pytest.raises(ValueError, match="policy.down_dims"):
+        train_policy(obs, act, [], [], tmp_path / "p.pt", bigger, tc, resume=True)
+    assert train_policy(obs, act, [], [], tmp_path / "p.pt", small(), dataclasses.replace(tc, steps=50),
+                        resume=True)["steps"] == 50
+    st = torch.load(tmp_path / "p.last.pt", weights_only=True)
+    del st["run"]
+    torch.save(st, tmp_path / "p.last.pt")
+    with pytest.raises(ValueError, match="records no configuration"):
+        train_policy(obs, act, [], [], tmp_path / "p.pt", small(), tc, resume=True)
