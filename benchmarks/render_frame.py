@@ -13,6 +13,7 @@ import os
 import time
 
 from eval import render
+from eval.tasks.gl import choose_backend
 
 
 def main():
@@ -20,7 +21,7 @@ def main():
     p.add_argument("--task", default="can")
     p.add_argument("--frames", type=int, default=40)
     args = p.parse_args()
-    gl = render.choose_backend()  # before MuJoCo is imported
+    gl = choose_backend()  # before MuJoCo is imported
     import numpy as np
 
     from eval.tasks import get_task

@@ -9,7 +9,7 @@ timings, and its own cost is reported per frame. Per seed it writes one clip per
 a strip of frames at fixed steps of the transport, one row a method (``strip_seed<seed>.png``).
 
 The GL backend is MuJoCo's, chosen by ``MUJOCO_GL`` before MuJoCo is first imported
-(``choose_backend``): EGL where a GPU is, OSMesa elsewhere, or what the user set. The video
+(``eval.tasks.gl.choose_backend``): EGL where a GPU is, OSMesa elsewhere, or what the user set. The video
 dependencies are the ``[video]`` extra (imageio with its own ffmpeg); OSMesa is a system
 package (Debian: ``apt-get install libosmesa6``).
 """
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from diffsim_guide.types import SetupError
-from eval.tasks.gl import LIBRARIES, choose_backend  # noqa: F401  (choose_backend: the videos' entry point)
+from eval.tasks.gl import LIBRARIES
 
 WIDTH, HEIGHT = 320, 240  # multiples of 16: the encoder's macro blocks
 FPS = 10

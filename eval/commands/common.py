@@ -291,6 +291,6 @@ def check_video_options(args) -> None:
         raise ValueError(f"--video {args.video}: the run has {args.episodes} episodes a method")
     if getattr(args, "spec_file", None):
         raise ValueError("--video renders one formula's run: give it --spec, not --spec-file")
-    from eval import render
+    from eval.tasks.gl import choose_backend
 
-    render.choose_backend()
+    choose_backend()

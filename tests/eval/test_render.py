@@ -15,8 +15,9 @@ import pytest
 
 from eval import render
 from eval.cli import main
+from eval.tasks import gl
 
-GL = [b for b, (lib, _) in render.LIBRARIES.items() if ctypes.util.find_library(lib)]
+GL = [b for b, (lib, _) in gl.LIBRARIES.items() if ctypes.util.find_library(lib)]
 needs_gl = pytest.mark.skipif(not GL, reason="no offscreen GL library (Debian: apt-get install libosmesa6)")
 try:
     import imageio_ffmpeg  # noqa: F401
@@ -37,8 +38,9 @@ def _child(code: str, **env) -> subprocess.CompletedProcess:
 @pytest.mark.parametrize("task", ["toy", "can"])
 def test_three_frames_of_a_task_render_offscreen_and_leave_the_physics_alone(task):
     code = f"""
+from eval.tasks.gl import choose_backend
+choose_backend()
 from eval import render
-render.choose_backend()
 import numpy as np
 from eval.tasks import get_task as get
 t = get({task!r}); env = t.make_env(); env.reset(t.eval_seed_base)
@@ -68,7 +70,7 @@ def test_no_gl_library_is_one_line_naming_the_package(monkeypatch):
     monkeypatch.setitem(sys.modules, "mujoco", None)  # as if not yet imported
     monkeypatch.delitem(sys.modules, "mujoco")
     with pytest.raises(RuntimeError, match="apt-get install libosmesa6"):
-        render.choose_backend()
+        gl.choose_backend()
 
 
 @pytest.mark.parametrize("argv, message", [
