@@ -157,8 +157,12 @@ def write_clip(path: Path, frames: list[np.ndarray], fps: int = FPS) -> None:
 def strip(clips: list[Clip], path: Path, columns: int = 6, phase: str = "transport") -> list[int]:
     """A PNG of frames at ``columns`` fixed steps, one row a method (the first clip on top):
     the steps spread over the span in which any clip is in ``phase`` (the whole episode where
-    none is). Returns the steps."""
+    none is). Saved with a 256-colour palette (a third of the RGBA size; the frames and labels
+    read the same). Returns the steps."""
+    import io
+
     from matplotlib.figure import Figure
+    from PIL import Image
 
     inside = [s for c in clips for s, p in zip(c.steps, c.phases) if p == phase]
     lo, hi = (min(inside), max(inside)) if inside else (0, max(c.steps[-1] for c in clips))
@@ -181,7 +185,9 @@ def strip(clips: list[Clip], path: Path, columns: int = 6, phase: str = "transpo
         axes[r, 0].set_ylabel(c.method, fontsize=8)
     fig.suptitle(f"seed {clips[0].seed}: {phase}" if inside else f"seed {clips[0].seed}", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    Image.open(buf).convert("RGB").quantize(256).save(path, optimize=True)
     return steps
 
 

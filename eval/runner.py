@@ -26,7 +26,7 @@ from tqdm import tqdm
 from diffsim_guide import jsonio
 from diffsim_guide.types import SetupError, Task
 from eval.config import CONFIG_VERSION, EvalConfig, differences, flat_fields, stored_config
-from eval.store import OutLock, done_jobs, drop_torn_line, exists, packed, read_episodes, unpack
+from eval.store import OutLock, compact, done_jobs, drop_torn_line, exists, packed, read_episodes, unpack
 
 log = logging.getLogger(__name__)
 
@@ -553,7 +553,7 @@ class _RayWorker:
 
 
 def _write(f, r: dict, bar):
-    f.write(jsonio.dumps(r) + "\n")
+    f.write(jsonio.dumps(compact(r)) + "\n")
     f.flush()
     os.fsync(f.fileno())
     bar.update(1)

@@ -1,14 +1,18 @@
 """A run folder's episode log: ``episodes.jsonl``, one JSON line a finished episode, appended
 and fsynced; packed to ``episodes.jsonl.gz`` for the record (a resume writes a plain file beside
-it, and readers take both); a torn last line dropped; one run a folder at a time (``OutLock``)."""
+it, and readers take both); a torn last line dropped; one run a folder at a time (``OutLock``).
+Every line is written ``compact``: numbers at the precision they were computed in."""
 
 from __future__ import annotations
 
 import gzip
 import json
+import math
 import os
 import sys
 from pathlib import Path
+
+import numpy as np
 
 
 def packed(path: Path) -> Path:
@@ -134,6 +138,30 @@ def read_episodes(path: Path) -> list[dict]:
         print(f"warning: {path}: {repeated} repeated episode line(s) dropped (each method and seed counts once)",
               file=sys.stderr)
     return out
+
+
+TIMING_DIGITS = {"_ms": 1, "_s": 3}  # a timing's decimals: 0.1 ms, 1 ms
+
+
+def compact(record, key: str = ""):
+    """``record`` as the log keeps it: a timing (a key ending ``_ms`` or ``_s``) to 0.1 ms, every
+    other float to float32's shortest decimal (the precision the policy, the world model and the
+    robustness are computed in: ``float32(compact(x)) == float32(x)``, and ``compact`` of a compact
+    record is itself); a non-finite float is None, as ``jsonio`` writes it. A third of a log's packed size is the float64 digits of float32 values and
+    the timings' noise. ``scripts/same_episodes.py`` compares episodes in this form."""
+    if isinstance(record, dict):
+        return {k: compact(v, k) for k, v in record.items()}
+    if isinstance(record, (list, tuple)):
+        return [compact(v, key) for v in record]
+    if isinstance(record, float):
+        if not math.isfinite(record):
+            return None
+        for suffix, digits in TIMING_DIGITS.items():
+            if key.endswith(suffix):
+                return round(record, digits)
+        if abs(record) < 3e38:
+            return float(str(np.float32(record)))
+    return record
 
 
 

@@ -1,5 +1,6 @@
 """Whether two runs recorded the same episodes: every (method, seed) of the first run compared
-field by field with the second's, timings (``*_ms``, ``*_s``) and the commit aside.
+field by field with the second's, timings (``*_ms``, ``*_s``) and the commit aside, numbers at
+the precision the log keeps (``eval.store.compact``: float32).
 
     python scripts/same_episodes.py RUN_A/episodes.jsonl RUN_B/episodes.jsonl.gz [--trajectory]
 
@@ -14,7 +15,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from eval.store import read_episodes  # noqa: E402
+from eval.store import compact, read_episodes  # noqa: E402
 
 
 def _clean(x):
@@ -29,7 +30,7 @@ TRAJECTORY = ("tilt_deg", "steps", "success", "success_step", "first_actions")
 
 
 def main(a: str, b: str, trajectory: bool = False) -> int:
-    keep = (lambda e: {k: e.get(k) for k in TRAJECTORY}) if trajectory else _clean
+    keep = (lambda e: {k: compact(e.get(k), k) for k in TRAJECTORY}) if trajectory else (lambda e: _clean(compact(e)))
     first = {(e["method"], e["seed"]): keep(e) for e in read_episodes(Path(a))}
     second = {(e["method"], e["seed"]): keep(e) for e in read_episodes(Path(b))}
     differ = [k for k in first if first[k] != second.get(k)]
