@@ -70,7 +70,8 @@ def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, e
 
     Returns ``{"span": n, "receding": {"satisfied", "chunks", "chunks_satisfied", "robustness"
     (the lowest chunk start's), "first_violation" (where any chunk start is violated: its "step"
-    and the "clause" of ``stl.clauses`` lowest there)}, "episode": {"satisfied", "robustness"}}``, and ``"vacuity"``
+    and the "clause" of ``stl.clauses`` lowest there)}, "episode": {"satisfied", "robustness", "violation"
+    (where violated: the "clause" lowest over the whole span)}}``, and ``"vacuity"``
     (``vacuity``) for a formula with an implication or an until; ``per_chunk``: also
     ``receding["per_chunk"]``, every chunk start's robustness in order; ``after_success``: the
     task's ``span_after_success``."""
@@ -99,6 +100,12 @@ def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, e
         parts = stl.clauses(formula)
         rho_parts = [float(stl.normalize(p, scales or {}).robustness(window, bounds="weak")[0]) for p in parts]
         first = {"step": c, "clause": str(parts[int(np.argmin(rho_parts))])}
+    broken = None
+    if whole < 0:  # the episode reading's evidence: the clause lowest over the whole span
+        whole_sig = {k: v[None] for k, v in sig.items()}
+        parts = stl.clauses(formula)
+        rho_parts = [float(stl.normalize(p, scales or {}).robustness(whole_sig, bounds="weak")[0]) for p in parts]
+        broken = {"clause": str(parts[int(np.argmin(rho_parts))])}
     return {
         "span": n,
         "receding": {"satisfied": bool(np.all(chunk_rho >= 0)), "chunks": len(chunk_rho),
@@ -106,7 +113,7 @@ def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, e
                      "robustness": float(chunk_rho.min()) if len(chunk_rho) else math.inf,
                      **({"first_violation": first} if first else {}),
                      **({"per_chunk": chunk_rho.tolist()} if per_chunk else {})},
-        "episode": {"satisfied": whole >= 0, "robustness": whole},
+        "episode": {"satisfied": whole >= 0, "robustness": whole, **({"violation": broken} if broken else {})},
         **({"vacuity": vac} if vac is not None else {}),
     }
 

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import stl
 from diffsim_guide import jsonio
+from diffsim_guide.types import GuidanceConfig
 from eval.report import chunk_counts, declined_text, label, vacuity_rose, vacuous, vs_base
 from eval.scoring import rate
 
@@ -101,9 +102,14 @@ def load_suite(path, signals: set[str], phases: tuple = ()) -> list[SuiteSpec]:
 
 
 def base_config(config, suite: list[SuiteSpec]):
-    """The base run's configuration: the suite's first formula, every other one scored."""
+    """The base run's configuration: the suite's first formula, every other one scored; the
+    options that act only on guided or ranked chunks (the judge's, rank's task rule) at their
+    defaults, since base's episodes do not depend on them: one base folder serves every such run."""
     formulas = [s.formula for s in suite]
-    return replace(config, spec=formulas[0], score=tuple(formulas[1:]))
+    plain = GuidanceConfig()
+    guidance = replace(config.guidance, judge_samples=plain.judge_samples, judge_during=plain.judge_during,
+                       rank_keeps_task=plain.rank_keeps_task)
+    return replace(config, spec=formulas[0], score=tuple(formulas[1:]), guidance=guidance)
 
 
 def formula_config(config, s: SuiteSpec):
@@ -167,7 +173,7 @@ def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds, horizon
                 c["vacuous"] = rate(vac)
             if m != "base" and base:
                 c["vs_base"] = vs_base(base, es, ok, lambda e: vacuous(e["scores"][s.formula], s.reading))
-            evidence = _evidence([e["scores"][s.formula]["receding"] for e in es])
+            evidence = _evidence([e["scores"][s.formula][s.reading] for e in es])
             if evidence:
                 c["evidence"] = evidence
             cells[m] = c
@@ -178,16 +184,19 @@ def summarize_suite(suite: list[SuiteSpec], episodes: dict, task, seeds, horizon
     return {"rows": rows, "seeds": sorted(seeds), "task_rates": task_rates, "horizon": horizon}
 
 
-def _evidence(receding: list[dict]) -> dict | None:
-    """What the violated episodes break (``score_episode``'s first violations): the clause most of
-    them break first, in how many, and the median step it is first broken at."""
-    firsts = [r["first_violation"] for r in receding if "first_violation" in r]
+def _evidence(scores: list[dict]) -> dict | None:
+    """What the violated episodes break, in the formula's own reading (``score_episode``): the
+    clause most of them break first, in how many, and (receding) the median step it is first
+    broken at; the episode reading has no step (a deadline is broken at its end)."""
+    firsts = [r.get("first_violation", r.get("violation")) for r in scores]
+    firsts = [f for f in firsts if f]
     if not firsts:
         return None
     clauses = [f["clause"] for f in firsts]
     top = max(set(clauses), key=lambda c: (clauses.count(c), c))
-    steps = sorted(f["step"] for f in firsts if f["clause"] == top)
-    return {"clause": top, "episodes": len(steps), "violated": len(firsts), "median_step": steps[len(steps) // 2]}
+    steps = sorted(f["step"] for f in firsts if f["clause"] == top and "step" in f)
+    return {"clause": top, "episodes": clauses.count(top), "violated": len(firsts),
+            "median_step": steps[len(steps) // 2] if steps else None}
 
 
 def _flags(cells: dict) -> dict:
@@ -238,8 +247,9 @@ def suite_table(summary: dict) -> str:
             flags = ", ".join(r["flags"].get(m, [])) or "-"
             ev = c.get("evidence")
             if ev and m != "base" and (r["flags"].get(m) or r["conflict_expected"]):
-                flags += (f"; broken first by `{ev['clause']}` from step {ev['median_step']} (median; "
-                          f"{ev['episodes']} of {ev['violated']} violated episodes)")
+                at = "" if ev["median_step"] is None else f" from step {ev['median_step']} (median)"
+                flags += (f"; broken first by `{ev['clause']}`{at} ({ev['episodes']} of {ev['violated']} "
+                          "violated episodes)")
             lines.append(f"| `{r['formula']}` | {r['reading']} | {label(m)} | {_pct(c['reading'])} | {_pct(c.get('vacuous'))} "
                          f"| {_pct(c['success'])} |"
                          + "".join(f" {_pct(c.get(k))} |" for _, k in rates)

@@ -23,7 +23,7 @@ def test_receding_and_episode_readings_by_hand():
     # chunk starts 0, 8, 16, 24 see states 1-16, 9-24, 17-25 (cut at the span), 25: robustness 5, -2, -2, 5
     assert s["receding"] == {"satisfied": False, "chunks": 4, "chunks_satisfied": 2, "robustness": -2.0,
                              "first_violation": {"step": 8, "clause": "(G (x < 5.0))"}}
-    assert s["episode"] == {"satisfied": False, "robustness": -2.0}
+    assert s["episode"] == {"satisfied": False, "robustness": -2.0, "violation": {"clause": "(G (x < 5.0))"}}
     never = score_episode(stl.parse("G(x < 5)"), _trace(), success_at=None, every=8, horizon=16)
     assert never["span"] == 30 and never["receding"]["robustness"] == -4.0 and never["episode"]["robustness"] == -4.0
 
@@ -38,6 +38,17 @@ def test_the_first_violation_names_the_clause_that_breaks():
     late = score_episode(stl.parse("G(y > -5) & F[0,3](y > 10)"), sig, success_at=None, every=8, horizon=16)
     assert late["receding"]["first_violation"] == {"step": 24, "clause": "(F[0,3] (y > 10.0))"}  # 24 sees 25-28
     assert "first_violation" not in score_episode(stl.parse("G(x < 100)"), sig, None, 8, 16)["receding"]
+
+
+def test_the_episode_reading_names_its_own_broken_clause():
+    """A deadline read over the whole episode: broken only where the whole span misses it, and then
+    by the deadline's clause, not by whatever the 16-step windows miss."""
+    y = np.where(np.arange(30) >= 20, 20.0, 0.0)
+    met = score_episode(stl.parse("F[0,25](y > 10) & G(y > -1)"), {"y": y}, success_at=None, every=8, horizon=16)
+    assert met["episode"]["satisfied"] and "violation" not in met["episode"]
+    assert "first_violation" in met["receding"]  # the early windows cannot see step 20
+    missed = score_episode(stl.parse("F[0,10](y > 10) & G(y > -1)"), {"y": y}, success_at=None, every=8, horizon=16)
+    assert missed["episode"]["violation"] == {"clause": "(F[0,10] (y > 10.0))"}
 
 
 def test_a_wish_that_holds_and_a_deadline():
