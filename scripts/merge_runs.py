@@ -3,6 +3,7 @@ in a folder of its own), each method's rates with their intervals and McNemar ag
 the seeds both hold:
 
     python scripts/merge_runs.py OUT SPEC FIRST_SEED EPISODES RUN[:SUFFIX] [RUN[:SUFFIX] ...]
+    python scripts/merge_runs.py OUT RUN[:SUFFIX] [RUN[:SUFFIX] ...]   # the first run's formula and seeds
 
 Writes OUT/table.md and OUT/summary.json; a (method, seed) found in two folders counts once (the
 first folder's). ``RUN:SUFFIX`` names that folder's methods apart (``guided-learned`` becomes
@@ -19,8 +20,15 @@ from eval.tasks import get_task
 
 
 def main(argv: list[str]) -> int:
-    out, spec, first, n, *runs = argv
-    seeds = set(range(int(first), int(first) + int(n)))
+    if len(argv) >= 2 and (Path(argv[1].partition(":")[0]) / "setup.json").exists():
+        out, *runs = argv  # the formula and the seeds of the first run
+        setup = json.loads((Path(runs[0].partition(":")[0]) / "setup.json").read_text())
+        spec, seeds = setup["config"]["spec"], set(setup["seeds"])
+    elif len(argv) >= 5:
+        out, spec, first, n, *runs = argv
+        seeds = set(range(int(first), int(first) + int(n)))
+    else:
+        sys.exit(__doc__)
     seen, episodes = set(), []
     for spec_run in runs:
         run, _, suffix = spec_run.partition(":")
