@@ -102,8 +102,15 @@ def load(path, kind: str, model_cls, config_cls, expect=None, fields=None, task:
     if bad:
         raise IncompatibleCheckpoint(f"{path} has non-finite weights ({len(bad)} tensors, first {bad[0]!r}): "
                                      "its training diverged")
-    model = model_cls(cfg)
-    model.load_state_dict(ckpt["state_dict"])
+    try:
+        model = model_cls(cfg)
+        model.load_state_dict(ckpt["state_dict"])
+    except (RuntimeError, TypeError, ValueError) as e:  # weights of another shape than the config builds
+        first = str(e).strip().splitlines()
+        detail = next((line.strip() for line in first if "size mismatch" in line or "Missing" in line or "Unexpected" in line),
+                      first[0] if first else type(e).__name__)
+        raise IncompatibleCheckpoint(f"{path}: its weights do not fit the model its configuration describes "
+                                     f"({detail[:160]})") from None
     return model.eval(), ckpt
 
 

@@ -56,13 +56,21 @@ def eval_config(argv: list[str] = ()):
     return task, config_from_args(args, task)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse's parser with its errors in one line (the usage is one ``--help`` away); the
+    subcommands' parsers are of this class too (``add_subparsers`` makes its own kind)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     """The command line; ``demo_task`` names the task whose demonstrator's options ``demos`` takes
     (None: none, and no task is imported: only a ``demos`` command line needs them)."""
     from eval.tasks import DEFAULT, names
     from eval.tasks import get_task as _get_task
 
-    p = argparse.ArgumentParser(prog="diffsim-guide", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = _Parser(prog="diffsim-guide", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-v", "--verbose", action="store_true", help="log at INFO level")
     sub = p.add_subparsers(dest="command", required=True)
 

@@ -38,6 +38,23 @@ def commit() -> str | None:
     return out.stdout.strip() or None
 
 
+SOURCE = ("diffsim_guide", "learned_wm", "stl", "eval", "pyproject.toml", "requirements.lock")  # what makes an episode
+
+
+def dirty() -> list[str] | None:
+    """The source files that differ from the commit (``git status``, untracked ones too), at most
+    20: a run made from a changed tree says so beside its commit. None outside a git checkout."""
+    root = Path(__file__).resolve().parents[1]
+    try:
+        out = subprocess.run(["git", "status", "--porcelain", "--", *SOURCE], capture_output=True, text=True,
+                             timeout=10, cwd=root)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if out.returncode != 0:
+        return None
+    return sorted(line[3:] for line in out.stdout.splitlines() if line.strip())[:20]
+
+
 def cpu() -> dict:
     """The CPU's model and the vector features among ``CPU_FLAGS`` it has (Linux: /proc/cpuinfo)."""
     model, flags = platform.processor() or platform.machine(), set()

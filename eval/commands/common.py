@@ -74,13 +74,13 @@ def seed_range(name: str, first: int, count: int, low: int, high: int, what: str
 
 
 def provenance(*paths, **run) -> dict:
-    """What a run's setup.json records beside its configuration: the commit, the checkpoints'
-    sha256, where it ran (``eval.provenance.environment``) and ``run`` (workers, lockstep)."""
+    """What a run's setup.json records beside its configuration: the commit and the source files
+    that differ from it (``dirty``), the checkpoints' sha256, where it ran (``eval.provenance.environment``) and ``run`` (workers, lockstep)."""
     from diffsim_guide.checkpoint import sha256
     from eval import provenance
 
     threads.torch_threads(1)  # as the evaluation's processes run, so that the record says what they use
-    return {"commit": provenance.commit(), "sha256": {str(p): sha256(p) for p in paths if p and Path(p).is_file()},
+    return {"commit": provenance.commit(), "dirty": provenance.dirty(), "sha256": {str(p): sha256(p) for p in paths if p and Path(p).is_file()},
             "environment": provenance.environment(), **run}
 
 

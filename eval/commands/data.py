@@ -88,6 +88,9 @@ def cmd_train_policy(args) -> int:
     ov, av, clean_v = _joined(data, lambda path: policy_arrays(path, task.obs_keys, task.state_layout, "valid"))
     if not o:
         raise ValueError(f"{', '.join(map(str, data))}: no training episodes (its train split is empty)")
+    dims = dict(task.state_layout)
+    fits_task(data, task, {"observations": (o + ov, sum(dims[k] for k in task.obs_keys)),
+                           "actions": (a + av, task.action_dim)})
     cfg = PolicyConfig(obs_keys=task.obs_keys, obs_dim=o[0].shape[1], action_dim=task.action_dim, denoiser=args.denoiser,
                        down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden, mlp_layers=args.mlp_layers,
                        sampler=args.sampler, num_inference_steps=args.inference_steps,
@@ -100,8 +103,21 @@ def cmd_train_policy(args) -> int:
 
 
 def joined_arrays(paths, task, split):
-    """(executed actions, states) per episode, the episodes of every path in turn."""
-    return _joined(paths, lambda path: _training_arrays(path, task, split)[1:])
+    """(executed actions, states) per episode, the episodes of every path in turn, each checked
+    against the task's widths."""
+    a, s = _joined(paths, lambda path: _training_arrays(path, task, split)[1:])
+    fits_task(paths, task, {"actions": (a, task.action_dim), "states": (s, task.state_dim)})
+    return a, s
+
+
+def fits_task(paths, task, arrays: dict) -> None:
+    """Refuse data of another task (or another layout) before any training: every episode's
+    ``arrays[name] = (episodes, width)`` rows must be that wide."""
+    for name, (episodes, width) in arrays.items():
+        wrong = sorted({int(e.shape[1]) for e in episodes if e.ndim != 2 or e.shape[1] != width})
+        if wrong:
+            raise ValueError(f"{', '.join(map(str, paths))}: {name} {wrong[0]} wide, the {task.name} task's are {width}: "
+                             f"data of another task? Give {task.name} data (--data) or that task (--task)")
 
 
 

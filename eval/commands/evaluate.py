@@ -44,6 +44,12 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
     missing = sorted(set(policy.config.obs_keys) - {k for k, _ in task.state_layout} - set(task.obs_keys))
     if missing:
         raise ValueError(f"{config.policy} observes {missing}, which the {task.name} task does not give")
+    dims = dict(task.state_layout)
+    width = sum(dims[k] for k in policy.config.obs_keys if k in dims)
+    if all(k in dims for k in policy.config.obs_keys) and width != policy.config.obs_dim:
+        raise ValueError(f"{config.policy} observes {policy.config.obs_dim} numbers, the {task.name} task's "
+                         f"{', '.join(policy.config.obs_keys)} are {width}: a checkpoint of another task? "
+                         f"Give a {task.name} policy (--policy) or that task (--task)")
     if "learned" in dyns:  # its shapes against the task's, in one line naming the file
         load_world_model(config.wm, state_dim=task.state_dim, action_dim=task.action_dim, task=task.name)
     # every formula against each backend the methods use, as the sampler will build it (base and rank

@@ -160,6 +160,13 @@ def read_dataset(path, layout, split: str | None = None, keys=None) -> tuple[lis
             missing = [k for k in keys if k not in have]
             if missing:
                 raise ValueError(f"{path}:{n} lacks observation keys {missing}; it has {have}")
+            widths = dict(layout)
+            wrong = [(k, g["obs"][k].shape[-1], widths[k]) for k in keys
+                     if k in widths and g["obs"][k].ndim == 2 and g["obs"][k].shape[-1] != widths[k]]
+            if wrong:
+                k, have_w, want = wrong[0]
+                raise ValueError(f"{path}:{n} observation {k} is {have_w} wide, this task's is {want}: "
+                                 "demonstrations of another task? Give that task (--task) or its data (--data)")
             attrs = {}
             for k, v in g.attrs.items():
                 if k in ("num_samples", "model_file"):

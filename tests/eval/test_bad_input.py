@@ -400,3 +400,37 @@ def test_a_suite_file_with_a_byte_order_mark_loads(tmp_path):
     f = tmp_path / "s.toml"
     f.write_text('[[spec]]\nname = "a"\nformula = "G(hand_y < 0.1)"\n', encoding="utf-8-sig")
     assert [s.name for s in load_suite(f, {"hand_y"})] == ["a"]
+
+
+# the third pass (issue 44): another task's files, weights that do not fit, argparse in one line
+def test_another_tasks_policy_data_and_demonstrations_are_refused_before_work(tmp_path, capsys):
+    from eval.tasks.can import TASK as CAN
+    from eval.tasks.robomimic import export_arrays
+
+    out = tmp_path / "out"
+    refused(capsys, ["eval", "--task", "lift", "--policy", "checkpoints/policy.pt", "--episodes", "1", "--out", str(out)],
+            "a checkpoint of another task?", out)
+    export_arrays("data/can_valid.hdf5", tmp_path / "v.npz", CAN.obs_keys, CAN.state_layout)
+    z = dict(np.load(tmp_path / "v.npz"))
+    np.savez(tmp_path / "a.npz", **{**z, **{k.replace("valid_", "train_"): v for k, v in z.items() if k.startswith("valid_")}})
+    for command in ("train-policy", "train-wm"):
+        refused(capsys, [command, "--task", "lift", "--data", str(tmp_path / "a.npz"), "--steps", "2",
+                         "--out", str(tmp_path / "m.pt")], "data of another task?", tmp_path / "m.pt")
+    refused(capsys, ["check-sim", "--task", "lift", "--data", "data/can_valid.hdf5"], "demonstrations of another task?")
+
+
+def test_a_checkpoint_whose_weights_do_not_fit_its_configuration_is_refused(tmp_path, capsys):
+    import torch
+
+    ck = torch.load("checkpoints/policy.pt", weights_only=True)
+    torch.save({**ck, "config": {**ck["config"], "mlp_hidden": 2 * ck["config"]["mlp_hidden"]}}, tmp_path / "p.pt")
+    out = tmp_path / "out"
+    refused(capsys, ["eval", "--policy", str(tmp_path / "p.pt"), "--episodes", "1", "--out", str(out)],
+            "its weights do not fit the model its configuration describes", out)
+
+
+def test_an_option_argparse_refuses_is_one_line(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["eval", "--anchor", "bogus"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and len(err.strip().splitlines()) == 1 and "invalid choice: 'bogus'" in err, err

@@ -57,3 +57,4 @@ def test_a_run_writes_its_log_compact_and_returns_what_it_wrote(tmp_path, monkey
     assert all(store.compact(e) == e for e in episodes)
     assert episodes[1]["max_y_m"] == float(str(np.float32(0.1 + 1 / 3))) and episodes[0]["chunk_ms"] == 10.1
     assert episodes[0]["tilt_deg"] == [0.1, None]
+
