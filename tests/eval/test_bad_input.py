@@ -434,3 +434,7 @@ def test_an_option_argparse_refuses_is_one_line(capsys):
         main(["eval", "--anchor", "bogus"])
     err = capsys.readouterr().err
     assert e.value.code == 2 and len(err.strip().splitlines()) == 1 and "invalid choice: 'bogus'" in err, err
+
+
+def test_check_sim_refuses_a_backend_without_an_engine_before_the_progress_bar(capsys):
+    refused(capsys, ["check-sim", "--task", "toy", "--engine", "learned"], "--engine learned is not a simulator engine")
