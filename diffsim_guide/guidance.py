@@ -81,6 +81,23 @@ def check_formula(formula: stl.Formula, dynamics: Dynamics, horizon: int, trunca
         raise stl.HorizonError(
             f"formula needs {formula.bounded_horizon} steps of future but the prediction has {horizon} steps; "
             "shorten the formula or pass truncate (--truncate) to cut its windows")
+    open_ended = _unbounded_obligation(formula)
+    if open_ended is not None and not truncate:  # as F[0,100] is refused: an obligation past the prediction
+        raise stl.HorizonError(
+            f"{open_ended} has no deadline, so the chunk reading would ask it of every {horizon}-step prediction; "
+            f"bound it (F[0,{horizon - 1}]), read it over the episode (--anchor episode) or pass --truncate")
+
+
+def _unbounded_obligation(formula: stl.Formula) -> stl.Formula | None:
+    """The first eventually or until without an upper bound in ``formula`` (an always without one
+    reads naturally over each prediction: it asks nothing the window cannot show)."""
+    if isinstance(formula, (stl.Eventually, stl.Until)) and formula.b == math.inf:
+        return formula
+    for child in formula.children:
+        found = _unbounded_obligation(child)
+        if found is not None:
+            return found
+    return None
 
 
 def keeps_task(cfg: GuidanceConfig, p: torch.Tensor, p_ref: torch.Tensor,

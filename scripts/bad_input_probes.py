@@ -163,6 +163,7 @@ BAD_EVALS = [  # (name, options) of one-episode evals that must be refused befor
     ("eval --spec ''", "--spec", ""),
     ("unknown signal", "--spec", "G(no_such < 1)"),
     ("parse error", "--spec", "G(can_tilt_deg < )"),
+    ("unbounded F, chunk anchor", "--spec", "F(can_bin_dist < 0)"),
     ("F[0,100] past the prediction", "--spec", "F[0,100](can_bin_dist < 0)"),
     ("anchor episode, F[0,1e12]", "--anchor", "episode", "--spec", "F[0,1000000000000](can_bin_dist < 0)"),
     ("--spec-file DIR", "--spec-file", str(W / "dir")),

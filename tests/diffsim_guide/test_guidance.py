@@ -160,6 +160,11 @@ def test_formula_checks(policy):
     with pytest.raises(stl.HorizonError, match="needs 20 steps"):
         Objective(policy, Integrator(), stl.parse("G[0,20](x > 0)"), GuidanceConfig())
     Objective(policy, Integrator(), stl.parse("G[0,20](x > 0)"), GuidanceConfig(truncate=True))
+    for open_ended in ("F(x > 0)", "G(y < 1 -> F(x > 0))", "(y < 1) U (x > 0)"):  # no deadline: not in a chunk
+        with pytest.raises(stl.HorizonError, match="has no deadline"):
+            Objective(policy, Integrator(), stl.parse(open_ended), GuidanceConfig())
+        Objective(policy, Integrator(), stl.parse(open_ended), GuidanceConfig(anchor="episode"))
+    Objective(policy, Integrator(), stl.parse("G(x > 0) & F[0,10](y > 0)"), GuidanceConfig())
     with pytest.raises(ValueError, match="needs dynamics"):
         Sampler(policy, "guided")
 
