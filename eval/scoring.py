@@ -97,15 +97,10 @@ def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, e
         i = int(np.argmax(chunk_rho < 0))
         c, length = starts[i], cut[i]
         window = {k: v[idx[i : i + 1, :length]] for k, v in sig.items()}
-        parts = stl.clauses(formula)
-        rho_parts = [float(stl.normalize(p, scales or {}).robustness(window, bounds="weak")[0]) for p in parts]
-        first = {"step": c, "clause": str(parts[int(np.argmin(rho_parts))])}
+        first = {"step": c, "clause": _lowest_clause(formula, window, scales)}
     broken = None
     if whole < 0:  # the episode reading's evidence: the clause lowest over the whole span
-        whole_sig = {k: v[None] for k, v in sig.items()}
-        parts = stl.clauses(formula)
-        rho_parts = [float(stl.normalize(p, scales or {}).robustness(whole_sig, bounds="weak")[0]) for p in parts]
-        broken = {"clause": str(parts[int(np.argmin(rho_parts))])}
+        broken = {"clause": _lowest_clause(formula, {k: v[None] for k, v in sig.items()}, scales)}
     return {
         "span": n,
         "receding": {"satisfied": bool(np.all(chunk_rho >= 0)), "chunks": len(chunk_rho),
@@ -116,6 +111,13 @@ def score_episode(formula: stl.Formula, signals: dict, success_at: int | None, e
         "episode": {"satisfied": whole >= 0, "robustness": whole, **({"violation": broken} if broken else {})},
         **({"vacuity": vac} if vac is not None else {}),
     }
+
+
+def _lowest_clause(formula: stl.Formula, window: dict, scales: dict | None) -> str:
+    """The clause of ``stl.clauses(formula)`` of lowest robustness over ``window`` ({name: [1, T]})."""
+    parts = stl.clauses(formula)
+    rho = [float(stl.normalize(p, scales or {}).robustness(window, bounds="weak")[0]) for p in parts]
+    return str(parts[int(np.argmin(rho))])
 
 
 def wilson(k: int, n: int) -> list[float]:

@@ -81,10 +81,14 @@ def make_dynamics(name: str, task: Task, wm: str | None = None, sim: SimConfig |
     return backend(name).make(task, wm, sim or SimConfig())
 
 
-def make_engine(name: str, scene: Scene, **options):
-    """The simulator engine of backend ``name`` over ``scene``."""
-    b = backend(name)
-    if b.engine is None:
+def check_engine(name: str) -> None:
+    """Refuse a backend ``name`` without a simulator engine, or one that cannot be built here."""
+    if backend(name).engine is None:
         raise ValueError(f"the {name} dynamics has no simulator engine; engines: {', '.join(engines())}")
     check_available(name)
-    return b.engine(scene, **options)
+
+
+def make_engine(name: str, scene: Scene, **options):
+    """The simulator engine of backend ``name`` over ``scene``."""
+    check_engine(name)
+    return backend(name).engine(scene, **options)

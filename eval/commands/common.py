@@ -73,6 +73,13 @@ def seed_range(name: str, first: int, count: int, low: int, high: int, what: str
 
 
 
+def obs_width(task, keys) -> int | None:
+    """How many numbers the observations ``keys`` are in ``task``'s state layout (None where the
+    layout lacks one of them)."""
+    dims = dict(task.state_layout)
+    return sum(dims[k] for k in keys) if all(k in dims for k in keys) else None
+
+
 def provenance(*paths, **run) -> dict:
     """What a run's setup.json records beside its configuration: the commit and the source files
     that differ from it (``dirty``), the checkpoints' sha256, where it ran (``eval.provenance.environment``) and ``run`` (workers, lockstep)."""

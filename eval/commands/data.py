@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from diffsim_guide import jsonio
-from eval.commands.common import at_least, output_file, task_of
+from eval.commands.common import at_least, obs_width, output_file, task_of
 
 
 def cmd_demos(args) -> int:
@@ -88,8 +88,7 @@ def cmd_train_policy(args) -> int:
     ov, av, clean_v = _joined(data, lambda path: policy_arrays(path, task.obs_keys, task.state_layout, "valid"))
     if not o:
         raise ValueError(f"{', '.join(map(str, data))}: no training episodes (its train split is empty)")
-    dims = dict(task.state_layout)
-    fits_task(data, task, {"observations": (o + ov, sum(dims[k] for k in task.obs_keys)),
+    fits_task(data, task, {"observations": (o + ov, obs_width(task, task.obs_keys)),
                            "actions": (a + av, task.action_dim)})
     cfg = PolicyConfig(obs_keys=task.obs_keys, obs_dim=o[0].shape[1], action_dim=task.action_dim, denoiser=args.denoiser,
                        down_dims=tuple(args.down_dims), mlp_hidden=args.mlp_hidden, mlp_layers=args.mlp_layers,

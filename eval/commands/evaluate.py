@@ -8,7 +8,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from eval.commands.common import at_least, config_from_args, eval_seeds, provenance, seed_range, task_of
+from eval.commands.common import at_least, config_from_args, eval_seeds, obs_width, provenance, seed_range, task_of
 
 
 def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> None:
@@ -44,9 +44,8 @@ def _check_run(task, config, methods: list[str], out: Path, resume: bool) -> Non
     missing = sorted(set(policy.config.obs_keys) - {k for k, _ in task.state_layout} - set(task.obs_keys))
     if missing:
         raise ValueError(f"{config.policy} observes {missing}, which the {task.name} task does not give")
-    dims = dict(task.state_layout)
-    width = sum(dims[k] for k in policy.config.obs_keys if k in dims)
-    if all(k in dims for k in policy.config.obs_keys) and width != policy.config.obs_dim:
+    width = obs_width(task, policy.config.obs_keys)
+    if width is not None and width != policy.config.obs_dim:
         raise ValueError(f"{config.policy} observes {policy.config.obs_dim} numbers, the {task.name} task's "
                          f"{', '.join(policy.config.obs_keys)} are {width}: a checkpoint of another task? "
                          f"Give a {task.name} policy (--policy) or that task (--task)")

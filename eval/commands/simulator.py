@@ -10,7 +10,7 @@ from eval.commands.common import at_least, output_file, task_of, valid_demos
 
 
 def cmd_check_sim(args) -> int:
-    from diffsim_guide.dynamics import check_available, engines
+    from diffsim_guide.dynamics import check_engine
     from eval.fidelity import compare_cases, demo_starts, load_cases, record_cases, save_cases
 
     task = task_of(args)
@@ -19,9 +19,7 @@ def cmd_check_sim(args) -> int:
     output_file("--json", args.json)
     output_file("--save-cases", args.save_cases)
     if not args.no_engine:
-        if args.engine not in engines():
-            raise ValueError(f"--engine {args.engine} is not a simulator engine; the engines: {', '.join(engines())}")
-        check_available(args.engine)  # before minutes of recording
+        check_engine(args.engine)  # before minutes of recording
     if args.cases:  # recorded elsewhere: no robosuite needed here
         cases = load_cases(args.cases)
     else:

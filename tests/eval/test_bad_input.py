@@ -437,4 +437,4 @@ def test_an_option_argparse_refuses_is_one_line(capsys):
 
 
 def test_check_sim_refuses_a_backend_without_an_engine_before_the_progress_bar(capsys):
-    refused(capsys, ["check-sim", "--task", "toy", "--engine", "learned"], "--engine learned is not a simulator engine")
+    refused(capsys, ["check-sim", "--task", "toy", "--engine", "learned"], "the learned dynamics has no simulator engine")
