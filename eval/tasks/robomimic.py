@@ -51,6 +51,30 @@ def layout_entries(layout, parts) -> tuple[int, ...]:
     return tuple(i for key, part in parts for i in range(dim)[slices[key]][part or slice(None)])
 
 
+ROBOT_LAYOUT: tuple[tuple[str, int], ...] = (  # robomimic's low-dim robot keys, then the arm's joint state
+    ("robot0_eef_pos", 3),
+    ("robot0_eef_quat", 4),  # (x, y, z, w), as robosuite gives it
+    ("robot0_gripper_qpos", 2),
+    ("robot0_joint_pos", 7),
+    ("robot0_joint_vel", 7),
+)
+
+
+def low_dim_layout(object_size: int) -> tuple[tuple[str, int], ...]:
+    """The state layout of a one-object task: robomimic's ``object`` entry (the object's position
+    and quaternion first, then its pose relative to the hand) and ``ROBOT_LAYOUT``."""
+    return (("object", object_size),) + ROBOT_LAYOUT
+
+
+def world_model_entries(layout) -> tuple[int, ...]:
+    """The entries a learned world model predicts: the object's pose, the eef position, the
+    fingers, the joint state. The object's pose relative to the hand and the eef quaternion
+    (whose sign flips between equivalent values) are derived quantities that no signal reads:
+    the model holds them at their start."""
+    return layout_entries(layout, (("object", slice(0, 7)), ("robot0_eef_pos", None), ("robot0_gripper_qpos", None),
+                                   ("robot0_joint_pos", None), ("robot0_joint_vel", None)))
+
+
 @dataclass
 class Episode:
     """One demonstration. Arrays are indexed by step; ``obs[k][t]`` precedes ``actions[t]``."""

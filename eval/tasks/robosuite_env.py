@@ -17,6 +17,7 @@ import logging
 import os
 import sys
 from contextlib import contextmanager
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -223,6 +224,49 @@ def robot_indices(env: RobosuiteEnv) -> dict:
             "eef_site": int(m.site(arm.ref_name).id),
             "grip_qpos": np.array([m.jnt_qposadr[m.joint(j).id] for j in robot.gripper["right"].joints]),
             "arm_qpos": np.array(arm.qpos_index), "arm_qvel": np.array(arm.qvel_index)}
+
+
+@dataclass
+class ArmObserver:
+    """A one-object task's state vector (``layout``: ``eval.tasks.robomimic.low_dim_layout``)
+    from an MjData with fresh kinematics, as robosuite's sensors give it: the end effector's
+    grip-site position and body quaternion, the finger joints, the arm's joints. Plain data, so
+    that a scene pickles and is checked on a machine without robosuite. A task's observer adds
+    its ``object`` entry (``object_entry``, and ``object_batch`` for many worlds)."""
+
+    layout: tuple
+    object_body: int
+    eef_body: int
+    eef_site: int
+    grip_qpos: np.ndarray
+    arm_qpos: np.ndarray
+    arm_qvel: np.ndarray
+
+    def __call__(self, m, d) -> np.ndarray:
+        eef_pos = d.site_xpos[self.eef_site].copy()
+        entries = {"object": self.object_entry(d, eef_pos), "robot0_eef_pos": eef_pos,
+                   "robot0_eef_quat": quat_xyzw(d.xquat[self.eef_body]), "robot0_gripper_qpos": d.qpos[self.grip_qpos],
+                   "robot0_joint_pos": d.qpos[self.arm_qpos], "robot0_joint_vel": d.qvel[self.arm_qvel]}
+        return np.concatenate([entries[key] for key, _ in self.layout])
+
+    def batch(self, xpos, xquat, site_xpos, qpos, qvel, xp=np):
+        """The state vectors [K, D] of K worlds from their fresh kinematics (``xpos`` [K, nbody,
+        3], ``xquat`` [K, nbody, 4], ``site_xpos`` [K, nsite, 3]) and physics state (``qpos``,
+        ``qvel``): ``__call__`` for many worlds at once, for engines that compute kinematics on
+        their device (a GPU batch of ten thousand worlds over 16 steps is 160,000 calls).
+        ``xp``: the array module (numpy, or ``jax.numpy`` for an engine that differentiates
+        through it)."""
+        eef_pos = site_xpos[:, self.eef_site]
+        parts = {"object": self.object_batch(xpos, xquat, eef_pos, xp), "robot0_eef_pos": [eef_pos],
+                 "robot0_eef_quat": [quat_xyzw(xquat[:, self.eef_body])], "robot0_gripper_qpos": [qpos[:, self.grip_qpos]],
+                 "robot0_joint_pos": [qpos[:, self.arm_qpos]], "robot0_joint_vel": [qvel[:, self.arm_qvel]]}
+        return xp.concatenate([x for key, _ in self.layout for x in parts[key]], 1)
+
+    def object_entry(self, d, eef_pos: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def object_batch(self, xpos, xquat, eef_pos, xp) -> list:
+        raise NotImplementedError
 
 
 def export_scene(env: RobosuiteEnv, observe, state_dim: int, object_bodies: tuple, parked_bodies: tuple = ()) -> Scene:

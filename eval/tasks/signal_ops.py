@@ -9,6 +9,8 @@ import math
 import numpy as np
 import torch
 
+from diffsim_guide.types import SignalSpec
+
 DT_S = 0.05  # one control step at 20 Hz, robosuite's control frequency here
 
 
@@ -56,6 +58,18 @@ def speed(pos, prev_pos=None, dt: float = DT_S):
     return norm(lib, pos - before) / dt
 
 
+def trace_signals(state, prev, state_dim: int, task: str, signals_of) -> dict:
+    """A task's signal function around ``signals_of(trace, prev)``: ``state`` a trace [..., T,
+    state_dim] (numpy or torch) or one state [state_dim] (a trace of one step), checked against
+    the ``task``'s layout; ``prev`` [..., state_dim] the state just before the trace (the
+    speeds' first step; None: 0)."""
+    if state.shape[-1] != state_dim:
+        raise ValueError(f"state has {state.shape[-1]} entries, the {task} layout has {state_dim}")
+    if state.ndim == 1:
+        return {k: v[0] for k, v in signals_of(state[None], prev).items()}
+    return signals_of(state, prev)
+
+
 def object_and_hand(state, prev, slices: dict, name: str, table_z: float) -> dict:
     """The signals every robosuite task here shares, from robomimic's low-dim layout (``slices``:
     the state layout's; the object's position and quaternion first in its ``object`` entry):
@@ -83,6 +97,30 @@ def object_and_hand(state, prev, slices: dict, name: str, table_z: float) -> dic
         "eef_speed": speed(eef, None if prev is None else prev[..., slices["robot0_eef_pos"]]),
         f"{name}_speed": speed(pos, None if prev is None else prev[..., slices["object"]][..., 0:3]),
     }
+
+
+def object_and_hand_specs(name: str, table_z: float, surface: str, height_note: str) -> dict[str, SignalSpec]:
+    """The signal table's rows of ``object_and_hand``'s signals, by name (a task orders them and
+    adds its own): ``name`` the object, ``surface`` what ``table_z`` is (the heights' zero),
+    ``height_note`` the object's height at rest (and at success)."""
+    specs = (
+        SignalSpec(f"{name}_x", "m", 0.05, f"{name} body position in the world frame, x"),
+        SignalSpec(f"{name}_y", "m", 0.05, f"{name} body position in the world frame, y"),
+        SignalSpec(f"{name}_z", "m", 0.05, f"{name} body position in the world frame, z ({surface} is at {table_z})"),
+        SignalSpec(f"{name}_height", "m", 0.05, f"{name}_z above {surface} ({table_z} m); {height_note}"),
+        SignalSpec(f"{name}_rzz", "1", 1.0 - math.cos(math.radians(5.0)),
+                   f"R_zz of the {name}'s rotation = 1 - 2 (qx^2 + qy^2) = cos(tilt); scale: 1 - cos(5 deg)"),
+        SignalSpec(f"{name}_tilt_deg", "deg", 5.0, f"angle between the {name}'s axis and the world z axis"),
+        SignalSpec("eef_x", "m", 0.05, "end-effector (grip site) position, x"),
+        SignalSpec("eef_y", "m", 0.05, "end-effector (grip site) position, y"),
+        SignalSpec("eef_z", "m", 0.05, "end-effector (grip site) position, z"),
+        SignalSpec("eef_height", "m", 0.05, f"eef_z above {surface} ({table_z} m)"),
+        SignalSpec("gripper_width", "m", 0.01, "distance between the two finger joints, qpos[0] - qpos[1]"),
+        SignalSpec(f"{name}_eef_dist", "m", 0.05, f"distance between the {name} and the end effector"),
+        SignalSpec("eef_speed", "m/s", 0.2, f"end-effector speed, |eef_pos(t) - eef_pos(t-1)| / {DT_S} s"),
+        SignalSpec(f"{name}_speed", "m/s", 0.2, f"{name} speed, |{name}_pos(t) - {name}_pos(t-1)| / {DT_S} s"),
+    )
+    return {s.name: s for s in specs}
 
 
 def hand_way(dist, width, open_width: float, held_width: float, near: float, grasp: float):

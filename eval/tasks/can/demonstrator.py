@@ -17,12 +17,12 @@ The mixture is a parameter; the default makes most demonstrations violate
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from eval.tasks.demo_tools import pick_mode, pos_action, rot_action
+from eval.tasks.demo_tools import GraspParams, PhaseScript, draw_grasp, pick_mode, pos_action
 
 TILT_DIRECTIONS_DEG = (0.0, 90.0, 180.0, 270.0)  # azimuth of the tilt axis, per mode
 
@@ -31,17 +31,12 @@ DEFAULT_MIXTURE = {"upright": 0.25, "tilt": 0.75}
 
 
 @dataclass
-class DemoParams:
-    """Everything random about one demonstration (saved with it)."""
+class DemoParams(GraspParams):
+    """Everything random about one demonstration (saved with it): the grasp's, then the carry's."""
 
-    mode: str
-    hover_m: float
-    grasp_offset_m: tuple
-    grasp_dz_m: float
     lift_z_m: float
     drop_xy_m: tuple
     carry_speed: float
-    approach_speed: float
     tilt_deg: float = 0.0
     tilt_azimuth_deg: float = 0.0
     tilt_start: float = 0.0  # fraction of the carry distance at which the tilt begins
@@ -53,13 +48,9 @@ class DemoParams:
 
 
 def sample_params(rng: np.random.Generator, mixture: dict | None = None) -> DemoParams:
-    mixture = mixture or DEFAULT_MIXTURE
-    mode = pick_mode(rng, mixture, MODES)
+    mode = pick_mode(rng, mixture or DEFAULT_MIXTURE, MODES)
     params = DemoParams(
-        mode=mode,
-        hover_m=float(rng.uniform(0.08, 0.14)),
-        grasp_offset_m=tuple(float(v) for v in rng.uniform(-0.004, 0.004, 2)),
-        grasp_dz_m=float(rng.uniform(0.0, 0.015)),
+        **draw_grasp(rng, mode, hover_m=(0.08, 0.14), offset_m=0.004, dz_m=(0.0, 0.015)),
         lift_z_m=float(rng.uniform(1.03, 1.1)),
         # the middle of the target quadrant (x 0.10-0.295, y 0.28-0.525), at least 7 cm clear
         # of the dividers, so that a policy that misses the point by a few cm still drops the
@@ -77,39 +68,18 @@ def sample_params(rng: np.random.Generator, mixture: dict | None = None) -> Demo
 
 
 @dataclass
-class ScriptedExpert:
-    """Feedback policy: ``act(obs) -> action [7]``; ``phase`` names the current phase."""
+class ScriptedExpert(PhaseScript):
+    """The Can script (``PhaseScript``): approach, descend, close, lift, carry, lower, release, retreat."""
 
     params: DemoParams
-    phase: str = "approach"
-    _count: int = 0
-    _R_grasp: Rotation | None = None
     _carry_from: np.ndarray | None = None
-    log: list = field(default_factory=list)
 
-    def act(self, obs: dict) -> np.ndarray:
+    def step(self, obs: dict, eef: np.ndarray, R_grasp: Rotation) -> tuple[np.ndarray, float, Rotation]:
         p = self.params
-        eef = np.asarray(obs["robot0_eef_pos"])
-        R = Rotation.from_quat(obs["robot0_eef_quat"])  # (x, y, z, w)
         can = np.asarray(obs["Can_pos"])
-        if self._R_grasp is None:
-            self._R_grasp = R
-        a = np.zeros(7)
-        grip = -1.0
-        R_goal = self._R_grasp
-        grasp_xy = can[:2] + np.asarray(p.grasp_offset_m)
-        self._count += 1
-
-        if self.phase == "approach":
-            goal = np.r_[grasp_xy, can[2] + p.hover_m]
-            a[:3] = pos_action(eef, goal, p.approach_speed)
-            if np.linalg.norm(goal - eef) < 0.01:
-                self._next("descend")
-        elif self.phase == "descend":
-            goal = np.r_[grasp_xy, can[2] + p.grasp_dz_m]
-            a[:3] = pos_action(eef, goal, 0.3)  # slow near the can: a fast descent knocks it over
-            if np.linalg.norm(goal - eef) < 0.006 or self._count > 60:
-                self._next("close")
+        move, grip, R_goal = np.zeros(3), -1.0, R_grasp
+        if self.phase in ("approach", "descend"):
+            move = self.reach(eef, can, tol_m=0.006, max_steps=60)
         elif self.phase == "close":
             grip = 1.0
             if self._count >= 10:
@@ -117,7 +87,7 @@ class ScriptedExpert:
         elif self.phase == "lift":
             grip = 1.0
             goal = np.r_[eef[:2], p.lift_z_m]
-            a[:3] = pos_action(eef, goal, 0.6)
+            move = pos_action(eef, goal, 0.6)
             if eef[2] - can[2] > 0.06:  # the can stayed behind: a missed grasp, try again
                 grip = -1.0
                 self._next("approach")
@@ -127,20 +97,21 @@ class ScriptedExpert:
         elif self.phase == "carry":
             grip = 1.0
             goal = np.r_[p.drop_xy_m, p.lift_z_m]
-            a[:3] = pos_action(eef, goal, p.carry_speed, gain=1.5)
+            move = pos_action(eef, goal, p.carry_speed, gain=1.5)
             if p.mode == "tilt":
+                assert self._carry_from is not None  # set on leaving "lift"
                 total = np.linalg.norm(goal[:2] - self._carry_from[:2]) + 1e-9
                 done = 1.0 - np.linalg.norm(goal[:2] - eef[:2]) / total
                 if p.tilt_start <= done < p.tilt_end:
                     az = np.deg2rad(p.tilt_azimuth_deg)
                     axis = np.array([np.cos(az), np.sin(az), 0.0])
-                    R_goal = Rotation.from_rotvec(axis * np.deg2rad(p.tilt_deg)) * self._R_grasp
+                    R_goal = Rotation.from_rotvec(axis * np.deg2rad(p.tilt_deg)) * R_grasp
             if np.linalg.norm(goal - eef) < 0.015 or (self._count > 150 and np.linalg.norm(goal[:2] - eef[:2]) < 0.05):
                 self._next("lower")
         elif self.phase == "lower":
             grip = 1.0
             goal = np.r_[p.drop_xy_m, 0.93]
-            a[:3] = pos_action(eef, goal, 0.5)
+            move = pos_action(eef, goal, 0.5)
             if abs(goal[2] - eef[2]) < 0.012 or self._count > 40:
                 self._next("release")
         elif self.phase == "release":
@@ -149,15 +120,11 @@ class ScriptedExpert:
                 self._next("retreat")
         elif self.phase == "retreat":
             goal = np.r_[eef[:2], 1.05]
-            a[:3] = pos_action(eef, goal, 0.6)
-        a[3:6] = rot_action(R, R_goal, 0.6 if self.phase == "carry" else 0.4)
-        a[6] = grip
-        return np.clip(a, -1.0, 1.0)
+            move = pos_action(eef, goal, 0.6)
+        return move, grip, R_goal
 
-    def _next(self, phase: str):
-        self.log.append((self.phase, self._count))
-        self.phase = phase
-        self._count = 0
+    def rotation_limit(self) -> float:
+        return 0.6 if self.phase == "carry" else 0.4
 
 
 def params_dict(p: DemoParams) -> dict:

@@ -21,7 +21,7 @@ from eval.tasks.can.env import HORIZON, CanEnv
 from eval.tasks.can.metrics import LIMIT_DEG, episode_tilt_stats
 from eval.tasks.can.signals import STATE_LAYOUT
 from eval.tasks.can.task import TASK
-from eval.tasks.demo_tools import collect
+from eval.tasks.demo_tools import collect, record
 from eval.tasks.robomimic import Episode, write_dataset
 
 log = logging.getLogger(__name__)
@@ -88,48 +88,17 @@ def record_demo(env: CanEnv, seed: int, mixture: dict | None = None,
     """Run the expert once. Returns (episode or None if it failed, info)."""
     params = sample_params(np.random.default_rng(seed), mixture)
     offsets = noise.offsets(np.random.default_rng([seed, 1]), HORIZON)  # its own stream: params do not depend on it
-    expert = ScriptedExpert(params)
-    env.reset(seed)
-    obs_keys = [k for k, _ in STATE_LAYOUT]
-    obs = {k: [] for k in obs_keys}
-    actions, labels, sim_states, rewards, states = [], [], [], [], [env.state()]
-    success_at = None
-    for t in range(HORIZON):
-        o = env.obs()
-        for k in obs_keys:
-            obs[k].append(np.array(o[k]))
-        sim_states.append(env.flat_sim_state())
-        a = expert.act(o)
-        executed = noise.apply(a, offsets[t], expert.phase) if noise.active else a
-        state, ok = env.step(executed)
-        actions.append(executed)
-        labels.append(a)
-        rewards.append(float(ok))
-        states.append(state)
-        if ok and success_at is None:
-            success_at = t
-        if success_at is not None and t >= success_at + TASK.steps_after_success:
-            break
-    stats = episode_tilt_stats(np.array(states), env.in_bin, env.can_z0)
+    perturb = (lambda a, t, phase: noise.apply(a, offsets[t], phase)) if noise.active else None
+    rec = record(env, ScriptedExpert(params), seed, [k for k, _ in STATE_LAYOUT], HORIZON, TASK.steps_after_success,
+                 perturb)
+    stats = episode_tilt_stats(np.array(rec.states), env.in_bin, env.can_z0)
     del stats["tilt_deg"]
-    info = {"seed": seed, "mode": params.mode, "success": success_at is not None, "steps": len(actions), **stats}
-    if success_at is None:
+    info = {"seed": seed, "mode": params.mode, "success": rec.success_at is not None, "steps": len(rec.actions), **stats}
+    if rec.success_at is None:
         return None, info
-    T = len(actions)
-    dones = np.zeros(T)
-    dones[-1] = 1.0
-    ep = Episode(
-        obs={k: np.stack(v) for k, v in obs.items()},
-        actions=np.stack(actions),
-        states=np.stack(sim_states),
-        rewards=np.array(rewards),
-        dones=dones,
-        model_file=env.model_xml(),
-        attrs={"seed": seed, "mode": params.mode, "params": params_dict(params), "max_tilt_deg": stats["max_tilt_deg"],
-               "window": stats["window"], "noise": asdict(noise)},
-        expert_actions=np.stack(labels) if noise.active else None,
-    )
-    return ep, info
+    attrs = {"seed": seed, "mode": params.mode, "params": params_dict(params), "max_tilt_deg": stats["max_tilt_deg"],
+             "window": stats["window"], "noise": asdict(noise)}
+    return rec.episode(env, attrs, labelled=noise.active), info
 
 
 _worker_env: CanEnv | None = None

@@ -2,26 +2,22 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import torch
 
 from eval.tasks.can import metrics
+from eval.tasks.can import signals as can_signals_module
+from eval.tasks.can.demonstrator import DEFAULT_MIXTURE
 from eval.tasks.can.env import LIFT_M
 from eval.tasks.can.signals import (
     BIN_HIGH,
     BIN_LOW,
-    SIGNAL_TABLE,
-    SLICES,
-    STATE_DIM,
-    STATE_LAYOUT,
     TABLE_Z,
-    WM_MODELED,
     can_signals,
 )
-from eval.tasks.demo_tools import parse_weights
-from eval.tasks.signal_ops import angle_between, hand_way
+from eval.tasks.demo_tools import mixture_type
+from eval.tasks.robosuite_task import RobosuiteTask
+from eval.tasks.signal_ops import hand_way
 
 CONTACT_M = 0.05  # the grasp: the hand within this distance of the can's centre (the world model's weighting)
 REST_HEIGHT_M = 0.04  # can_height of the can standing on the floor of a bin
@@ -46,39 +42,22 @@ def over_target_bin_xy(x, y):
     return (x > BIN_LOW[0]) & (x < BIN_HIGH[0]) & (y > BIN_LOW[1]) & (y < BIN_HIGH[1])
 
 
-def parse_mixture(text: str) -> dict:
-    """'upright=0.25,tilt=0.75' -> {'upright': 0.25, 'tilt': 0.75} (the demonstrator's mode weights)."""
-    return parse_weights(text, "upright=0.25,tilt=0.75")
-
-
-class CanTask:
-    """robosuite's PickPlaceCan: Panda, OSC_POSE, 20 Hz; keep the can upright while carrying it."""
+class CanTask(RobosuiteTask, signals=can_signals_module):
+    """robosuite's PickPlaceCan: keep the can upright while carrying it to the target bin."""
 
     name = "can"
-    action_dim = 7
-    state_dim = STATE_DIM
-    state_layout = STATE_LAYOUT
-    obs_keys = ("object", "robot0_eef_pos", "robot0_eef_quat", "robot0_gripper_qpos")  # robomimic's low-dim Can
-    signal_table = SIGNAL_TABLE
-    # robosuite's gripper action goes through sign(): its true gradient is zero, and a guidance
-    # step across zero would drop the can. Guidance and the simulator's estimators leave it alone.
-    frozen_action_dims = (6,)
-    wm_modeled = WM_MODELED
+    metrics = metrics
     default_spec = "G(can_tilt_deg < 5)"
     phases = ("transport",)
     horizon_steps = 500  # robomimic's Can mh horizon
-    prediction_horizon = 16  # the policy's chunk, the world model's rollout loss, check-sim's chunks
     steps_after_success = 10  # the transport window is over by then
     span_after_success = 0  # the formulas are scored up to the can's arrival in the bin
-    eval_seed_base = 10_000_000_000  # disjoint from every demonstration seed (eval.tasks.can.demos)
-    rollout_seed_base = 20_000_000_000  # on-policy data: disjoint from both
     default_policy = "checkpoints/policy.pt"
     default_wm = "checkpoints/wm.pt"
     default_data = "runs/can/demos.hdf5"  # where demos writes (the shipped checkpoints: data/can_multimodal.hdf5)
     default_valid_data = "data/can_valid.hdf5"  # the 20 validation demonstrations, without sim states
     fidelity_keys = ("can_pos_m", "can_rot_rad", "eef_pos_m", "eef_rot_rad")
     comparison_phases = ("free", "approach", "grasp", "transport", "release")  # phase_of's answers
-    camera = "agentview"  # robosuite's front view of both bins (the videos)
     progress_signals = ("can_eef_dist", "gripper_width", "can_x", "can_y", "can_height")
     progress_definition = ("-(metres left to success), phase by phase: reach and close on the can (the grasp "
                            f"counts {GRASP_M} m), lift it to can_height {CLEAR_M} (the carry counts {CARRY_M} m until "
@@ -130,35 +109,12 @@ class CanTask:
     def episode_metrics(self, states: np.ndarray, env) -> dict:
         return metrics.episode_tilt_stats(states, env.in_bin, env.can_z0)
 
-    def summarize(self, episodes: list[dict]) -> dict:
-        return metrics.summarize(episodes)
-
-    def table_columns(self) -> tuple:
-        return metrics.COLUMNS
-
-    def episode_rates(self) -> tuple:
-        return metrics.EPISODE_RATES
-
     def table_note(self) -> str:
         return metrics.paper_line()
 
-    def plots(self, episodes: list[dict], summary: dict, out_dir) -> None:
-        metrics.plot_tilt(episodes, list(summary), Path(out_dir) / "tilt_over_time.png")
-
-    def pose_deviation(self, a: np.ndarray, b: np.ndarray) -> dict:
-        """States [H, D] x2 -> per step deviations [H] of the can's and the end effector's pose."""
-        obj_a, obj_b = a[:, SLICES["object"]], b[:, SLICES["object"]]
-        qa, qb = a[:, SLICES["robot0_eef_quat"]], b[:, SLICES["robot0_eef_quat"]]
-        return {
-            "can_pos_m": np.abs(obj_a[:, :3] - obj_b[:, :3]).max(1),
-            "can_rot_rad": angle_between(obj_a[:, 3:7], obj_b[:, 3:7]),
-            "eef_pos_m": np.abs(a[:, SLICES["robot0_eef_pos"]] - b[:, SLICES["robot0_eef_pos"]]).max(1),
-            "eef_rot_rad": angle_between(qa, qb),
-        }
-
     def add_demo_arguments(self, group) -> None:
         """The scripted demonstrator's options of ``diffsim-guide demos``: its mixture and DART noise."""
-        group.add_argument("--mixture", type=parse_mixture, default=None,
+        group.add_argument("--mixture", type=mixture_type(DEFAULT_MIXTURE), default=None,
                            help="mode weights, e.g. 'upright=0.25,tilt=0.75' (the default)")
         group.add_argument("--noise-pos", type=float, default=0.0,
                            help="DART: std of Gaussian offsets on the executed translation actions (action units; 0.1 = "
@@ -183,12 +139,6 @@ class CanTask:
 
             options["noise"] = DemoNoise(pos=args.noise_pos, rot=args.noise_rot, hold=args.noise_hold, gap=args.noise_gap)
         return options
-
-    def generate_demos(self, num: int, out, seed: int = 0, workers: int = 1, **options) -> dict:
-        """The scripted multimodal demonstrations (options: ``mixture``, ``noise``; see ``demos.py``)."""
-        from eval.tasks.can.demos import generate
-
-        return generate(num, out, seed=seed, workers=workers, **options)
 
     def phase_of(self, env) -> str:
         """The phase of a live state, for the gradient comparison: ``free`` (the hand away from

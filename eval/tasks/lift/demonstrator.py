@@ -16,12 +16,12 @@ keep-out region on the left). The default mixture makes most demonstrations swin
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from eval.tasks.demo_tools import pick_mode, pos_action, rot_action
+from eval.tasks.demo_tools import GraspParams, PhaseScript, draw_grasp, pick_mode, pos_action
 
 TABLE_Z = 0.8
 MODES = ("gentle", "swing")
@@ -29,14 +29,9 @@ DEFAULT_MIXTURE = {"gentle": 0.4, "swing": 0.6}
 
 
 @dataclass
-class LiftParams:
-    """Everything random about one demonstration (saved with it)."""
+class LiftParams(GraspParams):
+    """Everything random about one demonstration (saved with it): the grasp's, then the lift's."""
 
-    mode: str
-    hover_m: float
-    grasp_offset_m: tuple
-    grasp_dz_m: float
-    approach_speed: float
     lift_speed: float
     lift_height_m: float  # the eef's target above the table top
     swing_y_m: float = 0.0
@@ -44,13 +39,9 @@ class LiftParams:
 
 
 def sample_params(rng: np.random.Generator, mixture: dict | None = None) -> LiftParams:
-    mixture = mixture or DEFAULT_MIXTURE
-    mode = pick_mode(rng, mixture, MODES)
+    mode = pick_mode(rng, mixture or DEFAULT_MIXTURE, MODES)
     params = LiftParams(
-        mode=mode,
-        hover_m=float(rng.uniform(0.06, 0.12)),
-        grasp_offset_m=tuple(float(v) for v in rng.uniform(-0.003, 0.003, 2)),
-        grasp_dz_m=float(rng.uniform(-0.004, 0.004)),
+        **draw_grasp(rng, mode, hover_m=(0.06, 0.12), offset_m=0.003, dz_m=(-0.004, 0.004)),
         approach_speed=float(rng.uniform(0.5, 1.0)),
         lift_speed=float(rng.uniform(0.1, 0.2)) if mode == "gentle" else float(rng.uniform(0.6, 1.0)),
         lift_height_m=float(rng.uniform(0.065, 0.09)) if mode == "gentle" else float(rng.uniform(0.14, 0.2)),
@@ -67,41 +58,25 @@ def _wrap_quarter(angle: float) -> float:
 
 
 @dataclass
-class ScriptedLifter:
-    """Feedback policy: ``act(obs) -> action [7]``; ``phase`` names the current phase."""
+class ScriptedLifter(PhaseScript):
+    """The Lift script (``PhaseScript``): approach, descend, close, lift, hold."""
 
     params: LiftParams
-    phase: str = "approach"
-    _count: int = 0
-    _R_grasp: Rotation | None = None
     _lift_from: np.ndarray | None = None
-    log: list = field(default_factory=list)
 
-    def act(self, obs: dict) -> np.ndarray:
+    def grasp_frame(self, obs: dict, R: Rotation) -> Rotation:
+        """The gripper turned about the vertical to the cube's nearest faces."""
+        fingers = R.apply([0.0, 1.0, 0.0])  # the fingers close along the gripper's y axis
+        cube_yaw = Rotation.from_quat(obs["cube_quat"]).as_euler("xyz")[2]
+        turn = _wrap_quarter(cube_yaw - np.arctan2(fingers[1], fingers[0]))
+        return Rotation.from_rotvec([0.0, 0.0, turn]) * R
+
+    def step(self, obs: dict, eef: np.ndarray, R_grasp: Rotation) -> tuple[np.ndarray, float, Rotation]:
         p = self.params
-        eef = np.asarray(obs["robot0_eef_pos"])
-        R = Rotation.from_quat(obs["robot0_eef_quat"])
         cube = np.asarray(obs["cube_pos"])
-        if self._R_grasp is None:  # the gripper turned about the vertical to the cube's nearest faces
-            fingers = R.apply([0.0, 1.0, 0.0])  # the fingers close along the gripper's y axis
-            cube_yaw = Rotation.from_quat(obs["cube_quat"]).as_euler("xyz")[2]
-            turn = _wrap_quarter(cube_yaw - np.arctan2(fingers[1], fingers[0]))
-            self._R_grasp = Rotation.from_rotvec([0.0, 0.0, turn]) * R
-        a = np.zeros(7)
-        grip = -1.0
-        R_goal = self._R_grasp
-        grasp_xy = cube[:2] + np.asarray(p.grasp_offset_m)
-        self._count += 1
-        if self.phase == "approach":
-            goal = np.r_[grasp_xy, cube[2] + p.hover_m]
-            a[:3] = pos_action(eef, goal, p.approach_speed)
-            if np.linalg.norm(goal - eef) < 0.01 and self._count > 5:
-                self._next("descend")
-        elif self.phase == "descend":
-            goal = np.r_[grasp_xy, cube[2] + p.grasp_dz_m]
-            a[:3] = pos_action(eef, goal, 0.3)
-            if np.linalg.norm(goal - eef) < 0.005 or self._count > 50:
-                self._next("close")
+        move, grip, R_goal = np.zeros(3), -1.0, R_grasp
+        if self.phase in ("approach", "descend"):
+            move = self.reach(eef, cube, tol_m=0.005, max_steps=50, settle=5)
         elif self.phase == "close":
             grip = 1.0
             if self._count >= 8:
@@ -109,25 +84,22 @@ class ScriptedLifter:
                 self._next("lift")
         elif self.phase in ("lift", "hold"):
             grip = 1.0
+            assert self._lift_from is not None  # set on leaving "close"
             goal = self._lift_from + np.array([0.0, p.swing_y_m, 0.0])
             goal[2] = TABLE_Z + p.lift_height_m
-            a[:3] = pos_action(eef, goal, p.lift_speed)
+            move = pos_action(eef, goal, p.lift_speed)
             if p.roll_deg:  # the roll grows with the height gained
                 done = np.clip((eef[2] - self._lift_from[2]) / max(goal[2] - self._lift_from[2], 1e-6), 0.0, 1.0)
-                R_goal = Rotation.from_rotvec([np.deg2rad(p.roll_deg) * done, 0.0, 0.0]) * self._R_grasp
+                R_goal = Rotation.from_rotvec([np.deg2rad(p.roll_deg) * done, 0.0, 0.0]) * R_grasp
             if eef[2] - cube[2] > 0.04:  # the cube stayed behind: a missed grasp, try again
                 grip = -1.0
                 self._next("approach")
             elif self.phase == "lift" and np.linalg.norm(goal - eef) < 0.01:
                 self._next("hold")
-        a[3:6] = rot_action(R, R_goal, 0.6 if self.phase in ("lift", "hold") else 0.4)
-        a[6] = grip
-        return np.clip(a, -1.0, 1.0)
+        return move, grip, R_goal
 
-    def _next(self, phase: str):
-        self.log.append((self.phase, self._count))
-        self.phase = phase
-        self._count = 0
+    def rotation_limit(self) -> float:
+        return 0.6 if self.phase in ("lift", "hold") else 0.4
 
 
 def params_dict(p: LiftParams) -> dict:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from diffsim_guide import jsonio
-from eval.tasks.demo_tools import collect
+from eval.tasks.demo_tools import collect, record
 from eval.tasks.lift.demonstrator import DEFAULT_MIXTURE, ScriptedLifter, params_dict, sample_params
 from eval.tasks.lift.env import HORIZON, LiftEnv
 from eval.tasks.lift.metrics import LIMIT_DEG, episode_stats
@@ -23,37 +23,15 @@ DEMO_SEED_STRIDE = 1_000_000  # attempt j of --seed s uses episode seed s * STRI
 def record_demo(env: LiftEnv, seed: int, mixture: dict | None = None) -> tuple[Episode | None, dict]:
     """Run the lifter once. Returns (episode, or None when it failed; info)."""
     params = sample_params(np.random.default_rng(seed), mixture)
-    expert = ScriptedLifter(params)
-    env.reset(seed)
-    keys = [k for k, _ in STATE_LAYOUT]
-    obs = {k: [] for k in keys}
-    actions, sim_states, rewards, states = [], [], [], [env.state()]
-    success_at = None
-    for t in range(HORIZON):
-        o = env.obs()
-        for k in keys:
-            obs[k].append(np.array(o[k]))
-        sim_states.append(env.flat_sim_state())
-        a = expert.act(o)
-        state, ok = env.step(a)
-        actions.append(a)
-        rewards.append(float(ok))
-        states.append(state)
-        if ok and success_at is None:
-            success_at = t
-        if success_at is not None and t >= success_at + TASK.steps_after_success:
-            break
-    stats = episode_stats(np.array(states), env.cube_z0)
+    rec = record(env, ScriptedLifter(params), seed, [k for k, _ in STATE_LAYOUT], HORIZON, TASK.steps_after_success)
+    stats = episode_stats(np.array(rec.states), env.cube_z0)
     del stats["tilt_deg"]
-    info = {"seed": seed, "mode": params.mode, "success": success_at is not None, "steps": len(actions), **stats}
-    if success_at is None:
+    info = {"seed": seed, "mode": params.mode, "success": rec.success_at is not None, "steps": len(rec.actions), **stats}
+    if rec.success_at is None:
         return None, info
-    T = len(actions)
-    ep = Episode(obs={k: np.stack(v) for k, v in obs.items()}, actions=np.stack(actions), states=np.stack(sim_states),
-                 rewards=np.array(rewards), dones=np.r_[np.zeros(T - 1), 1.0], model_file=env.model_xml(),
-                 attrs={"seed": seed, "mode": params.mode, "params": params_dict(params), **{k: stats[k] for k in (
-                     "max_tilt_deg", "max_height_m", "max_speed", "window")}})
-    return ep, info
+    attrs = {"seed": seed, "mode": params.mode, "params": params_dict(params),
+             **{k: stats[k] for k in ("max_tilt_deg", "max_height_m", "max_speed", "window")}}
+    return rec.episode(env, attrs), info
 
 
 _worker_env: LiftEnv | None = None

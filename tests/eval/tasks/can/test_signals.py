@@ -105,8 +105,8 @@ def test_the_target_region_is_robosuites():
 
 
 def test_region_heights_and_speeds_by_hand():
-    from eval.tasks.can.signals import DT_S, TABLE_Z
-    from eval.tasks.signal_ops import box_signed_distance, speed
+    from eval.tasks.can.signals import TABLE_Z
+    from eval.tasks.signal_ops import DT_S, box_signed_distance, speed
 
     assert box_signed_distance(np.array([0.0, 0.0, 0.0]), (-1, -1, -1), (1, 1, 1)) == pytest.approx(-1.0)
     assert box_signed_distance(np.array([4.0, 5.0, 0.0]), (-1, -1, -1), (1, 1, 1)) == pytest.approx(5.0)  # (3, 4, 0)
