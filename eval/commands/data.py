@@ -29,7 +29,6 @@ def cmd_arrays(args) -> int:
     out = args.out or f"runs/{task.name}/arrays.npz"
     if not str(out).endswith(".npz"):
         raise ValueError(f"--out {out}: the arrays are an .npz file; name it so (numpy would write {out}.npz)")
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
     export_arrays(args.data or task.default_data, out, task.obs_keys, task.state_layout)
     print(f"wrote {out}")
     return 0

@@ -242,6 +242,7 @@ def export_arrays(path, out, obs_keys, layout) -> None:
         arrays[f"{split}_lengths"] = np.array([len(a) for a in act], dtype=np.int64)
         for name, parts in (("obs", obs), ("actions", act), ("expert_actions", labels), ("states", states)):
             arrays[f"{split}_{name}"] = np.concatenate(parts).astype(np.float32) if parts else np.zeros((0, 1), np.float32)
+    Path(out).parent.mkdir(parents=True, exist_ok=True)  # after the dataset was read: a bad one makes nothing
     np.savez_compressed(out, **arrays)
 
 
