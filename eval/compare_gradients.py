@@ -17,6 +17,7 @@ estimate, and every full estimator gets the directional check. Rows are appended
 
 from __future__ import annotations
 
+import gzip
 import json
 import time
 from pathlib import Path
@@ -206,7 +207,7 @@ def read_rows(path) -> list:
             return [nan(v) for v in x]
         return float("nan") if x is None else x
 
-    lines = Path(path).read_text().splitlines() if path is not None and Path(path).exists() else []
+    lines = _text(Path(path)).splitlines() if path is not None else []
     rows = []
     for n, line in enumerate(lines, 1):
         if not line.strip():
@@ -218,7 +219,18 @@ def read_rows(path) -> list:
                 continue
             raise ValueError(f"{path}, line {n}: not a row (torn or edited): remove it to resume") from None
         rows.append(nan(row))
-    return sorted(rows, key=lambda r: r["state"])
+    first = {r["state"]: r for r in reversed(rows)}  # a state twice (a packed run unpacked by hand): the first
+    return sorted(first.values(), key=lambda r: r["state"])
+
+
+def _text(path: Path) -> str:
+    """A rows file's text: a committed run's packed ``rows.jsonl.gz`` (``scripts/pack_results.py``),
+    then ``rows.jsonl`` (a resume's new rows); neither: ''."""
+    packed = path.with_name(path.name + ".gz")
+    text = gzip.decompress(packed.read_bytes()).decode() if packed.exists() else ""
+    if text and not text.endswith("\n"):
+        text += "\n"
+    return text + (path.read_text() if path.exists() else "")
 
 
 def _read_rows(path) -> dict:

@@ -1,6 +1,6 @@
-"""Pack the finished runs under ``results/`` for committing: every ``episodes.jsonl`` becomes an
-``episodes.jsonl.gz`` (``eval.store.pack``: byte-reproducible), which every reader of the
-project reads as it is and ``--resume`` unpacks. A folder whose run is in progress (its
+"""Pack the finished runs under ``results/`` for committing: every ``episodes.jsonl`` (and a
+gradient comparison's ``rows.jsonl``) becomes a ``.jsonl.gz`` (``eval.store.pack``:
+byte-reproducible), which every reader of the project reads as it is and ``--resume`` unpacks. A folder whose run is in progress (its
 ``.lock`` held) is left alone.
 
     python scripts/pack_results.py [FOLDER ...]     (default: results)
@@ -30,7 +30,7 @@ def in_progress(folder: Path) -> bool:
 
 def main(folders: list[str]) -> int:
     before = after = 0
-    for path in sorted(p for f in folders for p in Path(f).rglob("episodes.jsonl")):
+    for path in sorted(p for f in folders for name in ("episodes.jsonl", "rows.jsonl") for p in Path(f).rglob(name)):
         if in_progress(path.parent):
             print(f"{path}: a run holds its folder; left as it is")
             continue

@@ -2,8 +2,8 @@
 benchmarks/, checkpoints/ and eval/tasks/, and the docstrings of the packages. A path is a word
 in backticks, or a markdown link, that starts with one of the tree's folders; paths a command
 writes (``runs/``, ``.gpu/``, a name with a placeholder) are not cited files. A run's
-``episodes.jsonl`` is committed packed (``episodes.jsonl.gz``, which every reader takes by
-either name)."""
+``episodes.jsonl`` (and a gradient comparison's ``rows.jsonl``) is committed packed
+(``.jsonl.gz``, which every reader takes by either name)."""
 
 import ast
 import re
@@ -53,7 +53,7 @@ def test_every_cited_path_exists():
     sources.update(_docstrings())
     cited = {(src, p) for src, text in sources.items() for p in _cited(text)}
     def there(p: str) -> bool:
-        return (ROOT / p).exists() or (p.endswith("episodes.jsonl") and (ROOT / (p + ".gz")).exists())
+        return (ROOT / p).exists() or (p.endswith(".jsonl") and (ROOT / (p + ".gz")).exists())
 
     missing = sorted((src, p) for src, p in cited if not there(p) and not _written_by_a_command(p))
     assert not missing, "cited paths that do not exist:\n" + "\n".join(f"  {src}: {p}" for src, p in missing)

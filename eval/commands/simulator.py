@@ -71,8 +71,8 @@ def cmd_compare_gradients(args) -> int:
         check_available(args.autodiff)  # before minutes of work
     out = Path(args.out)
     rows = out / "rows.jsonl"
-    if rows.exists() and not args.resume:
-        raise FileExistsError(f"{rows} exists: pass --resume to continue it, or choose another --out")
+    if (rows.exists() or rows.with_name("rows.jsonl.gz").exists()) and not args.resume:
+        raise FileExistsError(f"{rows} (or its packed .gz) exists: pass --resume to continue it, or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     if args.per_phase is not None:
         at_least("--per-phase", args.per_phase)
@@ -110,7 +110,7 @@ def _gradient_report(out: Path) -> int:
     from eval.compare_gradients import read_rows, write_report
 
     rows_file, request = out / "rows.jsonl", out / "request.json"
-    if not rows_file.exists() or not request.exists():
+    if not (rows_file.exists() or rows_file.with_name("rows.jsonl.gz").exists()) or not request.exists():
         raise FileNotFoundError(f"--report-only reads {rows_file} and {request}: run compare-gradients with --out {out} first")
     req = json.loads(request.read_text())
     rows = read_rows(rows_file)
