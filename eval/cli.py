@@ -27,6 +27,7 @@ from pathlib import Path  # noqa: E402
 
 from eval.commands.common import (  # noqa: E402
     FOLDER_OUTPUTS,
+    TASK_FOLDER_OUTPUTS,
     add_run_options,
     add_video_options,
     check_out,
@@ -212,7 +213,7 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     g.add_argument("--first-state", type=int, default=0,
                    help="skip the states before this one (the same states as a whole run): split a long comparison "
                    "over processes, each with its own --out; concatenate their rows.jsonl into one OUT and --resume")
-    g.add_argument("--out", default="runs/gradients")
+    g.add_argument("--out", default=None, help="the comparison's folder (default runs/TASK/gradients)")
     g.set_defaults(func=cmd_compare_gradients)
 
     v = sub.add_parser("eval", help="the main job: base, sample-and-rank and guidance over evaluation episodes",
@@ -243,7 +244,8 @@ def build_parser(demo_task: str | None = None) -> argparse.ArgumentParser:
     v.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
                    help="run the episodes as Ray actors (pip install -e '.[ray]'): no ADDRESS starts Ray here, 'auto' "
                    "joins the running cluster, or ray://host:port; every node needs this checkout and its checkpoints")
-    v.add_argument("--out", default="runs/eval")
+    v.add_argument("--out", default=None, help="the run's folder (default runs/TASK/eval: tasks apart, so that a "
+                   "run of one never meets another's)")
     v.add_argument("--resume", action="store_true", help="continue OUT/episodes.jsonl")
     add_video_options(v)
     v.add_argument("--time-limit", type=positive_float, metavar="SECONDS",
@@ -326,6 +328,8 @@ def main(argv=None) -> int:
     parser = build_parser(_demo_task(sys.argv[1:] if argv is None else argv))
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if args.command in TASK_FOLDER_OUTPUTS and args.out is None:
+        args.out = f"runs/{args.task}/{TASK_FOLDER_OUTPUTS[args.command]}"
     try:
         if getattr(args, "video", 0):
             check_video_options(args)

@@ -69,6 +69,8 @@ def main(argv=None) -> int:
     try:
         for task in ("can", "lift"):
             for cmd in COMMANDS:
+                if task != "can" and cmd == "report":
+                    continue  # report reads the task from the run it is given
                 argv = [cmd] if task == "can" else [cmd, "--task", task]
                 before = _runs(clone)
                 rc, s, last = _run(clone, argv, args.seconds)

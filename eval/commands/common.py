@@ -158,6 +158,8 @@ def eval_seeds(args, task) -> list[int]:
 
 
 FOLDER_OUTPUTS = ("eval", "rollouts", "compare-gradients")  # the commands whose --out is a folder
+# the folders of runs/TASK/ where a command without --out writes (rollouts: the command itself)
+TASK_FOLDER_OUTPUTS = {"eval": "eval", "compare-gradients": "gradients"}
 
 
 

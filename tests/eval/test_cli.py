@@ -182,8 +182,11 @@ def test_no_default_output_is_a_shipped_path():
     defaults = {f"{name} --out": next((a.default for a in p._actions if a.dest == "out"), None)
                 for name, p in sub.choices.items()}
     defaults.update({f"{t} default_data": get_task(t).default_data for t in names()})
+    from eval.commands.common import TASK_FOLDER_OUTPUTS
+
+    defaults.update({f"{c} --out, {t}": f"runs/{t}/{folder}" for c, folder in TASK_FOLDER_OUTPUTS.items() for t in names()})
     given = {k: v for k, v in defaults.items() if v}
-    assert "eval --out" in given and "can default_data" in given
+    assert "eval --out, can" in given and "can default_data" in given
     for what, path in given.items():
         assert Path(path).parts[0] == "runs", f"{what} defaults to {path}, outside runs/"
     ignored = subprocess.run(["git", "check-ignore", "-q", "runs/x"], cwd=root).returncode
@@ -207,3 +210,34 @@ def test_a_failure_during_the_work_exits_1_with_its_traceback_kept(tmp_path, mon
     err = capsys.readouterr().err
     assert rc == 1 and "failed: KeyError" in err and "error:" not in err
     assert "KeyError: 'a bug'" in (out / "error.txt").read_text()
+
+
+def test_eval_and_compare_gradients_default_to_their_task_folder(monkeypatch):
+    """Without --out, a task's eval and compare-gradients write under runs/TASK/, so that a run of
+    one task never meets another's (the second would be refused as a resume of the first)."""
+    from eval import cli
+
+    seen = {}
+
+    def record(args):
+        seen[(args.command, args.task)] = args.out
+        return 0
+
+    monkeypatch.setattr(cli, "build_parser", _parser_recording(cli.build_parser, record))
+    for task in ("can", "lift"):
+        for command in ("eval", "compare-gradients"):
+            assert cli.main([command, "--task", task]) == 0
+    assert seen == {("eval", "can"): "runs/can/eval", ("compare-gradients", "can"): "runs/can/gradients",
+                    ("eval", "lift"): "runs/lift/eval", ("compare-gradients", "lift"): "runs/lift/gradients"}
+
+
+def _parser_recording(build, record):
+    """``build_parser`` whose every command runs ``record(args)`` instead of its work."""
+    def built(*a, **k):
+        parser = build(*a, **k)
+        for action in parser._actions:
+            if action.dest == "command":
+                for sub in action.choices.values():
+                    sub.set_defaults(func=record)
+        return parser
+    return built
