@@ -17,6 +17,7 @@ import pickle
 import re
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -42,7 +43,8 @@ def save(path, kind: str, model: torch.nn.Module, extra: dict | None = None) -> 
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save({"kind": kind, "config": dataclasses.asdict(model.config), "state_dict": model.state_dict(),
+    config: Any = model.config  # the model's dataclass (nn.Module's attributes are untyped)
+    torch.save({"kind": kind, "config": dataclasses.asdict(config), "state_dict": model.state_dict(),
                 **(extra or {})}, tmp)
     tmp.replace(path)
 

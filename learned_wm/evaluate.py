@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -35,7 +35,7 @@ def prediction_errors(wm: WorldModel, states, actions, signal_fn: Callable, sign
             raise ValueError(f"no {windows} window in the data")
     preds = torch.cat([wm.rollout(S[i:i + 4096, 0], A[i:i + 4096]) for i in range(0, len(S), 4096)])
     p, t = signal_fn(preds), signal_fn(S[:, 1:])
-    out = {"windows": len(S), "horizon": H}
+    out: dict[str, Any] = {"windows": len(S), "horizon": H}
     errs = {name: (p[name] - t[name]).abs().numpy() for name in signals}
     for group, names in (groups or {}).items():
         errs[group] = torch.sqrt(sum((p[n] - t[n]) ** 2 for n in names)).numpy()

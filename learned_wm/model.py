@@ -92,6 +92,12 @@ class _FrozenSteps(torch.autograd.Function):
 
 
 class WorldModel(nn.Module):
+    idx: torch.Tensor  # buffers (register_buffer), typed for the checker
+    s_mean: torch.Tensor
+    s_std: torch.Tensor
+    d_std: torch.Tensor
+    net: nn.Sequential
+
     def __init__(self, config: WorldModelConfig):
         super().__init__()
         self.config = config
@@ -106,8 +112,10 @@ class WorldModel(nn.Module):
             d = config.hidden
         layers.append(nn.Linear(d, m))
         self.net = nn.Sequential(*layers)
-        nn.init.zeros_(self.net[-1].weight)
-        nn.init.zeros_(self.net[-1].bias)
+        out = self.net[-1]
+        assert isinstance(out, nn.Linear)
+        nn.init.zeros_(out.weight)
+        nn.init.zeros_(out.bias)
 
     @torch.no_grad()
     def fit_normalizer(self, states: torch.Tensor, next_states: torch.Tensor):

@@ -124,7 +124,7 @@ def train_world_model(train_states, train_actions, valid_states, valid_actions, 
     sched = torch.optim.lr_scheduler.LambdaLR(
         opt, lambda s: min(1.0, (s + 1) / tc.warmup_steps) * 0.5 * (1 + math.cos(math.pi * min(s, tc.steps) / tc.steps)))
     gen = torch.Generator(device=dev).manual_seed(tc.seed)
-    hist = {"step": [], "loss": [], "valid_step": [], "valid_loss": []}
+    hist: dict[str, list] = {"step": [], "loss": [], "valid_step": [], "valid_loss": []}
     t0 = time.time()
     running = None
     step, stopped = 0, "steps"
@@ -150,7 +150,7 @@ def train_world_model(train_states, train_actions, valid_states, valid_actions, 
         if step % 50 == 0:
             hist["step"].append(step)
             hist["loss"].append(running)
-        if Sv is not None and (step % tc.eval_every == 0 or step == tc.steps):
+        if Sv is not None and Av is not None and (step % tc.eval_every == 0 or step == tc.steps):
             with torch.no_grad():
                 v = float(np.mean([rollout_loss(wm, Sv[i:i + 2048].to(dev), Av[i:i + 2048].to(dev), "rollout").item()
                                    for i in range(0, len(Sv), 2048)]))

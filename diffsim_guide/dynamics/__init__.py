@@ -91,4 +91,6 @@ def check_engine(name: str) -> None:
 def make_engine(name: str, scene: Scene, **options):
     """The simulator engine of backend ``name`` over ``scene``."""
     check_engine(name)
-    return backend(name).engine(scene, **options)
+    engine = backend(name).engine
+    assert engine is not None  # check_engine refused a backend without one
+    return engine(scene, **options)

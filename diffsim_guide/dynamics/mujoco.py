@@ -9,10 +9,8 @@ from diffsim_guide.types import SimConfig, Task
 
 
 def _make(task: Task, wm: str | None, sim: SimConfig) -> SimDynamics:
-    options = {"threads": sim.threads}
-    if sim.prune_parked is not None:
-        options["prune_parked"] = sim.prune_parked
-    return SimDynamics("mujoco", lambda scene: MujocoEngine(scene, **options), task, sim)
+    prune = {} if sim.prune_parked is None else {"prune_parked": sim.prune_parked}
+    return SimDynamics("mujoco", lambda scene: MujocoEngine(scene, threads=sim.threads, **prune), task, sim)
 
 
 register("mujoco", _make, engine=MujocoEngine)

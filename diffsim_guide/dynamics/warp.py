@@ -22,7 +22,7 @@ def _engine(scene, **options):
 
 
 def _make(task: Task, wm: str | None, sim: SimConfig) -> SimDynamics:
-    options = {"device": sim.device} if sim.device else {}
+    options: dict[str, object] = {"device": sim.device} if sim.device else {}
     if sim.prune_parked is not None:
         options["prune_parked"] = sim.prune_parked
     from diffsim_guide.sim.warp_engine import differentiable

@@ -13,7 +13,7 @@ DDPMScheduler / DDIMScheduler and are checked against their ``step()`` in the te
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import torch
 from torch import nn
@@ -82,6 +82,7 @@ class DiffusionPolicy(nn.Module):
         self.config = config
         c = config
         cond_dim = c.obs_dim * c.obs_horizon
+        self.model: nn.Module
         if c.denoiser == "unet":
             self.model = ConditionalUnet1D(c.action_dim, cond_dim, c.down_dims, c.step_embed_dim, c.kernel_size, c.n_groups)
         else:
@@ -144,10 +145,13 @@ class DiffusionPolicy(nn.Module):
                 delta = guide(info)
                 if delta is not None:
                     mean = mean + delta
-            noise = _randn((B, *mean.shape[1:]), generator, mean.device) if info.std > 0 else 0.0
-            if info.std > 0 and mean.shape[0] > B:  # the unguided copies share the noise
-                noise = noise.repeat(mean.shape[0] // B, 1, 1)
-            x = mean + info.std * noise
+            if info.std > 0:
+                noise = _randn((B, *mean.shape[1:]), generator, mean.device)
+                if mean.shape[0] > B:  # the unguided copies share the noise
+                    noise = noise.repeat(mean.shape[0] // B, 1, 1)
+                x = mean + info.std * noise
+            else:
+                x = mean + info.std * 0.0
             info.next_sample = x  # read by reverse_steps
         return self.action_normalizer.unnormalize(x)
 
@@ -171,6 +175,8 @@ class DiffusionPolicy(nn.Module):
             mean, std, x0 = step_mean_std(sched, eps, k, x, clip=c.clip_sample)
             info = StepInfo(i, len(steps), int(k), x, x0, mean, std)
             yield info
+            if info.next_sample is None:
+                raise RuntimeError("reverse_steps: the caller set no next_sample")
             x = info.next_sample
 
 
@@ -188,6 +194,7 @@ def make_scheduler(c: PolicyConfig, kind: str, num_inference_steps: int | None =
 
     common = dict(num_train_timesteps=c.num_train_timesteps, beta_schedule=c.beta_schedule,
                   prediction_type=c.prediction_type, clip_sample=c.clip_sample)
+    s: Any  # diffusers' schedulers carry their attributes in decorated configs the checker does not see
     if kind == "ddpm":
         s = DDPMScheduler(variance_type="fixed_small", **common)
         s.set_timesteps(c.num_train_timesteps)
@@ -213,8 +220,9 @@ def step_mean_std(sched, eps: torch.Tensor, k: int, x: torch.Tensor, clip: bool 
     if clip:
         x0 = x0.clamp(-1.0, 1.0)
     if isinstance(sched, DDIMScheduler):
-        prev = k - sched.config.num_train_timesteps // sched.num_inference_steps
-        a_prev = ac[prev] if prev >= 0 else sched.final_alpha_cumprod.to(x.dtype)
+        ddim: Any = sched  # (its attributes: make_scheduler)
+        prev = k - ddim.config.num_train_timesteps // ddim.num_inference_steps
+        a_prev = ac[prev] if prev >= 0 else ddim.final_alpha_cumprod.to(x.dtype)
         return a_prev.sqrt() * x0 + (1 - a_prev).sqrt() * eps, 0.0, x0
     prev = k - 1
     a_prev = ac[prev] if prev >= 0 else torch.tensor(1.0, dtype=x.dtype)

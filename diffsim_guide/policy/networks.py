@@ -88,13 +88,13 @@ class ConditionalUnet1D(nn.Module):
         x = sample.transpose(1, 2)  # [B, A, H]
         c = torch.cat([self.step_emb(_timesteps(timestep, x.shape[0], x.device)), cond], -1)
         skips = []
-        for r1, r2, down in self.down:
+        for r1, r2, down in map(_blocks, self.down):
             x = r2(r1(x, c), c)
             skips.append(x)
             x = down(x)
         for m in self.mid:
             x = m(x, c)
-        for r1, r2, up in self.up:
+        for r1, r2, up in map(_blocks, self.up):
             x = torch.cat([x, skips.pop()], 1)
             x = up(r2(r1(x, c), c))
         return self.final(x).transpose(1, 2)
@@ -117,3 +117,9 @@ class MLPDenoiser(nn.Module):
         for blk in self.blocks:
             h = h + blk(h)
         return self.out(h).reshape(B, self.horizon, self.action_dim)
+
+
+def _blocks(level: nn.Module) -> tuple[nn.Module, ...]:
+    """One U-Net level's modules (an ``nn.ModuleList``: two residual blocks and a resampling)."""
+    assert isinstance(level, nn.ModuleList)
+    return tuple(level)

@@ -10,6 +10,9 @@ class MinMaxNormalizer(nn.Module):
     """``normalize(x) = (x - center) / half_range``; dimensions with a tiny range pass through
     centered (``half_range`` = 1)."""
 
+    center: torch.Tensor  # buffers (register_buffer), typed for the checker
+    half_range: torch.Tensor
+
     def __init__(self, dim: int):
         super().__init__()
         self.register_buffer("center", torch.zeros(dim))

@@ -71,7 +71,8 @@ class EMA:
     def update(self, model: torch.nn.Module):
         self.step += 1
         decay = min(self.max_decay, max(0.0, 1 - (1 + self.step) ** -self.power))
-        ema, params = list(self.model.parameters()), [p.detach() for p in model.parameters()]
+        ema: list[torch.Tensor] = list(self.model.parameters())
+        params = [p.detach() for p in model.parameters()]
         torch._foreach_mul_(ema, decay)
         torch._foreach_add_(ema, params, alpha=1 - decay)
         for e, b in zip(self.model.buffers(), model.buffers()):
@@ -99,7 +100,7 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
     opt = torch.optim.AdamW(policy.model.parameters(), lr=tc.lr, weight_decay=tc.weight_decay, fused=dev.type == "cuda")
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / tc.warmup_steps) * 0.5 * (1 + math.cos(math.pi * min(s, tc.steps) / tc.steps)))
     ema = EMA(policy, tc.ema_power, tc.ema_max_decay)
-    history = {"step": [], "loss": [], "valid_step": [], "valid_loss": []}
+    history: dict[str, list] = {"step": [], "loss": [], "valid_step": [], "valid_loss": []}
     step = 0
     run = _run_record(config, tc)
     if resume and last.exists():
@@ -139,7 +140,7 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
             history["loss"].append(float(running))
             bar.set_postfix(loss=f"{history['loss'][-1]:.4f}")
             _check_finite(history["loss"][-1], step)
-        if Ov is not None and (step % tc.eval_every == 0 or step == tc.steps):
+        if Ov is not None and Av is not None and (step % tc.eval_every == 0 or step == tc.steps):
             history["valid_step"].append(step)
             history["valid_loss"].append(_valid_loss(ema.model, Ov.to(dev), Av.to(dev), tc.seed))
         if step % tc.eval_every == 0 or step == tc.steps:
@@ -154,7 +155,7 @@ def train_policy(train_obs, train_act, valid_obs, valid_act, out, config: Policy
     report = {"steps": step, "stopped": stopped, "final_loss": history["loss"][-1] if history["loss"] else None,
               "valid_loss": history["valid_loss"][-1] if history["valid_loss"] else None,
               "wall_s": round(time.time() - t0, 1), "device": str(dev),
-              "params": sum(p.numel() for p in final.model.parameters()), "windows": len(O)}
+              "params": sum(p.numel() for p in final.parameters()), "windows": len(O)}  # the denoiser's (the normalizers hold buffers)
     save_trained(out, "diffusion_policy", final, report, history, "policy: epsilon MSE",
                  extra={"train_config": asdict(tc), "steps": step, **({"task": task} if task else {})})
     return report

@@ -78,8 +78,8 @@ def jacobian_fd_batch(engine: Engine, starts: list, actions: np.ndarray, step: f
         per.append(np.concatenate([a[None], acts]))
     W = per[0].shape[0]  # worlds per chunk: the nominal and 2 per entry
     world_starts = [s for s in starts for _ in range(W)]
-    kw = {} if postures is None else {"postures": np.repeat(np.asarray(postures), W, 0)}
-    out = engine.rollout(world_starts, np.concatenate(per), **kw).reshape(R, W, H, -1)
+    repeated = None if postures is None else np.repeat(np.asarray(postures), W, 0)
+    out = engine.rollout(world_starts, np.concatenate(per), postures=repeated).reshape(R, W, H, -1)
     jac = np.stack([_assemble(out[r, 0], out[r, 1:], entries, A, step) for r in range(R)])
     return out[:, 0], jac
 

@@ -56,8 +56,8 @@ try:  # optional: the engine is built only when asked for
     from mujoco.mjx._src import solver as mjx_solver
     from mujoco.mjx._src import support as mjx_support
 except ImportError as e:  # pragma: no cover - depends on the installation
-    jax = None
-    _IMPORT_ERROR = e
+    jax = None  # type: ignore[assignment]  # the engine refuses to build (_IMPORT_ERROR says why)
+    _IMPORT_ERROR: ImportError | None = e
 else:
     _IMPORT_ERROR = None
 
@@ -378,7 +378,7 @@ class MjxEngine:
         states[np.arange(H)[None, :] < t0[:, None]] = np.nan
         if not snapshots:
             return states
-        snaps = [None] * int(t0[0])
+        snaps: list[SimState | None] = [None] * int(t0[0])
         for t in range(int(t0[0]), H):
             if t == t0[0]:
                 snaps.append(starts[0])

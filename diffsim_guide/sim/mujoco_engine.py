@@ -118,7 +118,7 @@ class MujocoEngine:
                 CompiledController,  # numba, imported only when used
             )
 
-            self.compiled = CompiledController(self.m, scene.controller)
+            self.compiled: CompiledController | None = CompiledController(self.m, scene.controller)
         else:
             self.compiled = None
 

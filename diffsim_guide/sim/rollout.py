@@ -67,7 +67,7 @@ class SimDynamics:
         engine of the same physics whenever there is one."""
         scene = env.scene()
         key = _physics_signature(scene) if self._shared else None  # a digest only where an engine is shared
-        engine = self._shared.get(key)
+        engine = self._shared.get(key) if key is not None else None
         if engine is None:
             engine = self._engines.get(id(env))
             if engine is None or scene.model is not engine.scene.model:
@@ -145,13 +145,13 @@ def _adjoint(starts: list, actions: np.ndarray):
         out[rows] = states
         parts.append((rows, pullback))
 
-    def pullback(g: np.ndarray) -> np.ndarray:
+    def pullback_all(g: np.ndarray) -> np.ndarray:
         grad = np.zeros(actions.shape)
         for rows, pb in parts:
             grad[rows] = pb(g[rows])
         return grad
 
-    return out, pullback
+    return out, pullback_all
 
 
 def _postures(starts: list) -> dict:

@@ -104,10 +104,10 @@ class WarpTape:
         import mujoco_warp as mjw
         import warp as wp
 
-        from diffsim_guide.sim.warp_engine import _diff_goal_kernel, _diff_osc_kernel
+        from diffsim_guide.sim.warp_kernels import diff_goal_kernel, diff_osc_kernel
 
         self.wp, self.mjw, self.engine = wp, mjw, engine
-        self._goal, self._osc = _diff_goal_kernel, _diff_osc_kernel
+        self._goal, self._osc = diff_goal_kernel, diff_osc_kernel
         self._data: dict[int, object] = {}
 
     def _worlds(self, n: int, start):
@@ -190,9 +190,9 @@ class WarpTape:
                 for k, gk in zip(keys, g_kin):
                     if gk is None:
                         continue
-                    gk = gk.numpy().astype(np.float32)
+                    gk_np = gk.numpy().astype(np.float32)
                     for t, h in enumerate(hist):
-                        grads[h[k]] = wp.array(gk[t], dtype=h[k].dtype)
+                        grads[h[k]] = wp.array(gk_np[t], dtype=h[k].dtype)
                 with warnings.catch_warnings():
                     # the collision and constraint-assembly kernels have no adjoint by design: the backward
                     # pass holds the contact set fixed and differentiates the solver implicitly

@@ -204,7 +204,8 @@ def collect(num: int, seeds, work, args: tuple, workers: int = 1) -> tuple[list,
     episodes succeeded, ``workers`` processes at a time; returns (episodes, every attempt's info),
     both in seed order. ``work`` must be a module-level function (the pool pickles it)."""
     seeds = iter(seeds)
-    episodes, infos = [], []
+    episodes: list = []
+    infos: list[dict] = []
     pool = mp.get_context("spawn").Pool(workers) if workers > 1 else None
     bar = tqdm(total=num, desc="demos", unit="demo")
     try:

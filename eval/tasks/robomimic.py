@@ -285,7 +285,8 @@ def load_arrays(path, split: str, actions: str = "executed") -> tuple[list[np.nd
     the executed actions or the expert's labels (the same where a file has no labels)."""
     if actions not in ACTION_KINDS:
         raise ValueError(f"actions must be one of {ACTION_KINDS}, got {actions!r}")
-    return tuple(_split_arrays(path, split, ("obs", "actions" if actions == "executed" else "expert_actions", "states")))
+    obs, act, states = _split_arrays(path, split, ("obs", "actions" if actions == "executed" else "expert_actions", "states"))
+    return obs, act, states
 
 
 def policy_arrays(path, obs_keys, layout, split: str) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:

@@ -77,7 +77,7 @@ class RobosuiteEnv:
         self.env_name, self.env_kwargs, self.state_layout = env_name, dict(env_kwargs), state_layout
         self.env = robosuite.make(env_name, **env_kwargs)
         self.env.rng = np.random.default_rng(0)
-        self._obs = None
+        self._obs: dict = {}  # the current step's observations (reset fills them)
 
     # -- episode ---------------------------------------------------------------------------
     def reset(self, seed: int) -> np.ndarray:
@@ -142,6 +142,8 @@ class RobosuiteEnv:
         self.env.timestep = s.timestep
         for c in self.env.robots[0].composite_controller.part_controllers.values():
             c.new_update = True  # the controller re-reads its state from the restored data
+        if s.obs is None:
+            raise ValueError("this SimState has no observation: a robosuite environment restores from its own get_state")
         self._obs = {k: np.array(v, copy=True) for k, v in s.obs.items()}
         return self.state()
 

@@ -16,7 +16,7 @@ def record_demo(env: ToyEnv, seed: int, steps: int = 60) -> Episode | None:
     rng = np.random.default_rng(seed)
     bulge = rng.uniform(0.15, 0.25) if rng.random() < 0.5 else -rng.uniform(0.05, 0.15)
     env.reset(seed)
-    obs = {k: [] for k, _ in STATE_LAYOUT}
+    obs: dict[str, list] = {k: [] for k, _ in STATE_LAYOUT}
     actions, states, success = [], [], False
     for t in range(steps):
         o = env.obs()
@@ -40,7 +40,8 @@ def record_demo(env: ToyEnv, seed: int, steps: int = 60) -> Episode | None:
 def generate(num: int, out, seed: int = 0) -> dict:
     if num < 1:
         raise ValueError("--num must be at least 1")
-    env, episodes, attempts = ToyEnv(), [], 0
+    env, attempts = ToyEnv(), 0
+    episodes: list[Episode] = []
     while len(episodes) < num:
         if attempts >= 2 * num + 10:
             raise RuntimeError(f"only {len(episodes)} of {num} toy demonstrations succeeded")
