@@ -2,13 +2,13 @@
 model, MuJoCo's C engine judging, on the live states of Can episodes, one process, one torch
 thread and one engine thread, every method timed on the same state, interleaved.
 
-    python benchmarks/judge_overhead.py [--episodes 2] [--judge-samples 1 2 4]
+    python benchmarks/judge_overhead.py [--episodes 2] [--judge-samples 1 2 4] [--judge-always 4]
 
 The episodes follow the base policy; at each chunk start every method samples a chunk from the
 same observation (base; guidance by the learned model; guidance judged by the simulator with K
-candidates). The judge runs at the task's contact states only (``--judge-during contact``), so
-a guided-learned+mujoco episode costs the judged chunk at those and the learned chunk elsewhere:
-the line "episode" weighs them by the share of contact chunks seen here.
+candidates). "judged K" runs the judge at the task's contact states only (``--judge-during
+contact``), so it costs the judged chunk at those and the learned chunk elsewhere, in the share
+of contact chunks seen here; "judged always K" (``--judge-during always``) judges every chunk.
 """
 
 from __future__ import annotations
@@ -34,7 +34,8 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--episodes", type=int, default=2)
     p.add_argument("--first-seed", type=int, default=10000000050)
-    p.add_argument("--judge-samples", type=int, nargs="+", default=[1, 2, 4])
+    p.add_argument("--judge-samples", type=int, nargs="+", default=[1, 2, 4], help="K of the judge at contact")
+    p.add_argument("--judge-always", type=int, nargs="*", default=[4], help="K of the judge at every chunk")
     args = p.parse_args()
     threads.torch_threads(1)
     base_cfg = EvalConfig(task="can", policy=TASK.default_policy, wm=TASK.default_wm, spec=TASK.default_spec)
@@ -43,6 +44,9 @@ def main():
     for k in args.judge_samples:
         g = replace(base_cfg.guidance, final_steps=0, judge_samples=k, judge_during="contact")
         runners[f"judged K={k}"] = Runner(TASK, replace(base_cfg, guidance=g))
+    for k in args.judge_always:
+        g = replace(base_cfg.guidance, final_steps=0, judge_samples=k, judge_during="always")
+        runners[f"judged always K={k}"] = Runner(TASK, replace(base_cfg, guidance=g))
     methods = {"base": "base", "guided-learned": "guided-learned",
                **{name: "guided-learned+mujoco" for name in runners if name.startswith("judged")}}
     samplers = {name: runners[name].sampler(m) for name, m in methods.items()}
@@ -74,8 +78,8 @@ def main():
             chunk = None
             for name, (sampler, dyn, refine, _) in samplers.items():
                 t0 = time.perf_counter()
-                judged = refine is not None and at_contact
-                if refine is not None and not at_contact:  # the judged method's plain chunk: the learned one
+                judged = refine is not None and (at_contact or name.startswith("judged always"))
+                if refine is not None and not judged:  # the judged method's plain chunk: the learned one
                     sampler, refine = samplers["guided-learned"][0], None
                 req = Request(obs, torch.Generator().manual_seed(seed * 1000 + t), dyn.start(env) if dyn else None,
                               None, refine.start(env) if judged else None)
@@ -98,7 +102,7 @@ def main():
           "one torch thread, one engine thread")
     for name in methods:
         m, c = np.mean(ms[name]), np.mean(contact_ms[name]) if contact_ms[name] else float("nan")
-        print(f"{name:18s} {m:7.1f} ms a chunk (x {m / base:4.2f} of base); at contact {c:7.1f} ms "
+        print(f"{name:22s} {m:7.1f} ms a chunk (x {m / base:4.2f} of base); at contact {c:7.1f} ms "
               f"(x {c / np.mean(contact_ms['base']):4.2f})")
 
 
