@@ -19,10 +19,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 import torch
+
+if TYPE_CHECKING:  # the controller's module imports nothing of this one, but the engines import both
+    from diffsim_guide.sim.controller import ControllerParams
 
 
 class SetupError(RuntimeError):
@@ -84,7 +87,7 @@ class Scene:
     that a scene recorded on one machine can be checked on another)."""
 
     model: Any  # mujoco.MjModel
-    controller: Any  # ControllerParams (OSC_POSE + gripper) or DirectControl: the engines dispatch on its type
+    controller: ControllerParams | DirectControl  # OSC_POSE + gripper, or actions as controls: the engines dispatch on it
     substeps: int  # physics steps per action
     observe: Observer
     state_dim: int

@@ -78,7 +78,7 @@ class SimDynamics:
                 key = key or _physics_signature(scene)
                 if key is not None:
                     self._shared[key] = engine
-        if engine in self._shared.values():
+        if engine in self._shared.values() and isinstance(scene.controller, ControllerParams):  # (direct control: none)
             self._postures[id(env)] = np.asarray(scene.controller.initial_joint, float)
         else:
             self._postures.pop(id(env), None)

@@ -160,14 +160,17 @@ class WarpEngine:
         device arrays, so that a captured graph stays valid."""
         if scene.model is not self.m:
             raise ValueError("set_scene keeps the model: build a new engine for another model")
+        controller = scene.controller
+        if not isinstance(controller, ControllerParams):
+            raise ValueError(f"the warp engine runs OSC_POSE scenes, not a {type(controller).__name__}")
         with wp.ScopedDevice(self.device):
-            new = self._controller_arrays(scene.controller)
+            new = self._controller_arrays(controller)
         for k, v in new.items():
             if isinstance(v, wp.array):
                 self.c[k].assign(v)
             elif v != self.c[k]:
                 raise ValueError(f"controller parameter {k} changed ({self.c[k]} -> {v}): build a new engine")
-        self.scene, self.p = scene, scene.controller
+        self.scene, self.p = scene, controller
 
     # -- worlds ---------------------------------------------------------------------------------------
     def _ensure(self, n: int, start: SimState):
