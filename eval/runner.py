@@ -9,6 +9,7 @@ the ``Task`` protocol (``diffsim_guide.types``), and backends only through the r
 
 from __future__ import annotations
 
+import collections
 import json
 import logging
 import multiprocessing as mp
@@ -375,9 +376,10 @@ _clock = time.monotonic  # the time limit's clock (tests replace it)
 
 class _StepProgress:
     """The progress bar's honest part: the environment steps every process has taken (a lockstep
-    group reports its episodes only when the whole group ends), and the time left from their rate,
-    with the episodes' length taken as the mean of those finished (the task's horizon until one
-    has). Updated by a thread once a second while the run goes."""
+    group reports its episodes only when the whole group ends), and the time left from their rate
+    over the last minute (``step_rate``: the method running now, where base's fast episodes come
+    first), with the episodes' length taken as the mean of those finished (the task's horizon until
+    one has). Updated by a thread once a second while the run goes."""
 
     def __init__(self, bar, steps, episodes: int, lengths: list, horizon: int):
         import threading
@@ -404,14 +406,25 @@ class _StepProgress:
         self.last = f"last {record['method']} seed {record['seed']}"
 
     def _loop(self):
+        samples = collections.deque([(self.t0, 0)])
         while not self.done.wait(1.0):
             n = self.steps.value
+            samples.append((time.monotonic(), n))
             per_episode = float(np.mean(self.lengths)) if self.lengths else float(self.horizon)
             left = max(0.0, self.episodes * per_episode - n)
-            rate = n / max(time.monotonic() - self.t0, 1e-9)
+            rate = step_rate(samples)
             secs = left / rate if rate > 0 else None
             eta = "?" if secs is None else f"{secs:.0f} s" if secs < 120 else f"{secs / 60:.0f} min"
             self.bar.set_postfix_str(f"{n:,} steps, about {eta} left{', ' + self.last if self.last else ''}", refresh=True)
+
+
+def step_rate(samples, window_s: float = 60.0) -> float:
+    """Steps a second over the last ``window_s`` of ``samples`` ((time, steps so far), oldest
+    first; the older ones are dropped from it), from the first sample until that much has passed."""
+    while len(samples) > 2 and samples[1][0] <= samples[-1][0] - window_s:
+        samples.popleft()
+    (t0, n0), (t1, n1) = samples[0], samples[-1]
+    return (n1 - n0) / max(t1 - t0, 1e-9)
 
 
 def _stored_setup(out_dir: Path) -> dict:

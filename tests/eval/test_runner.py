@@ -413,3 +413,15 @@ def test_the_progress_counts_the_steps_of_every_episode(tmp_path):
         assert steps.value == 50 and progress.lengths == [100, 120]
     finally:
         runner._steps = None
+
+
+def test_the_time_left_follows_the_steps_of_the_last_minute():
+    """A run's fast first method (base) does not set the pace of the slow one after it: the rate
+    is over the last minute of samples, over all of them before a minute has passed."""
+    import collections
+
+    samples = collections.deque([(0.0, 0), (30.0, 3000)])
+    assert runner.step_rate(samples) == 100.0  # 30 s in: every sample
+    samples.extend([(90.0, 3600), (120.0, 3900)])  # the slow method: 10 steps a second
+    assert runner.step_rate(samples) == 10.0
+    assert samples[0] == (30.0, 3000)  # the samples older than the window's start dropped
