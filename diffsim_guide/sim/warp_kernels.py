@@ -18,6 +18,7 @@ try:  # optional: the engine is built only when asked for
     from mujoco_warp._src.support import jac_dof
 except ImportError as e:  # pragma: no cover - depends on the installation
     wp = mjw = None
+    goal_kernel = osc_kernel = load_kernel = diff_goal_kernel = diff_osc_kernel = None  # the engine refuses to build
     IMPORT_ERROR: ImportError | None = e
 else:
     IMPORT_ERROR = None
