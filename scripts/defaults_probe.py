@@ -76,7 +76,8 @@ def main(argv=None) -> int:
                 rc, s, last = _run(clone, argv, args.seconds)
                 status = _status(clone)
                 dirty |= bool(status)
-                made = sorted(p for p in _runs(clone) - before if "/" not in p or p.split("/")[0] not in before)
+                new = _runs(clone) - before
+                made = sorted(p for p in new if not any(p.startswith(q + "/") for q in new))  # a new folder, not its files
                 rows.append((" ".join(argv), rc, s, ", ".join(made) or "-", "; ".join(status) or "clean", last))
                 print(f"{rows[-1][0]:<32} rc={rc:<4} {s:6.1f} s  runs/: {rows[-1][3]:<40} git: {rows[-1][4]}",
                       flush=True)
