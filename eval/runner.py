@@ -378,14 +378,16 @@ class _StepProgress:
     """The progress bar's honest part: the environment steps every process has taken (a lockstep
     group reports its episodes only when the whole group ends), and the time left from their rate
     over the last minute (``step_rate``: the method running now, where base's fast episodes come
-    first), with the episodes' length taken as the mean of those finished (the task's horizon until
-    one has). Updated by a thread once a second while the run goes."""
+    first), as a range (``steps_left``): the episodes left at the mean length of those finished, and
+    at the task's horizon (the short episodes of a lockstep group finish first, so the mean runs
+    low). Updated by a thread once a second while the run goes."""
 
     def __init__(self, bar, steps, episodes: int, lengths: list, horizon: int):
         import threading
 
         self.bar, self.steps, self.episodes = bar, steps, episodes
         self.lengths, self.horizon = list(lengths), horizon
+        self.finished_n, self.finished_steps = 0, 0  # this run's finished episodes and their steps
         self.t0, self.done, self.last = time.monotonic(), threading.Event(), ""
         self.thread = threading.Thread(target=self._loop, daemon=True)
 
@@ -403,6 +405,7 @@ class _StepProgress:
     def finished(self, record: dict) -> None:
         if "steps" in record:
             self.lengths.append(record["steps"])
+            self.finished_n, self.finished_steps = self.finished_n + 1, self.finished_steps + record["steps"]
         self.last = f"last {record['method']} seed {record['seed']}"
 
     def _loop(self):
@@ -411,11 +414,26 @@ class _StepProgress:
             n = self.steps.value
             samples.append((time.monotonic(), n))
             per_episode = float(np.mean(self.lengths)) if self.lengths else float(self.horizon)
-            left = max(0.0, self.episodes * per_episode - n)
+            lo, hi = steps_left(self.episodes - self.finished_n, n - self.finished_steps, per_episode, self.horizon)
             rate = step_rate(samples)
-            secs = left / rate if rate > 0 else None
-            eta = "?" if secs is None else f"{secs:.0f} s" if secs < 120 else f"{secs / 60:.0f} min"
+            eta = "?" if rate <= 0 else _duration(lo / rate, hi / rate)
             self.bar.set_postfix_str(f"{n:,} steps, about {eta} left{', ' + self.last if self.last else ''}", refresh=True)
+
+
+def steps_left(unfinished: int, their_steps: int, mean_length: float, horizon: int) -> tuple[float, float]:
+    """The steps the ``unfinished`` episodes have still to take, having taken ``their_steps``: at
+    least as many as at the finished episodes' ``mean_length`` (where they have not passed it),
+    at most as many as at the task's ``horizon``."""
+    hi = max(0.0, unfinished * horizon - their_steps)
+    return min(max(0.0, unfinished * mean_length - their_steps), hi), hi
+
+
+def _duration(lo_s: float, hi_s: float) -> str:
+    """'40 s-3 min', '5-12 min': a range of seconds in the larger unit of its ends."""
+    if hi_s < 120:
+        return f"{lo_s:.0f}-{hi_s:.0f} s" if round(lo_s) != round(hi_s) else f"{hi_s:.0f} s"
+    lo = f"{lo_s:.0f} s" if lo_s < 120 else f"{lo_s / 60:.0f}"
+    return f"{hi_s / 60:.0f} min" if lo == f"{hi_s / 60:.0f}" else f"{lo}-{hi_s / 60:.0f} min"
 
 
 def step_rate(samples, window_s: float = 60.0) -> float:

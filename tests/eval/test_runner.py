@@ -425,3 +425,12 @@ def test_the_time_left_follows_the_steps_of_the_last_minute():
     samples.extend([(90.0, 3600), (120.0, 3900)])  # the slow method: 10 steps a second
     assert runner.step_rate(samples) == 10.0
     assert samples[0] == (30.0, 3000)  # the samples older than the window's start dropped
+
+
+def test_the_time_left_is_a_range_from_the_mean_length_to_the_horizon():
+    """Short episodes finish first in a lockstep group, so the finished ones' mean length is a low
+    estimate: the bar gives the range up to the task's horizon, and never less than nothing."""
+    assert runner.steps_left(10, 2000, 250.0, 500) == (500.0, 3000.0)
+    assert runner.steps_left(2, 900, 250.0, 500) == (0.0, 100.0)  # both past the mean: only the horizon bounds them
+    assert runner.steps_left(0, 0, 250.0, 500) == (0.0, 0.0)
+    assert runner._duration(40, 150) == "40 s-2 min" and runner._duration(300, 720) == "5-12 min"
