@@ -33,6 +33,7 @@ from diffsim_guide.guidance import Objective
 from diffsim_guide.sim.gradients import jacobian_fd, jacobian_smooth
 from diffsim_guide.types import GuidanceConfig, Task
 from eval.config import EvalConfig
+from eval.store import packed
 
 
 def _cos(a, b):
@@ -226,8 +227,8 @@ def read_rows(path) -> list:
 def _text(path: Path) -> str:
     """A rows file's text: a committed run's packed ``rows.jsonl.gz`` (``scripts/pack_results.py``),
     then ``rows.jsonl`` (a resume's new rows); neither: ''."""
-    packed = path.with_name(path.name + ".gz")
-    text = gzip.decompress(packed.read_bytes()).decode() if packed.exists() else ""
+    gz = packed(path)
+    text = gzip.decompress(gz.read_bytes()).decode() if gz.exists() else ""
     if text and not text.endswith("\n"):
         text += "\n"
     return text + (path.read_text() if path.exists() else "")

@@ -16,8 +16,8 @@ import numpy as np
 
 
 def packed(path: Path) -> Path:
-    """Where ``episodes.jsonl`` is kept packed (``episodes.jsonl.gz``, ``pack``): the form in which
-    finished runs are committed. Every reader here reads either."""
+    """Where ``episodes.jsonl`` (or a comparison's ``rows.jsonl``) is kept packed (``.jsonl.gz``,
+    ``pack``): the form in which finished runs are committed. Every reader here reads either."""
     path = Path(path)
     return path.with_name(path.name + ".gz")
 

@@ -53,8 +53,7 @@ def _status(clone: Path) -> list[str]:
 
 def _runs(clone: Path) -> set[str]:
     root = clone / "runs"
-    return {str(p.relative_to(root)) for p in root.glob("*/*")} | {str(p.relative_to(root)) for p in root.glob("*")} \
-        if root.exists() else set()
+    return {str(p.relative_to(root)) for p in (*root.glob("*"), *root.glob("*/*"))}
 
 
 def main(argv=None) -> int:

@@ -145,13 +145,12 @@ class DiffusionPolicy(nn.Module):
                 delta = guide(info)
                 if delta is not None:
                     mean = mean + delta
+            noise: torch.Tensor | float = 0.0
             if info.std > 0:
                 noise = _randn((B, *mean.shape[1:]), generator, mean.device)
                 if mean.shape[0] > B:  # the unguided copies share the noise
                     noise = noise.repeat(mean.shape[0] // B, 1, 1)
-                x = mean + info.std * noise
-            else:
-                x = mean + info.std * 0.0
+            x = mean + info.std * noise
             info.next_sample = x  # read by reverse_steps
         return self.action_normalizer.unnormalize(x)
 

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from diffsim_guide import jsonio
+from eval import store
 from eval.commands.common import at_least, output_file, task_of, valid_demos
 
 
@@ -71,7 +72,7 @@ def cmd_compare_gradients(args) -> int:
         check_available(args.autodiff)  # before minutes of work
     out = Path(args.out)
     rows = out / "rows.jsonl"
-    if (rows.exists() or rows.with_name("rows.jsonl.gz").exists()) and not args.resume:
+    if store.exists(rows) and not args.resume:
         raise FileExistsError(f"{rows} (or its packed .gz) exists: pass --resume to continue it, or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     if args.per_phase is not None:
@@ -110,7 +111,7 @@ def _gradient_report(out: Path) -> int:
     from eval.compare_gradients import read_rows, write_report
 
     rows_file, request = out / "rows.jsonl", out / "request.json"
-    if not (rows_file.exists() or rows_file.with_name("rows.jsonl.gz").exists()) or not request.exists():
+    if not store.exists(rows_file) or not request.exists():
         raise FileNotFoundError(f"--report-only reads {rows_file} and {request}: run compare-gradients with --out {out} first")
     req = json.loads(request.read_text())
     rows = read_rows(rows_file)
